@@ -1,0 +1,3 @@
+//! pairlift-io: every file format pairlift reads or writes.
+
+pub mod data;
