@@ -1,0 +1,38 @@
+//! Hand-made poses shared by the unit tests.
+
+use crate::skeleton::{NJ, Person, PosePair, joint};
+use glam::{DQuat, DVec3};
+
+/// A plausible standing person facing +z, metres.
+pub fn standing() -> Person {
+    let mut p = [DVec3::ZERO; NJ];
+    let v = DVec3::new;
+    p[joint::PELVIS] = v(0.0, 1.0, 0.0);
+    p[joint::R_HIP] = v(-0.12, 1.0, 0.0);
+    p[joint::R_KNEE] = v(-0.13, 0.56, 0.02);
+    p[joint::R_ANKLE] = v(-0.13, 0.12, 0.0);
+    p[joint::L_HIP] = v(0.12, 1.0, 0.0);
+    p[joint::L_KNEE] = v(0.13, 0.56, 0.02);
+    p[joint::L_ANKLE] = v(0.13, 0.12, 0.0);
+    p[joint::SPINE] = v(0.0, 1.24, 0.0);
+    p[joint::THORAX] = v(0.0, 1.49, 0.0);
+    p[joint::NECK] = v(0.0, 1.6, 0.02);
+    p[joint::HEAD] = v(0.0, 1.72, 0.08);
+    p[joint::L_SHOULDER] = v(0.18, 1.47, 0.0);
+    p[joint::L_ELBOW] = v(0.2, 1.18, -0.02);
+    p[joint::L_WRIST] = v(0.21, 0.93, 0.06);
+    p[joint::R_SHOULDER] = v(-0.18, 1.47, 0.0);
+    p[joint::R_ELBOW] = v(-0.2, 1.18, -0.02);
+    p[joint::R_WRIST] = v(-0.21, 0.93, 0.06);
+    p
+}
+
+/// Two standing persons 0.7 m apart facing each other along x (A at the origin, B at +x).
+pub fn facing_pair() -> PosePair {
+    let a_rot = DQuat::from_rotation_y(std::f64::consts::FRAC_PI_2);
+    let b_rot = DQuat::from_rotation_y(-std::f64::consts::FRAC_PI_2);
+    let s = standing();
+    let a = s.map(|p| a_rot * p);
+    let b = s.map(|p| b_rot * p + DVec3::new(0.7, 0.0, 0.05));
+    PosePair::from_persons(&a, &b)
+}
