@@ -2,6 +2,9 @@
 //! Interacting 3D Pose-pairs from 2D Annotations" (IEEE TVCG), as pinned by SPEC.md.
 
 pub mod frame;
+pub mod ic;
+pub mod knowledge;
+pub mod likelihood;
 pub mod math;
 pub mod pose;
 pub mod prior;

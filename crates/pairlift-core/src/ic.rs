@@ -1,0 +1,287 @@
+//! Interaction coordinates and d_I (eq. 8, SPEC 5): normalisation, similarity alignment
+//! (Umeyama), Delaunay edges and the dissimilarity.
+
+use crate::skeleton::NJ2;
+use glam::DVec2;
+
+/// The weight floor beta of eq. 8, in normalised units.
+pub const BETA: f64 = 0.05;
+/// The most edges a 34-point planar graph built here can have (3n - 6).
+pub const MAX_EDGES: usize = 3 * NJ2 - 6;
+
+/// Centres a 2D pose-pair on its centroid and scales it to unit RMS distance.
+///
+/// `None` when the points are not finite or all coincide (RMS below 1e-12 of their extent).
+pub fn normalize(pts: &[DVec2; NJ2]) -> Option<[DVec2; NJ2]> {
+    if !pts.iter().all(|p| p.is_finite()) {
+        return None;
+    }
+    let c = pts.iter().copied().sum::<DVec2>() / NJ2 as f64;
+    let ms = pts.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64;
+    let scale = pts.iter().map(|p| p.abs().max_element()).fold(0.0, f64::max).max(1.0);
+    let rms = ms.sqrt();
+    if !(rms > 1e-12 * scale) {
+        return None;
+    }
+    Some(pts.map(|p| (p - c) / rms))
+}
+
+/// An undirected edge set over the 34 points, stored inline (no allocation).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Edges {
+    len: usize,
+    ij: [[u8; 2]; MAX_EDGES],
+}
+
+impl Edges {
+    /// An empty set.
+    pub const fn new() -> Self {
+        Edges { len: 0, ij: [[0; 2]; MAX_EDGES] }
+    }
+
+    /// The edges, each `(i, j)` with `i < j`.
+    pub fn as_slice(&self) -> &[[u8; 2]] {
+        &self.ij[..self.len]
+    }
+
+    /// The number of edges.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    fn insert(&mut self, a: usize, b: usize) {
+        if a == b {
+            return;
+        }
+        let e = [a.min(b) as u8, a.max(b) as u8];
+        if !self.as_slice().contains(&e) && self.len < MAX_EDGES {
+            self.ij[self.len] = e;
+            self.len += 1;
+        }
+    }
+}
+
+impl Default for Edges {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// The undirected edges of the 2D Delaunay triangulation of the points (delaunator).
+///
+/// Fallbacks (never a panic, always a connected graph): all collinear, the path through the
+/// points in their order along the line; a point the triangulation skipped (it coincides with
+/// another), an edge to the nearest point that is in the graph; all coincident, the path in
+/// index order.
+pub fn delaunay_edges(pts: &[DVec2; NJ2]) -> Edges {
+    let points: [delaunator::Point; NJ2] = pts.map(|p| delaunator::Point { x: p.x, y: p.y });
+    let t = delaunator::triangulate(&points);
+    let mut e = Edges::new();
+    for tri in t.triangles.chunks_exact(3) {
+        e.insert(tri[0], tri[1]);
+        e.insert(tri[1], tri[2]);
+        e.insert(tri[2], tri[0]);
+    }
+    if t.triangles.is_empty() {
+        for w in t.hull.windows(2) {
+            e.insert(w[0], w[1]);
+        }
+    }
+    let mut covered = [false; NJ2];
+    for [a, b] in e.as_slice() {
+        covered[*a as usize] = true;
+        covered[*b as usize] = true;
+    }
+    if !covered.iter().any(|c| *c) {
+        for i in 1..NJ2 {
+            e.insert(i - 1, i);
+        }
+        return e;
+    }
+    for i in 0..NJ2 {
+        if covered[i] {
+            continue;
+        }
+        let nearest = (0..NJ2)
+            .filter(|&k| covered[k])
+            .min_by(|&a, &b| {
+                let da = (pts[a] - pts[i]).length_squared();
+                let db = (pts[b] - pts[i]).length_squared();
+                da.total_cmp(&db)
+            })
+            .unwrap_or(0);
+        e.insert(i, nearest);
+    }
+    e
+}
+
+/// A normalised 2D pose-pair with its Delaunay edges and their lengths: what d_I reads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Ic {
+    pub pts: [DVec2; NJ2],
+    pub edges: Edges,
+    /// Edge lengths |u_e|, in edge order.
+    pub lens: [f64; MAX_EDGES],
+}
+
+impl Ic {
+    /// Builds the IC of normalised points (see [`normalize`]).
+    pub fn new(pts: [DVec2; NJ2]) -> Self {
+        let edges = delaunay_edges(&pts);
+        let mut lens = [0.0; MAX_EDGES];
+        for (l, [a, b]) in lens.iter_mut().zip(edges.as_slice()) {
+            *l = (pts[*a as usize] - pts[*b as usize]).length();
+        }
+        Ic { pts, edges, lens }
+    }
+
+    /// Normalises raw points and builds their IC; `None` if degenerate (see [`normalize`]).
+    pub fn from_raw(pts: &[DVec2; NJ2]) -> Option<Self> {
+        normalize(pts).map(Ic::new)
+    }
+}
+
+/// The least-squares similarity (scale s > 0, rotation, no reflection) taking centred `q` onto
+/// centred `p` (Umeyama 1991, closed form in 2D): returns (s cos, s sin).
+#[inline]
+pub fn align(p: &[DVec2; NJ2], q: &[DVec2; NJ2]) -> DVec2 {
+    let (mut a, mut b, mut qq) = (0.0, 0.0, 0.0);
+    for (pi, qi) in p.iter().zip(q) {
+        a += qi.dot(*pi);
+        b += qi.perp_dot(*pi);
+        qq += qi.length_squared();
+    }
+    if qq <= 0.0 {
+        return DVec2::ZERO;
+    }
+    DVec2::new(a, b) / qq
+}
+
+/// d_I of eq. 8 between a normalised annotation `p` and a projection `q`, q aligned onto p first.
+pub fn d_i(p: &Ic, q: &Ic) -> f64 {
+    let m = align(&p.pts, &q.pts);
+    let s = m.length();
+    let qa = q.pts.map(|x| m.rotate(x));
+    let diff = |a: u8, b: u8| {
+        let (a, b) = (a as usize, b as usize);
+        ((p.pts[a] - p.pts[b]) - (qa[a] - qa[b])).length()
+    };
+    let mut num = 0.0;
+    let mut den = 0.0;
+    for ([a, b], l) in p.edges.as_slice().iter().zip(&p.lens) {
+        let w = 1.0 / l.max(BETA);
+        num += w * diff(*a, *b);
+        den += w;
+    }
+    let first = num / den;
+    let (mut num, mut den) = (0.0, 0.0);
+    for ([a, b], l) in q.edges.as_slice().iter().zip(&q.lens) {
+        let w = 1.0 / (s * l).max(BETA);
+        num += w * diff(*a, *b);
+        den += w;
+    }
+    first + num / den
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::testutil::facing_pair;
+    use crate::view::{Camera, View};
+    use proptest::prelude::*;
+
+    fn projected(view: View) -> [DVec2; NJ2] {
+        let pair = facing_pair();
+        let f = crate::frame::LocalFrame::of(&pair).unwrap();
+        let mut out = [DVec2::ZERO; NJ2];
+        Camera::new(&f, view).project_pair(&pair.0, &mut out);
+        out
+    }
+
+    #[test]
+    fn identical_pairs_are_zero_apart() {
+        let p = Ic::from_raw(&projected(View::new(1.0, 1.4))).unwrap();
+        assert!(d_i(&p, &p).abs() < 1e-12);
+    }
+
+    #[test]
+    fn degenerate_points_give_finite_d_i() {
+        let p = Ic::from_raw(&projected(View::new(1.0, 1.4))).unwrap();
+        let coincide = Ic::new([DVec2::ZERO; NJ2]);
+        let line = Ic::new(std::array::from_fn(|k| DVec2::new(k as f64 * 0.1 - 1.7, 0.0)));
+        let mut dup = projected(View::new(0.2, 1.0));
+        dup[5] = dup[4];
+        dup[20] = dup[4];
+        let dup = Ic::from_raw(&dup).unwrap();
+        for q in [&coincide, &line, &dup] {
+            assert!(d_i(&p, q).is_finite() && d_i(q, &p).is_finite());
+        }
+        assert_eq!(line.edges.len(), NJ2 - 1, "collinear: a path");
+        assert_eq!(coincide.edges.len(), NJ2 - 1, "coincident: a path");
+        assert!(normalize(&[DVec2::ONE; NJ2]).is_none());
+        let mut nan = projected(View::new(0.2, 1.0));
+        nan[3].x = f64::NAN;
+        assert!(normalize(&nan).is_none());
+    }
+
+    #[test]
+    fn delaunay_edges_are_delaunay() {
+        // Every triangle's circumcircle is empty of the other points: the definition as oracle.
+        let pts = normalize(&projected(View::new(0.7, 1.3))).unwrap();
+        let ps: Vec<_> = pts.iter().map(|p| delaunator::Point { x: p.x, y: p.y }).collect();
+        let t = delaunator::triangulate(&ps);
+        for tri in t.triangles.chunks_exact(3) {
+            let [a, b, c] = [pts[tri[0]], pts[tri[1]], pts[tri[2]]];
+            let d = 2.0 * (a.x * (b.y - c.y) + b.x * (c.y - a.y) + c.x * (a.y - b.y));
+            let sq = |p: DVec2| p.length_squared();
+            let ux = (sq(a) * (b.y - c.y) + sq(b) * (c.y - a.y) + sq(c) * (a.y - b.y)) / d;
+            let uy = (sq(a) * (c.x - b.x) + sq(b) * (a.x - c.x) + sq(c) * (b.x - a.x)) / d;
+            let centre = DVec2::new(ux, uy);
+            let r = (a - centre).length();
+            for (k, p) in pts.iter().enumerate() {
+                if !tri.contains(&k) {
+                    assert!((*p - centre).length() > r - 1e-9);
+                }
+            }
+        }
+        // Euler: a triangulation of n points with h on the hull has 3n - 3 - h edges.
+        let e = delaunay_edges(&pts);
+        assert_eq!(e.len(), 3 * NJ2 - 3 - t.hull.len());
+    }
+
+    proptest! {
+        #[test]
+        fn d_i_is_similarity_invariant(
+            angle in -3.1f64..3.1, scale in 0.01f64..100.0, tx in -50.0f64..50.0, ty in -50.0f64..50.0,
+            psi in -3.0f64..3.0, phi in 0.3f64..2.8,
+        ) {
+            let p = Ic::from_raw(&projected(View::new(0.4, 1.5))).unwrap();
+            let q0 = projected(View::new(psi, phi));
+            let rot = DVec2::from_angle(angle);
+            let q1 = q0.map(|x| rot.rotate(x) * scale + DVec2::new(tx, ty));
+            let a = d_i(&p, &Ic::from_raw(&q0).unwrap());
+            let b = d_i(&p, &Ic::from_raw(&q1).unwrap());
+            prop_assert!((a - b).abs() < 1e-9, "{a} vs {b}");
+            prop_assert!(a >= 0.0);
+        }
+
+        #[test]
+        fn arbitrary_points_never_break_d_i(coords in proptest::collection::vec(-3.0f64..3.0, NJ2 * 2)) {
+            let mut pts = [DVec2::ZERO; NJ2];
+            for (k, p) in pts.iter_mut().enumerate() {
+                // Snap to a coarse grid so coincident and collinear points are common.
+                *p = DVec2::new((coords[2 * k]).round(), (coords[2 * k + 1] * 0.0).round());
+                if k % 3 == 0 { p.y = coords[2 * k + 1].round(); }
+            }
+            let q = Ic::new(normalize(&pts).unwrap_or([DVec2::ZERO; NJ2]));
+            let p = Ic::from_raw(&projected(View::new(0.4, 1.5))).unwrap();
+            prop_assert!(d_i(&p, &q).is_finite());
+            prop_assert!(d_i(&q, &p).is_finite());
+        }
+    }
+}

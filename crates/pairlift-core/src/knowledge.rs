@@ -1,0 +1,186 @@
+//! The knowledge base (SPEC 2, 6): 2D annotations normalised, with their Delaunay edges, their
+//! estimated views and their neighbours in time (for the velocity-biased proposal).
+
+use crate::ic::Ic;
+use crate::skeleton::{NJ, NJ2};
+use crate::view::{View, estimate_view};
+use glam::{DVec2, DVec3};
+
+/// One annotated frame: two persons, 17 points each, in pixels (x right, y down).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    pub frame: i64,
+    pub persons: [[DVec2; NJ]; 2],
+}
+
+/// A sequence of frames in time order (a video clip).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sequence {
+    pub name: String,
+    pub frames: Vec<Frame>,
+}
+
+/// Why annotations cannot enter the knowledge base; names the sequence and frame.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum AnnotationError {
+    #[error("sequence {sequence:?}, frame {frame}: {what}")]
+    BadFrame { sequence: String, frame: i64, what: String },
+    #[error("sequence {sequence:?}: frame {frame} follows frame {prev}; frames must be in time order")]
+    OutOfOrder { sequence: String, frame: i64, prev: i64 },
+    #[error("no annotations: the knowledge base needs at least one frame")]
+    Empty,
+}
+
+/// A 2D annotation in the knowledge base.
+#[derive(Clone, Debug)]
+pub struct Entry {
+    /// Index of its sequence.
+    pub sequence: usize,
+    /// Its frame number.
+    pub frame: i64,
+    /// Normalised points (camera frame, y up) with edges.
+    pub ic: Ic,
+    /// Estimated view.
+    pub view: View,
+    /// Unit direction of the estimated view, local coordinates.
+    pub view_dir: DVec3,
+    /// The entries of frame - 1 and frame + 1 of the same sequence, where annotated.
+    pub prev: Option<usize>,
+    pub next: Option<usize>,
+}
+
+/// The annotations, ready for the likelihood.
+#[derive(Clone, Debug)]
+pub struct KnowledgeBase {
+    names: Vec<String>,
+    entries: Vec<Entry>,
+}
+
+/// Pixels (y down) to the camera plane (y up), as SPEC 4 says annotations enter.
+pub fn pixels_to_camera(persons: &[[DVec2; NJ]; 2]) -> [DVec2; NJ2] {
+    std::array::from_fn(|k| {
+        let p = persons[k / NJ][k % NJ];
+        DVec2::new(p.x, -p.y)
+    })
+}
+
+impl KnowledgeBase {
+    /// Checks and prepares every frame; the first bad frame is refused with its name.
+    pub fn new(sequences: &[Sequence]) -> Result<Self, AnnotationError> {
+        let mut names = Vec::with_capacity(sequences.len());
+        let mut entries: Vec<Entry> = Vec::new();
+        for (si, seq) in sequences.iter().enumerate() {
+            names.push(seq.name.clone());
+            let mut prev_frame: Option<(i64, usize)> = None;
+            for fr in &seq.frames {
+                let bad = |what: &str| AnnotationError::BadFrame {
+                    sequence: seq.name.clone(),
+                    frame: fr.frame,
+                    what: what.to_string(),
+                };
+                if let Some((pf, _)) = prev_frame
+                    && fr.frame <= pf
+                {
+                    return Err(AnnotationError::OutOfOrder {
+                        sequence: seq.name.clone(),
+                        frame: fr.frame,
+                        prev: pf,
+                    });
+                }
+                for (pi, person) in fr.persons.iter().enumerate() {
+                    if let Some(j) = person.iter().position(|p| !p.is_finite()) {
+                        return Err(bad(&format!(
+                            "person {pi}, joint {} ({}) is not a finite number",
+                            j,
+                            crate::skeleton::NAMES[j]
+                        )));
+                    }
+                }
+                let cam = pixels_to_camera(&fr.persons);
+                let ic = Ic::from_raw(&cam).ok_or_else(|| bad("all 34 points coincide"))?;
+                let view = estimate_view(&cam).ok_or_else(|| bad("no view can be estimated"))?;
+                let idx = entries.len();
+                let prev = prev_frame.filter(|(pf, _)| *pf == fr.frame - 1).map(|(_, i)| i);
+                if let Some(p) = prev {
+                    entries[p].next = Some(idx);
+                }
+                entries.push(Entry {
+                    sequence: si,
+                    frame: fr.frame,
+                    ic,
+                    view,
+                    view_dir: view.local_direction(),
+                    prev,
+                    next: None,
+                });
+                prev_frame = Some((fr.frame, idx));
+            }
+        }
+        if entries.is_empty() {
+            return Err(AnnotationError::Empty);
+        }
+        Ok(KnowledgeBase { names, entries })
+    }
+
+    /// All annotations, in file order.
+    pub fn entries(&self) -> &[Entry] {
+        &self.entries
+    }
+
+    /// The number of annotations.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Whether there are none (never, once built).
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    /// The name of sequence `i`.
+    pub fn sequence_name(&self, i: usize) -> &str {
+        &self.names[i]
+    }
+
+    /// The estimated views, for the view KDE.
+    pub fn views(&self) -> Vec<View> {
+        self.entries.iter().map(|e| e.view).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn frame(n: i64, x0: f64) -> Frame {
+        let person = |dx: f64| -> [DVec2; NJ] {
+            std::array::from_fn(|k| DVec2::new(x0 + dx + (k % 5) as f64 * 7.0, 100.0 + k as f64 * 9.0))
+        };
+        Frame { frame: n, persons: [person(0.0), person(40.0)] }
+    }
+
+    #[test]
+    fn neighbours_link_consecutive_frames_only() {
+        let seq = Sequence { name: "clip".into(), frames: vec![frame(0, 0.0), frame(1, 1.0), frame(3, 2.0)] };
+        let kb = KnowledgeBase::new(&[seq]).unwrap();
+        let e = kb.entries();
+        assert_eq!((e[0].prev, e[0].next), (None, Some(1)));
+        assert_eq!((e[1].prev, e[1].next), (Some(0), None));
+        assert_eq!((e[2].prev, e[2].next), (None, None));
+    }
+
+    #[test]
+    fn bad_frames_are_refused_by_name() {
+        let mut f = frame(4, 0.0);
+        f.persons[1][7].y = f64::NAN;
+        let seq = Sequence { name: "clip-07".into(), frames: vec![frame(3, 0.0), f] };
+        let err = KnowledgeBase::new(&[seq]).unwrap_err().to_string();
+        assert!(err.contains("clip-07") && err.contains("frame 4") && err.contains("spine"), "{err}");
+        let seq = Sequence { name: "c".into(), frames: vec![frame(3, 0.0), frame(3, 0.0)] };
+        assert!(matches!(KnowledgeBase::new(&[seq]), Err(AnnotationError::OutOfOrder { .. })));
+        let same = Frame { frame: 0, persons: [[DVec2::splat(5.0); NJ]; 2] };
+        let seq = Sequence { name: "c".into(), frames: vec![same] };
+        assert!(KnowledgeBase::new(&[seq]).unwrap_err().to_string().contains("coincide"));
+        assert_eq!(KnowledgeBase::new(&[]).unwrap_err(), AnnotationError::Empty);
+    }
+}

@@ -1,0 +1,214 @@
+//! The likelihood (eqs. 6, 7, 9; SPEC 6): each view sample's best-matching annotation under a
+//! 2D dissimilarity, combined by logsumexp, in log space.
+
+use crate::frame::{FrameError, LocalFrame};
+use crate::ic::{self, Ic};
+use crate::knowledge::KnowledgeBase;
+use crate::math::logsumexp;
+use crate::skeleton::{NJ2, PosePair};
+use crate::view::{Camera, View};
+use glam::DVec2;
+
+/// The paper's likelihood bandwidth sigma_l.
+pub const SIGMA_L: f64 = 0.01;
+
+/// Which annotations compete for a view sample.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub enum Candidates {
+    /// Every annotation (SPEC 6 "exact").
+    Exact,
+    /// Annotations whose estimated view lies within `max_angle` radians of the view sample (the
+    /// paper's speed-up); all of them where none does.
+    SimilarView { max_angle: f64 },
+}
+
+impl Candidates {
+    /// The default restricted set: within one KDE bandwidth (0.5 rad).
+    pub const DEFAULT_RESTRICTED: Candidates = Candidates::SimilarView { max_angle: 0.5 };
+}
+
+/// A 2D dissimilarity between a normalised annotation and a projection (d_I by default).
+pub trait Dissimilarity: Send + Sync {
+    /// A short name for run.json.
+    fn name(&self) -> &str;
+    /// The dissimilarity of projection `q` to annotation `p` (both prepared as [`Ic`]).
+    fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64;
+}
+
+/// d_I of eq. 8: interaction coordinates.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct InteractionCoordinates;
+
+impl Dissimilarity for InteractionCoordinates {
+    fn name(&self) -> &str {
+        "interaction-coordinates"
+    }
+    fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64 {
+        ic::d_i(p, q)
+    }
+}
+
+/// The best annotation for one view sample.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ViewMatch {
+    pub view: View,
+    /// Index of the best annotation in the knowledge base.
+    pub best: usize,
+    /// Its dissimilarity.
+    pub d: f64,
+    /// l_i = -d / (2 sigma_l^2).
+    pub l: f64,
+    /// How many annotations were scored.
+    pub scored: usize,
+}
+
+/// The likelihood L(theta) of eq. 6 over a knowledge base.
+pub struct Likelihood<'a, D: Dissimilarity = InteractionCoordinates> {
+    kb: &'a KnowledgeBase,
+    dissim: D,
+    sigma_l: f64,
+    candidates: Candidates,
+}
+
+impl<'a> Likelihood<'a, InteractionCoordinates> {
+    /// The paper's likelihood: d_I, sigma_l = 0.01.
+    pub fn new(kb: &'a KnowledgeBase, candidates: Candidates) -> Self {
+        Likelihood { kb, dissim: InteractionCoordinates, sigma_l: SIGMA_L, candidates }
+    }
+}
+
+impl<'a, D: Dissimilarity> Likelihood<'a, D> {
+    /// A likelihood with another dissimilarity or bandwidth.
+    pub fn with(kb: &'a KnowledgeBase, dissim: D, sigma_l: f64, candidates: Candidates) -> Self {
+        Likelihood { kb, dissim, sigma_l, candidates }
+    }
+
+    /// The knowledge base.
+    pub fn knowledge(&self) -> &KnowledgeBase {
+        self.kb
+    }
+
+    /// The projection of a pair under a view, prepared for matching.
+    pub fn project(pair: &PosePair, frame: &LocalFrame, view: View) -> Ic {
+        let mut pts = [DVec2::ZERO; NJ2];
+        Camera::new(frame, view).project_pair(&pair.0, &mut pts);
+        // A projection with every point on one spot is scored as the zero pose-pair (finite d).
+        Ic::new(ic::normalize(&pts).unwrap_or([DVec2::ZERO; NJ2]))
+    }
+
+    /// The best candidate annotation for a prepared projection seen under `view`.
+    pub fn best_match(&self, q: &Ic, view: View) -> ViewMatch {
+        let entries = self.kb.entries();
+        let mut best = (f64::INFINITY, 0usize);
+        let mut scored = 0;
+        let mut score = |k: usize| {
+            let d = self.dissim.dissimilarity(&entries[k].ic, q);
+            scored += 1;
+            if d < best.0 {
+                best = (d, k);
+            }
+        };
+        match self.candidates {
+            Candidates::Exact => (0..entries.len()).for_each(&mut score),
+            Candidates::SimilarView { max_angle } => {
+                let dir = view.local_direction();
+                let cos = max_angle.cos();
+                let mut any = false;
+                for (k, e) in entries.iter().enumerate() {
+                    if e.view_dir.dot(dir) >= cos {
+                        any = true;
+                        score(k);
+                    }
+                }
+                if !any {
+                    (0..entries.len()).for_each(&mut score);
+                }
+            }
+        }
+        let l = -best.0 / (2.0 * self.sigma_l * self.sigma_l);
+        ViewMatch { view, best: best.1, d: best.0, l, scored }
+    }
+
+    /// log L(theta) over the view samples, filling `matches` (one per view); the pair's frame
+    /// error where it has none (density zero).
+    pub fn log_likelihood(
+        &self,
+        pair: &PosePair,
+        views: &[View],
+        matches: &mut Vec<ViewMatch>,
+    ) -> Result<f64, FrameError> {
+        matches.clear();
+        let frame = LocalFrame::of(pair)?;
+        for v in views {
+            let q = Self::project(pair, &frame, *v);
+            matches.push(self.best_match(&q, *v));
+        }
+        Ok(combine(matches))
+    }
+}
+
+/// log L = logsumexp(l_i) - log m.
+pub fn combine(matches: &[ViewMatch]) -> f64 {
+    if matches.is_empty() {
+        return f64::NEG_INFINITY;
+    }
+    logsumexp(matches.iter().map(|m| m.l)) - (matches.len() as f64).ln()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::knowledge::{Frame, Sequence};
+    use crate::skeleton::NJ;
+    use crate::testutil::facing_pair;
+
+    /// The pair projected under `view`, drawn as a pixel annotation (y down, scaled, moved).
+    fn annotation_of(pair: &PosePair, view: View, n: i64) -> Frame {
+        let f = LocalFrame::of(pair).unwrap();
+        let cam = Camera::new(&f, view);
+        let px = |k: usize| {
+            let p = cam.project(pair.0[k]);
+            DVec2::new(640.0 + 300.0 * p.x, 700.0 - 300.0 * p.y)
+        };
+        Frame {
+            frame: n,
+            persons: [std::array::from_fn(px), std::array::from_fn(|k| px(NJ + k))],
+        }
+    }
+
+    #[test]
+    fn a_pair_matches_its_own_projection_exactly() {
+        let pair = facing_pair();
+        let views = [View::new(0.8, 1.4), View::new(-2.0, 1.7), View::new(2.9, 1.1)];
+        let frames = views.iter().enumerate().map(|(n, v)| annotation_of(&pair, *v, n as i64)).collect();
+        let kb = KnowledgeBase::new(&[Sequence { name: "clip".into(), frames }]).unwrap();
+        let lik = Likelihood::new(&kb, Candidates::Exact);
+        let mut m = Vec::new();
+        for (n, v) in views.iter().enumerate() {
+            lik.log_likelihood(&pair, &[*v], &mut m).unwrap();
+            assert!(m[0].d < 1e-9, "view {n}: d_I {}", m[0].d);
+            assert_eq!(m[0].best, n);
+        }
+        let ll = lik.log_likelihood(&pair, &views, &mut m).unwrap();
+        assert!(ll.is_finite() && ll <= 0.0);
+        assert!((ll - combine(&m)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn restricted_candidates_score_fewer() {
+        let pair = facing_pair();
+        let frames = (0..24)
+            .map(|n| annotation_of(&pair, View::new(-3.0 + 0.25 * n as f64, 1.5), n))
+            .collect();
+        let kb = KnowledgeBase::new(&[Sequence { name: "ring".into(), frames }]).unwrap();
+        let exact = Likelihood::new(&kb, Candidates::Exact);
+        let fast = Likelihood::new(&kb, Candidates::DEFAULT_RESTRICTED);
+        let mut m = Vec::new();
+        let v = [View::new(0.5, 1.5)];
+        let le = exact.log_likelihood(&pair, &v, &mut m).unwrap();
+        assert_eq!(m[0].scored, 24);
+        let lf = fast.log_likelihood(&pair, &v, &mut m).unwrap();
+        assert!(m[0].scored < 24);
+        assert!(lf <= le + 1e-12, "a subset never beats the exact maximum");
+    }
+}
