@@ -7,6 +7,7 @@ pub mod knowledge;
 pub mod likelihood;
 pub mod math;
 pub mod pose;
+pub mod posterior;
 pub mod prior;
 pub mod skeleton;
 pub mod view;

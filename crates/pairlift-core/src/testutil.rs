@@ -19,11 +19,11 @@ pub fn standing() -> Person {
     p[joint::NECK] = v(0.0, 1.6, 0.02);
     p[joint::HEAD] = v(0.0, 1.72, 0.08);
     p[joint::L_SHOULDER] = v(0.18, 1.47, 0.0);
-    p[joint::L_ELBOW] = v(0.2, 1.18, -0.02);
-    p[joint::L_WRIST] = v(0.21, 0.93, 0.06);
+    p[joint::L_ELBOW] = v(0.22, 1.18, -0.02);
+    p[joint::L_WRIST] = v(0.26, 0.93, 0.06);
     p[joint::R_SHOULDER] = v(-0.18, 1.47, 0.0);
-    p[joint::R_ELBOW] = v(-0.2, 1.18, -0.02);
-    p[joint::R_WRIST] = v(-0.21, 0.93, 0.06);
+    p[joint::R_ELBOW] = v(-0.22, 1.18, -0.02);
+    p[joint::R_WRIST] = v(-0.26, 0.93, 0.06);
     p
 }
 

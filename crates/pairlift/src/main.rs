@@ -1,1 +1,33 @@
-fn main() {}
+//! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
+
+mod score;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Lifting by sampling: plausible closely interacting 3D pose-pairs from 2D annotations.
+#[derive(Parser)]
+#[command(name = "pairlift", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    Score(score::Args),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Score(a) => score::run(a),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
