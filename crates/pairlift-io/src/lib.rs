@@ -1,3 +1,4 @@
 //! pairlift-io: every file format pairlift reads or writes.
 
+pub mod bvh;
 pub mod data;
