@@ -85,7 +85,7 @@ impl Camera {
 /// Movement" (segment lengths after Drillis & Contini): thigh 0.245 H, shank 0.246 H, upper arm
 /// 0.186 H, forearm 0.146 H, shoulder width 0.259 H, hip-to-shoulder height 0.288 H (split evenly
 /// between the two spine bones). Set by this project (no such figure): hip joint centres 0.11 H
-/// apart, thorax -> skull base 0.052 H, skull base -> eyes 0.066 H.
+/// apart, shoulder joint centres 0.17 H apart (inside the outer shoulder width), thorax -> skull base 0.052 H, skull base -> eyes 0.066 H.
 pub const TEMPLATE_BONE_LENGTHS: [f64; NJ] = {
     const H: f64 = 1.70;
     [
@@ -100,10 +100,10 @@ pub const TEMPLATE_BONE_LENGTHS: [f64; NJ] = {
         0.144 * H,
         0.052 * H,
         0.066 * H,
-        0.1295 * H,
+        0.085 * H,
         0.186 * H,
         0.146 * H,
-        0.1295 * H,
+        0.085 * H,
         0.186 * H,
         0.146 * H,
     ]
@@ -114,6 +114,40 @@ pub const MAX_PELVIS_DISTANCE: f64 = 1.2;
 
 fn seg_len(pts: &[DVec2], a: usize, b: usize) -> f64 {
     (pts[a] - pts[b]).length()
+}
+
+/// The orthographic scale at which one person's backbone and lateral line (hips + shoulders),
+/// with template lengths, are perpendicular in 3D: the smaller root u = 1/s^2 of
+/// |b x l|^2 u^2 - (lb^2 |l|^2 + ll^2 |b|^2) u + lb^2 ll^2 = 0. `None` where it has none.
+fn torso_scale(pts: &[DVec2]) -> Option<f64> {
+    use joint::*;
+    let t = &TEMPLATE_BONE_LENGTHS;
+    let (lb, ll) = (t[SPINE] + t[THORAX], t[R_HIP] + t[L_HIP] + t[L_SHOULDER] + t[R_SHOULDER]);
+    let b = pts[THORAX] - pts[PELVIS];
+    let l = pts[R_HIP] - pts[L_HIP] + pts[R_SHOULDER] - pts[L_SHOULDER];
+    let c = b.perp_dot(l).powi(2);
+    let bq = lb * lb * l.length_squared() + ll * ll * b.length_squared();
+    let aq = lb * lb * ll * ll;
+    let disc = bq * bq - 4.0 * aq * c;
+    if !(c > 1e-18 * bq * bq) || disc < 0.0 {
+        return None;
+    }
+    // The smaller root, in the cancellation-free form 2A / (B + sqrt(disc)).
+    let u = 2.0 * aq / (bq + disc.sqrt());
+    (u > 0.0 && u.is_finite()).then(|| 1.0 / u.sqrt())
+}
+
+/// The largest ratio of a bone's image length to its template length (Taylor 2000).
+fn taylor_scale(pts: &[DVec2; NJ2]) -> Option<f64> {
+    let mut s: f64 = 0.0;
+    for person in pts.chunks_exact(NJ) {
+        for c in 1..NJ {
+            if c != joint::NECK && c != joint::HEAD {
+                s = s.max(seg_len(person, c, crate::skeleton::parent(c)) / TEMPLATE_BONE_LENGTHS[c]);
+            }
+        }
+    }
+    (s > 1e-12).then_some(s)
 }
 
 /// Per-person torso estimate: backbone and lateral 2D vectors (scaled) and their depth magnitudes.
@@ -163,24 +197,24 @@ impl Torso {
 /// i's depth follows the mean facing direction (A faces B), capped by `MAX_PELVIS_DISTANCE`.
 /// `None` where the points are degenerate (all coincide, non-finite).
 pub fn estimate_view(pts: &[DVec2; NJ2]) -> Option<View> {
+    let (i, j) = estimate_axes(pts)?;
+    let k = i.cross(j);
+    // The camera direction is +z in camera coordinates: its local coordinates are the z parts.
+    Some(View::from_local_direction(DVec3::new(i.z, j.z, k.z)))
+}
+
+/// The local axes i and j estimated from a 2D pose-pair, in camera coordinates (x right, y up,
+/// z towards the camera); see [`estimate_view`].
+pub fn estimate_axes(pts: &[DVec2; NJ2]) -> Option<(DVec3, DVec3)> {
     if !pts.iter().all(|p| p.is_finite()) {
         return None;
     }
     let (a, b) = pts.split_at(NJ);
-    let mut s: f64 = 0.0;
-    for person in [a, b] {
-        for c in 1..NJ {
-            let lt = TEMPLATE_BONE_LENGTHS[c];
-            if c != joint::NECK && c != joint::HEAD {
-                s = s.max(seg_len(person, c, crate::skeleton::parent(c)) / lt);
-            }
-        }
-        let lb = TEMPLATE_BONE_LENGTHS[joint::SPINE] + TEMPLATE_BONE_LENGTHS[joint::THORAX];
-        s = s.max(seg_len(person, joint::THORAX, joint::PELVIS) / lb);
-    }
-    if !(s > 1e-12) {
-        return None;
-    }
+    let s = match (torso_scale(a), torso_scale(b)) {
+        (Some(x), Some(y)) => (x * y).sqrt(),
+        (Some(x), None) | (None, Some(x)) => x,
+        (None, None) => taylor_scale(pts)?,
+    };
     let delta = (b[joint::PELVIS] - a[joint::PELVIS]) / s;
     let ta = Torso::lift(a, s, delta);
     let tb = Torso::lift(b, s, -delta);
@@ -208,10 +242,7 @@ pub fn estimate_view(pts: &[DVec2; NJ2]) -> Option<View> {
             j = DVec3::X - i * i.x;
         }
     }
-    let j = j.normalize();
-    let k = i.cross(j);
-    // The camera direction is +z in camera coordinates: its local coordinates are the z parts.
-    Some(View::from_local_direction(DVec3::new(i.z, j.z, k.z)))
+    Some((i, j.normalize()))
 }
 
 /// The kernel density estimate of views (eq. 5): Gaussians of width sigma_v about each

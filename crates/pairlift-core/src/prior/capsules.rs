@@ -22,16 +22,16 @@ pub const RADIUS: [f64; NJ] = {
     r[L_KNEE] = 0.065;
     r[R_ANKLE] = 0.045;
     r[L_ANKLE] = 0.045;
-    r[SPINE] = 0.1;
-    r[THORAX] = 0.1;
+    r[SPINE] = 0.08;
+    r[THORAX] = 0.09;
     r[NECK] = 0.05;
     r[HEAD] = 0.08;
     r[L_SHOULDER] = 0.05;
     r[R_SHOULDER] = 0.05;
-    r[L_ELBOW] = 0.045;
-    r[R_ELBOW] = 0.045;
-    r[L_WRIST] = 0.035;
-    r[R_WRIST] = 0.035;
+    r[L_ELBOW] = 0.04;
+    r[R_ELBOW] = 0.04;
+    r[L_WRIST] = 0.03;
+    r[R_WRIST] = 0.03;
     r
 };
 
@@ -190,7 +190,7 @@ mod tests {
 
     #[test]
     fn capsule_depth_by_hand() {
-        // Two persons' forearms crossing 0.05 m apart: radii 0.035 + 0.035 -> depth 0.02.
+        // Two persons' forearms crossing 0.05 m apart: radii 0.03 + 0.03 -> depth 0.01.
         let mut pair = facing_pair();
         let v = DVec3::new;
         pair.0[L_ELBOW] = v(0.0, 3.0, -0.5);
@@ -204,7 +204,7 @@ mod tests {
             p.0[NJ + R_WRIST] = v(0.5, 9.0, 0.0);
             caps.penetration(&p)
         };
-        assert!((caps.penetration(&pair) - base - 0.02).abs() < 1e-12);
+        assert!((caps.penetration(&pair) - base - 0.01).abs() < 1e-12);
     }
 
     #[test]
