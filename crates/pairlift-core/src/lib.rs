@@ -10,6 +10,7 @@ pub mod pose;
 pub mod posterior;
 pub mod prior;
 pub mod skeleton;
+pub mod synth;
 pub mod view;
 
 #[cfg(test)]

@@ -3,3 +3,4 @@
 pub mod bvh;
 pub mod data;
 pub mod json;
+pub mod salsa;

@@ -1,5 +1,6 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
+mod prepare;
 mod score;
 
 use clap::{Parser, Subcommand};
@@ -16,12 +17,14 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     Score(score::Args),
+    Prepare(prepare::Args),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Score(a) => score::run(a),
+        Command::Prepare(a) => prepare::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,156 @@
+//! `pairlift prepare salsa`: the salsa experiment's data (paper sec. 6, SPEC 9).
+
+use anyhow::{Context, Result, bail};
+use pairlift_core::knowledge::Sequence;
+use pairlift_core::skeleton::{NJ, PosePair};
+use pairlift_core::synth::{Pixels, realistic_view, render_clip};
+use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
+use pairlift_io::salsa::{TAKES, load_takes};
+use rand::{RngExt, SeedableRng};
+use serde_json::json;
+use std::path::PathBuf;
+
+/// Build the salsa experiment's data: ground truth and a 2D "video" knowledge base.
+#[derive(clap::Args)]
+#[command(after_help = "Examples:
+  pairlift prepare salsa --data ../shared/data/cmu-salsa --out salsa
+  # held out: knowledge base from takes 01-07, ground truth from 09-15
+  pairlift prepare salsa --data ../shared/data/cmu-salsa --out salsa-held-out \\
+      --kb-takes 01,02,03,04,05,06,07 --gt-takes 09,10,11,12,13,14,15
+
+Writes ground_truth.json (pairlift.posepairs3d), annotations.json (pairlift.annotations2d),
+views.json (each clip's take, mocap frames and true view of every frame) and prepare.json.")]
+pub struct Args {
+    /// What to prepare (only `salsa`).
+    what: String,
+    /// The cmu-salsa folder.
+    #[arg(long)]
+    data: PathBuf,
+    /// Output folder (created).
+    #[arg(long)]
+    out: PathBuf,
+    /// Ground-truth pose-pairs, uniformly subsampled.
+    #[arg(long, default_value_t = 6000)]
+    gt: usize,
+    /// Knowledge-base clips.
+    #[arg(long, default_value_t = 300)]
+    clips: usize,
+    /// Frames a clip.
+    #[arg(long, default_value_t = 20)]
+    clip_len: usize,
+    /// Mocap frames between video frames (120 fps / 4 = 30 fps).
+    #[arg(long, default_value_t = 4)]
+    stride: usize,
+    /// Close interaction: pelvises closer than this, metres.
+    #[arg(long, default_value_t = 1.0)]
+    max_pelvis: f64,
+    /// Takes for the knowledge base (comma-separated; default all).
+    #[arg(long, value_delimiter = ',')]
+    kb_takes: Vec<String>,
+    /// Takes for the ground truth (comma-separated; default all).
+    #[arg(long, value_delimiter = ',')]
+    gt_takes: Vec<String>,
+    /// Random seed for clip starts and views.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+}
+
+fn takes_or_all(t: &[String]) -> Result<Vec<String>> {
+    if t.is_empty() {
+        return Ok(TAKES.iter().map(|s| s.to_string()).collect());
+    }
+    for x in t {
+        if !TAKES.contains(&x.as_str()) {
+            bail!("take {x:?} is not in the salsa data; takes are {}", TAKES.join(","));
+        }
+    }
+    Ok(t.to_vec())
+}
+
+fn close(p: &PosePair, max: f64) -> bool {
+    (p.0[0] - p.0[NJ]).length() < max
+}
+
+pub fn run(a: Args) -> Result<()> {
+    if a.what != "salsa" {
+        bail!("unknown data set {:?}: `pairlift prepare salsa` is the one there is", a.what);
+    }
+    if !a.data.join("60").is_dir() || !a.data.join("61").is_dir() {
+        bail!("{}: not a cmu-salsa folder (it needs 60/ and 61/ with the BVH takes)", a.data.display());
+    }
+    if a.clip_len == 0 || a.stride == 0 {
+        bail!("--clip-len and --stride must be at least 1");
+    }
+    let kb_takes = takes_or_all(&a.kb_takes)?;
+    let gt_takes = takes_or_all(&a.gt_takes)?;
+    let mut all: Vec<String> = kb_takes.iter().chain(&gt_takes).cloned().collect();
+    all.sort();
+    all.dedup();
+    let takes = load_takes(&a.data, &all)?;
+    let take = |n: &str| takes.iter().find(|t| t.name == n).expect("loaded");
+
+    // Ground truth: close frames of the ground-truth takes, evenly subsampled.
+    let eligible: Vec<&PosePair> =
+        gt_takes.iter().flat_map(|t| take(t).pairs.iter()).filter(|p| close(p, a.max_pelvis)).collect();
+    if eligible.len() < a.gt {
+        bail!("only {} close frames in takes {}; ask for fewer with --gt", eligible.len(), gt_takes.join(","));
+    }
+    let gt: Vec<PosePair> = (0..a.gt).map(|i| *eligible[i * eligible.len() / a.gt]).collect();
+
+    // Knowledge base: clips whose every frame is close, each under one world-fixed random camera.
+    let span = (a.clip_len - 1) * a.stride;
+    let starts: Vec<(usize, usize)> = kb_takes
+        .iter()
+        .enumerate()
+        .flat_map(|(ti, t)| {
+            let pairs = &take(t).pairs;
+            let ok = move |s: usize| (0..a.clip_len).all(|k| close(&pairs[s + k * a.stride], a.max_pelvis));
+            (0..pairs.len().saturating_sub(span)).filter(move |&s| ok(s)).map(move |s| (ti, s))
+        })
+        .collect();
+    if starts.is_empty() {
+        bail!("no clip of {} close frames in takes {}", a.clip_len, kb_takes.join(","));
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let mut seqs = Vec::with_capacity(a.clips);
+    let mut views = Vec::with_capacity(a.clips);
+    for c in 0..a.clips {
+        let (ti, s) = starts[rng.random_range(0..starts.len())];
+        let t = &kb_takes[ti];
+        let pairs: Vec<PosePair> = (0..a.clip_len).map(|k| take(t).pairs[s + k * a.stride]).collect();
+        let view = realistic_view(&mut rng);
+        let clip = render_clip(&pairs, view, Pixels::default(), 0)
+            .with_context(|| format!("take {t}, frame {s}: degenerate pose-pair"))?;
+        let name = format!("take{t}-clip{c:03}");
+        views.push(json!({
+            "sequence": name, "take": t, "first_mocap_frame": s, "stride": a.stride,
+            "camera_view": {"psi": view.psi, "phi": view.phi},
+            "views": clip.views.iter().map(|v| json!({"psi": v.psi, "phi": v.phi})).collect::<Vec<_>>(),
+        }));
+        seqs.push(Sequence { name, frames: clip.frames });
+    }
+
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    write_atomic(&a.out.join("ground_truth.json"), posepairs_json(&gt).as_bytes())?;
+    write_atomic(&a.out.join("annotations.json"), annotations_json(&seqs).as_bytes())?;
+    let views = json!({"format": "pairlift.salsa-views", "version": 1, "clips": views});
+    write_atomic(&a.out.join("views.json"), views.to_string().as_bytes())?;
+    let manifest = json!({
+        "pairlift": env!("CARGO_PKG_VERSION"), "data": a.data, "gt": a.gt, "clips": a.clips,
+        "clip_len": a.clip_len, "stride": a.stride, "max_pelvis": a.max_pelvis, "seed": a.seed,
+        "kb_takes": kb_takes, "gt_takes": gt_takes, "close_frames": eligible.len(),
+        "clip_starts": starts.len(),
+        "view_distribution": "psi uniform in [-pi, pi), phi = pi/2 - U(0, 0.35) (pairlift_core::synth::realistic_view)",
+    });
+    write_atomic(&a.out.join("prepare.json"), serde_json::to_string_pretty(&manifest)?.as_bytes())?;
+    eprintln!(
+        "wrote {}: {} ground-truth pairs (of {} close frames), {} clips x {} frames = {} annotations",
+        a.out.display(),
+        gt.len(),
+        eligible.len(),
+        seqs.len(),
+        a.clip_len,
+        seqs.len() * a.clip_len
+    );
+    Ok(())
+}

@@ -1,0 +1,66 @@
+//! The view-restricted candidate set (the paper's speed-up) measured against the exact
+//! likelihood on salsa: how often it finds the same best annotation, and what it costs in l_i.
+
+mod common;
+
+use pairlift_core::knowledge::{KnowledgeBase, Sequence};
+use pairlift_core::likelihood::{Candidates, Likelihood};
+use pairlift_core::skeleton::NJ;
+use pairlift_core::synth::{Pixels, realistic_view, render_clip};
+use pairlift_core::view::{SIGMA_V, ViewKde};
+use rand::{RngExt, SeedableRng};
+
+#[test]
+fn restricted_candidates_against_exact() {
+    let Some(takes) = common::salsa() else { return };
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    // A knowledge base of 60 clips x 20 frames from the even takes; query pairs from the odd ones.
+    let close = |p: &pairlift_core::PosePair| (p.0[0] - p.0[NJ]).length() < 1.0;
+    let mut seqs = Vec::new();
+    for c in 0..60 {
+        let (_, pairs) = &takes[2 * (c % 7)];
+        let s = loop {
+            let s = rng.random_range(0..pairs.len() - 80);
+            if (0..20).all(|k| close(&pairs[s + 4 * k])) {
+                break s;
+            }
+        };
+        let clip: Vec<_> = (0..20).map(|k| pairs[s + 4 * k]).collect();
+        let r = render_clip(&clip, realistic_view(&mut rng), Pixels::default(), 0).unwrap();
+        seqs.push(Sequence { name: format!("c{c}"), frames: r.frames });
+    }
+    let kb = KnowledgeBase::new(&seqs).unwrap();
+    let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
+    let exact = Likelihood::new(&kb, Candidates::Exact);
+    let fast = Likelihood::new(&kb, Candidates::DEFAULT_RESTRICTED);
+    let (mut same, mut n, mut scored) = (0usize, 0usize, 0usize);
+    let mut dl = Vec::new();
+    let (mut me, mut mf) = (Vec::new(), Vec::new());
+    for t in (1..14).step_by(2) {
+        for pair in takes[t].1.iter().step_by(97).filter(|p| close(p)) {
+            let views: Vec<_> = (0..16).map(|_| kde.sample(&mut rng)).collect();
+            exact.log_likelihood(pair, &views, &mut me).unwrap();
+            fast.log_likelihood(pair, &views, &mut mf).unwrap();
+            for (e, f) in me.iter().zip(&mf) {
+                assert!(f.l <= e.l + 1e-9, "a subset never beats the exact best");
+                n += 1;
+                scored += f.scored;
+                same += (e.best == f.best) as usize;
+                dl.push(e.l - f.l);
+            }
+        }
+    }
+    dl.sort_by(f64::total_cmp);
+    let q = |p: f64| dl[((dl.len() - 1) as f64 * p).round() as usize];
+    let mean = dl.iter().sum::<f64>() / dl.len() as f64;
+    eprintln!(
+        "restricted (0.5 rad) vs exact over {n} view samples, {} annotations: same best {:.1} %, candidates scored {:.1} % of exact; l_i loss mean {mean:.1}, median {:.1}, p90 {:.1}, max {:.1}",
+        kb.len(),
+        100.0 * same as f64 / n as f64,
+        100.0 * scored as f64 / (n * kb.len()) as f64,
+        q(0.5),
+        q(0.9),
+        q(1.0)
+    );
+    assert!(n > 500);
+}
