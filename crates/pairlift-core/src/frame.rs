@@ -45,7 +45,11 @@ impl LocalFrame {
         let bb = normalized(p[NJ + joint::THORAX] - rb, FrameError::ZeroBackbone)?;
         let u = ba + bb;
         let j = normalized(u - i * u.dot(i), FrameError::BackboneAlongPelvisLine)?;
-        Ok(LocalFrame { i, j, k: i.cross(j) })
+        Ok(LocalFrame {
+            i,
+            j,
+            k: i.cross(j),
+        })
     }
 
     /// A world vector in local coordinates (a, b, c).

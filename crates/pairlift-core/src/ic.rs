@@ -18,9 +18,13 @@ pub fn normalize(pts: &[DVec2; NJ2]) -> Option<[DVec2; NJ2]> {
     }
     let c = pts.iter().copied().sum::<DVec2>() / NJ2 as f64;
     let ms = pts.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64;
-    let scale = pts.iter().map(|p| p.abs().max_element()).fold(0.0, f64::max).max(1.0);
+    let scale = pts
+        .iter()
+        .map(|p| p.abs().max_element())
+        .fold(0.0, f64::max)
+        .max(1.0);
     let rms = ms.sqrt();
-    if !(rms > 1e-12 * scale) {
+    if rms.is_nan() || rms <= 1e-12 * scale {
         return None;
     }
     Some(pts.map(|p| (p - c) / rms))
@@ -36,7 +40,10 @@ pub struct Edges {
 impl Edges {
     /// An empty set.
     pub const fn new() -> Self {
-        Edges { len: 0, ij: [[0; 2]; MAX_EDGES] }
+        Edges {
+            len: 0,
+            ij: [[0; 2]; MAX_EDGES],
+        }
     }
 
     /// The edges, each `(i, j)` with `i < j`.
@@ -213,7 +220,9 @@ mod tests {
     fn degenerate_points_give_finite_d_i() {
         let p = Ic::from_raw(&projected(View::new(1.0, 1.4))).unwrap();
         let coincide = Ic::new([DVec2::ZERO; NJ2]);
-        let line = Ic::new(std::array::from_fn(|k| DVec2::new(k as f64 * 0.1 - 1.7, 0.0)));
+        let line = Ic::new(std::array::from_fn(|k| {
+            DVec2::new(k as f64 * 0.1 - 1.7, 0.0)
+        }));
         let mut dup = projected(View::new(0.2, 1.0));
         dup[5] = dup[4];
         dup[20] = dup[4];
@@ -233,7 +242,10 @@ mod tests {
     fn delaunay_edges_are_delaunay() {
         // Every triangle's circumcircle is empty of the other points: the definition as oracle.
         let pts = normalize(&projected(View::new(0.7, 1.3))).unwrap();
-        let ps: Vec<_> = pts.iter().map(|p| delaunator::Point { x: p.x, y: p.y }).collect();
+        let ps: Vec<_> = pts
+            .iter()
+            .map(|p| delaunator::Point { x: p.x, y: p.y })
+            .collect();
         let t = delaunator::triangulate(&ps);
         for tri in t.triangles.chunks_exact(3) {
             let [a, b, c] = [pts[tri[0]], pts[tri[1]], pts[tri[2]]];

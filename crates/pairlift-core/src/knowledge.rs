@@ -24,9 +24,19 @@ pub struct Sequence {
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AnnotationError {
     #[error("sequence {sequence:?}, frame {frame}: {what}")]
-    BadFrame { sequence: String, frame: i64, what: String },
-    #[error("sequence {sequence:?}: frame {frame} follows frame {prev}; frames must be in time order")]
-    OutOfOrder { sequence: String, frame: i64, prev: i64 },
+    BadFrame {
+        sequence: String,
+        frame: i64,
+        what: String,
+    },
+    #[error(
+        "sequence {sequence:?}: frame {frame} follows frame {prev}; frames must be in time order"
+    )]
+    OutOfOrder {
+        sequence: String,
+        frame: i64,
+        prev: i64,
+    },
     #[error("no annotations: the knowledge base needs at least one frame")]
     Empty,
 }
@@ -100,7 +110,9 @@ impl KnowledgeBase {
                 let ic = Ic::from_raw(&cam).ok_or_else(|| bad("all 34 points coincide"))?;
                 let view = estimate_view(&cam).ok_or_else(|| bad("no view can be estimated"))?;
                 let idx = entries.len();
-                let prev = prev_frame.filter(|(pf, _)| *pf == fr.frame - 1).map(|(_, i)| i);
+                let prev = prev_frame
+                    .filter(|(pf, _)| *pf == fr.frame - 1)
+                    .map(|(_, i)| i);
                 if let Some(p) = prev {
                     entries[p].next = Some(idx);
                 }
@@ -154,14 +166,22 @@ mod tests {
 
     fn frame(n: i64, x0: f64) -> Frame {
         let person = |dx: f64| -> [DVec2; NJ] {
-            std::array::from_fn(|k| DVec2::new(x0 + dx + (k % 5) as f64 * 7.0, 100.0 + k as f64 * 9.0))
+            std::array::from_fn(|k| {
+                DVec2::new(x0 + dx + (k % 5) as f64 * 7.0, 100.0 + k as f64 * 9.0)
+            })
         };
-        Frame { frame: n, persons: [person(0.0), person(40.0)] }
+        Frame {
+            frame: n,
+            persons: [person(0.0), person(40.0)],
+        }
     }
 
     #[test]
     fn neighbours_link_consecutive_frames_only() {
-        let seq = Sequence { name: "clip".into(), frames: vec![frame(0, 0.0), frame(1, 1.0), frame(3, 2.0)] };
+        let seq = Sequence {
+            name: "clip".into(),
+            frames: vec![frame(0, 0.0), frame(1, 1.0), frame(3, 2.0)],
+        };
         let kb = KnowledgeBase::new(&[seq]).unwrap();
         let e = kb.entries();
         assert_eq!((e[0].prev, e[0].next), (None, Some(1)));
@@ -173,14 +193,37 @@ mod tests {
     fn bad_frames_are_refused_by_name() {
         let mut f = frame(4, 0.0);
         f.persons[1][7].y = f64::NAN;
-        let seq = Sequence { name: "clip-07".into(), frames: vec![frame(3, 0.0), f] };
+        let seq = Sequence {
+            name: "clip-07".into(),
+            frames: vec![frame(3, 0.0), f],
+        };
         let err = KnowledgeBase::new(&[seq]).unwrap_err().to_string();
-        assert!(err.contains("clip-07") && err.contains("frame 4") && err.contains("spine"), "{err}");
-        let seq = Sequence { name: "c".into(), frames: vec![frame(3, 0.0), frame(3, 0.0)] };
-        assert!(matches!(KnowledgeBase::new(&[seq]), Err(AnnotationError::OutOfOrder { .. })));
-        let same = Frame { frame: 0, persons: [[DVec2::splat(5.0); NJ]; 2] };
-        let seq = Sequence { name: "c".into(), frames: vec![same] };
-        assert!(KnowledgeBase::new(&[seq]).unwrap_err().to_string().contains("coincide"));
+        assert!(
+            err.contains("clip-07") && err.contains("frame 4") && err.contains("spine"),
+            "{err}"
+        );
+        let seq = Sequence {
+            name: "c".into(),
+            frames: vec![frame(3, 0.0), frame(3, 0.0)],
+        };
+        assert!(matches!(
+            KnowledgeBase::new(&[seq]),
+            Err(AnnotationError::OutOfOrder { .. })
+        ));
+        let same = Frame {
+            frame: 0,
+            persons: [[DVec2::splat(5.0); NJ]; 2],
+        };
+        let seq = Sequence {
+            name: "c".into(),
+            frames: vec![same],
+        };
+        assert!(
+            KnowledgeBase::new(&[seq])
+                .unwrap_err()
+                .to_string()
+                .contains("coincide")
+        );
         assert_eq!(KnowledgeBase::new(&[]).unwrap_err(), AnnotationError::Empty);
     }
 }

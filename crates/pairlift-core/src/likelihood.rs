@@ -73,14 +73,24 @@ pub struct Likelihood<'a, D: Dissimilarity = InteractionCoordinates> {
 impl<'a> Likelihood<'a, InteractionCoordinates> {
     /// The paper's likelihood: d_I, sigma_l = 0.01.
     pub fn new(kb: &'a KnowledgeBase, candidates: Candidates) -> Self {
-        Likelihood { kb, dissim: InteractionCoordinates, sigma_l: SIGMA_L, candidates }
+        Likelihood {
+            kb,
+            dissim: InteractionCoordinates,
+            sigma_l: SIGMA_L,
+            candidates,
+        }
     }
 }
 
 impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     /// A likelihood with another dissimilarity or bandwidth.
     pub fn with(kb: &'a KnowledgeBase, dissim: D, sigma_l: f64, candidates: Candidates) -> Self {
-        Likelihood { kb, dissim, sigma_l, candidates }
+        Likelihood {
+            kb,
+            dissim,
+            sigma_l,
+            candidates,
+        }
     }
 
     /// The knowledge base.
@@ -126,7 +136,13 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             }
         }
         let l = -best.0 / (2.0 * self.sigma_l * self.sigma_l);
-        ViewMatch { view, best: best.1, d: best.0, l, scored }
+        ViewMatch {
+            view,
+            best: best.1,
+            d: best.0,
+            l,
+            scored,
+        }
     }
 
     /// log L(theta) over the view samples, filling `matches` (one per view); the pair's frame
@@ -179,9 +195,21 @@ mod tests {
     #[test]
     fn a_pair_matches_its_own_projection_exactly() {
         let pair = facing_pair();
-        let views = [View::new(0.8, 1.4), View::new(-2.0, 1.7), View::new(2.9, 1.1)];
-        let frames = views.iter().enumerate().map(|(n, v)| annotation_of(&pair, *v, n as i64)).collect();
-        let kb = KnowledgeBase::new(&[Sequence { name: "clip".into(), frames }]).unwrap();
+        let views = [
+            View::new(0.8, 1.4),
+            View::new(-2.0, 1.7),
+            View::new(2.9, 1.1),
+        ];
+        let frames = views
+            .iter()
+            .enumerate()
+            .map(|(n, v)| annotation_of(&pair, *v, n as i64))
+            .collect();
+        let kb = KnowledgeBase::new(&[Sequence {
+            name: "clip".into(),
+            frames,
+        }])
+        .unwrap();
         let lik = Likelihood::new(&kb, Candidates::Exact);
         let mut m = Vec::new();
         for (n, v) in views.iter().enumerate() {
@@ -200,7 +228,11 @@ mod tests {
         let frames = (0..24)
             .map(|n| annotation_of(&pair, View::new(-3.0 + 0.25 * n as f64, 1.5), n))
             .collect();
-        let kb = KnowledgeBase::new(&[Sequence { name: "ring".into(), frames }]).unwrap();
+        let kb = KnowledgeBase::new(&[Sequence {
+            name: "ring".into(),
+            frames,
+        }])
+        .unwrap();
         let exact = Likelihood::new(&kb, Candidates::Exact);
         let fast = Likelihood::new(&kb, Candidates::DEFAULT_RESTRICTED);
         let mut m = Vec::new();

@@ -44,7 +44,25 @@ pub const REST_DIR: [DVec3; NJ] = {
     let r = DVec3::NEG_X;
     let up = DVec3::Y;
     let dn = DVec3::NEG_Y;
-    [DVec3::ZERO, r, dn, dn, l, dn, dn, up, up, up, up, l, l, l, r, r, r]
+    [
+        DVec3::ZERO,
+        r,
+        dn,
+        dn,
+        l,
+        dn,
+        dn,
+        up,
+        up,
+        up,
+        up,
+        l,
+        l,
+        l,
+        r,
+        r,
+        r,
+    ]
 };
 
 /// The swing basis (e1, e2) orthogonal to a rest direction.
@@ -105,11 +123,15 @@ pub fn fk_person(p: &[f64]) -> Person {
 /// orthogonal to it; where those are parallel, the shoulder line, then a fixed axis.
 pub fn root_frame(person: &Person) -> DMat3 {
     let p0 = person[joint::PELVIS];
-    let up = [person[joint::SPINE] - p0, person[joint::THORAX] - p0, DVec3::Y]
-        .into_iter()
-        .find(|v| v.length() > 1e-9)
-        .unwrap_or(DVec3::Y)
-        .normalize();
+    let up = [
+        person[joint::SPINE] - p0,
+        person[joint::THORAX] - p0,
+        DVec3::Y,
+    ]
+    .into_iter()
+    .find(|v| v.length() > 1e-9)
+    .unwrap_or(DVec3::Y)
+    .normalize();
     let lateral = [
         person[joint::L_HIP] - person[joint::R_HIP],
         person[joint::L_SHOULDER] - person[joint::R_SHOULDER],

@@ -15,12 +15,15 @@ pub struct Truncation {
 impl Truncation {
     /// The window for a seed of log density `log_f0` and constant `c` (> 1).
     pub fn new(log_f0: f64, c: f64) -> Self {
-        Truncation { log_f0, log_c: c.ln() }
+        Truncation {
+            log_f0,
+            log_c: c.ln(),
+        }
     }
 
     /// log f-bar: -infinity below log f0 - log c, clamped to log f0 + log c above.
     pub fn apply(&self, log_post: f64) -> f64 {
-        if !(log_post >= self.log_f0 - self.log_c) {
+        if log_post.is_nan() || log_post < self.log_f0 - self.log_c {
             f64::NEG_INFINITY
         } else {
             log_post.min(self.log_f0 + self.log_c)

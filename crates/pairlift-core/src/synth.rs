@@ -12,7 +12,10 @@ use std::f64::consts::{FRAC_PI_2, PI};
 /// The documented view distribution of synthetic clips: azimuth psi uniform all round, the camera
 /// at about eye height looking slightly down (elevation 0 to 0.35 rad above the pair's horizon).
 pub fn realistic_view<R: Rng + ?Sized>(rng: &mut R) -> View {
-    View::new(rng.random_range(-PI..PI), FRAC_PI_2 - rng.random_range(0.0..0.35))
+    View::new(
+        rng.random_range(-PI..PI),
+        FRAC_PI_2 - rng.random_range(0.0..0.35),
+    )
 }
 
 /// Pixels a metre and the image centre of a synthetic camera.
@@ -25,7 +28,10 @@ pub struct Pixels {
 impl Default for Pixels {
     /// A 1920 x 1080 frame, 400 pixels a metre.
     fn default() -> Self {
-        Pixels { per_metre: 400.0, centre: DVec2::new(960.0, 540.0) }
+        Pixels {
+            per_metre: 400.0,
+            centre: DVec2::new(960.0, 540.0),
+        }
     }
 }
 
@@ -39,13 +45,26 @@ pub struct Clip {
 
 /// Renders consecutive pose-pairs as a clip: the camera is set by `view` in the first pair's
 /// local frame and then stays fixed in the world; the first frame's pelvis midpoint is centred.
-pub fn render_clip(pairs: &[PosePair], view: View, px: Pixels, first_frame: i64) -> Result<Clip, FrameError> {
-    let Some(first) = pairs.first() else { return Ok(Clip { frames: vec![], views: vec![] }) };
+pub fn render_clip(
+    pairs: &[PosePair],
+    view: View,
+    px: Pixels,
+    first_frame: i64,
+) -> Result<Clip, FrameError> {
+    let Some(first) = pairs.first() else {
+        return Ok(Clip {
+            frames: vec![],
+            views: vec![],
+        });
+    };
     let cam = Camera::new(&LocalFrame::of(first)?, view);
     let mid = (first.0[0] + first.0[NJ]) * 0.5;
     let to_px = |p: DVec3| {
         let q = cam.project(p - mid);
-        DVec2::new(px.centre.x + px.per_metre * q.x, px.centre.y - px.per_metre * q.y)
+        DVec2::new(
+            px.centre.x + px.per_metre * q.x,
+            px.centre.y - px.per_metre * q.y,
+        )
     };
     let mut frames = Vec::with_capacity(pairs.len());
     let mut views = Vec::with_capacity(pairs.len());
@@ -54,7 +73,10 @@ pub fn render_clip(pairs: &[PosePair], view: View, px: Pixels, first_frame: i64)
         views.push(View::from_local_direction(f.to_local(cam.d)));
         frames.push(Frame {
             frame: first_frame + k as i64,
-            persons: [std::array::from_fn(|j| to_px(pair.0[j])), std::array::from_fn(|j| to_px(pair.0[NJ + j]))],
+            persons: [
+                std::array::from_fn(|j| to_px(pair.0[j])),
+                std::array::from_fn(|j| to_px(pair.0[NJ + j])),
+            ],
         });
     }
     Ok(Clip { frames, views })
@@ -76,15 +98,23 @@ mod tests {
         for p in turned.0.iter_mut() {
             *p = r * *p;
         }
-        let clip = render_clip(&[pair, turned], View::new(0.9, 1.4), Pixels::default(), 10).unwrap();
+        let clip =
+            render_clip(&[pair, turned], View::new(0.9, 1.4), Pixels::default(), 10).unwrap();
         assert_eq!(clip.frames[1].frame, 11);
         for (k, p) in [pair, turned].iter().enumerate() {
-            let proj = Likelihood::<crate::likelihood::InteractionCoordinates>::project(p, &LocalFrame::of(p).unwrap(), clip.views[k]);
+            let proj = Likelihood::<crate::likelihood::InteractionCoordinates>::project(
+                p,
+                &LocalFrame::of(p).unwrap(),
+                clip.views[k],
+            );
             let ann = Ic::from_raw(&pixels_to_camera(&clip.frames[k].persons)).unwrap();
             assert!(d_i(&ann, &proj) < 1e-9, "frame {k}");
         }
         // The turn about the vertical j shows as a change of psi alone.
         let (a, b) = (clip.views[0], clip.views[1]);
-        assert!(((a.psi - b.psi).abs() - 0.4).abs() < 1e-9 && (a.phi - b.phi).abs() < 1e-9, "{a:?} {b:?}");
+        assert!(
+            ((a.psi - b.psi).abs() - 0.4).abs() < 1e-9 && (a.phi - b.phi).abs() < 1e-9,
+            "{a:?} {b:?}"
+        );
     }
 }

@@ -62,7 +62,11 @@ impl Camera {
             up = f.i - d * f.i.dot(d);
         }
         let up = up.normalize();
-        Camera { d, right: up.cross(d), up }
+        Camera {
+            d,
+            right: up.cross(d),
+            up,
+        }
     }
 
     /// The image of a world point, y up.
@@ -122,14 +126,17 @@ fn seg_len(pts: &[DVec2], a: usize, b: usize) -> f64 {
 fn torso_scale(pts: &[DVec2]) -> Option<f64> {
     use joint::*;
     let t = &TEMPLATE_BONE_LENGTHS;
-    let (lb, ll) = (t[SPINE] + t[THORAX], t[R_HIP] + t[L_HIP] + t[L_SHOULDER] + t[R_SHOULDER]);
+    let (lb, ll) = (
+        t[SPINE] + t[THORAX],
+        t[R_HIP] + t[L_HIP] + t[L_SHOULDER] + t[R_SHOULDER],
+    );
     let b = pts[THORAX] - pts[PELVIS];
     let l = pts[R_HIP] - pts[L_HIP] + pts[R_SHOULDER] - pts[L_SHOULDER];
     let c = b.perp_dot(l).powi(2);
     let bq = lb * lb * l.length_squared() + ll * ll * b.length_squared();
     let aq = lb * lb * ll * ll;
     let disc = bq * bq - 4.0 * aq * c;
-    if !(c > 1e-18 * bq * bq) || disc < 0.0 {
+    if c.is_nan() || c <= 1e-18 * bq * bq || disc < 0.0 {
         return None;
     }
     // The smaller root, in the cancellation-free form 2A / (B + sqrt(disc)).
@@ -141,9 +148,9 @@ fn torso_scale(pts: &[DVec2]) -> Option<f64> {
 fn taylor_scale(pts: &[DVec2; NJ2]) -> Option<f64> {
     let mut s: f64 = 0.0;
     for person in pts.chunks_exact(NJ) {
-        for c in 1..NJ {
+        for (c, len) in TEMPLATE_BONE_LENGTHS.iter().enumerate().skip(1) {
             if c != joint::NECK && c != joint::HEAD {
-                s = s.max(seg_len(person, c, crate::skeleton::parent(c)) / TEMPLATE_BONE_LENGTHS[c]);
+                s = s.max(seg_len(person, c, crate::skeleton::parent(c)) / len);
             }
         }
     }
@@ -316,7 +323,11 @@ mod tests {
     #[test]
     fn camera_conventions_on_a_hand_made_frame() {
         // Local frame = world axes: i = x, j = y, k = z.
-        let f = LocalFrame { i: DVec3::X, j: DVec3::Y, k: DVec3::Z };
+        let f = LocalFrame {
+            i: DVec3::X,
+            j: DVec3::Y,
+            k: DVec3::Z,
+        };
         // psi = pi/2, phi = pi/2: d = k = +z. Up = j = +y; right = y x z = +x.
         let c = Camera::new(&f, View::new(PI / 2.0, PI / 2.0));
         assert!((c.d - DVec3::Z).length() < 1e-12);

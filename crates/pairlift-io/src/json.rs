@@ -10,45 +10,78 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum FormatError {
     #[error("{path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("{path}: not valid JSON: {source}")]
-    Json { path: PathBuf, source: serde_json::Error },
+    Json {
+        path: PathBuf,
+        source: serde_json::Error,
+    },
     #[error("{path}: {at}: {what}")]
-    Invalid { path: PathBuf, at: String, what: String },
+    Invalid {
+        path: PathBuf,
+        at: String,
+        what: String,
+    },
 }
 
 fn invalid(path: &Path, at: impl Into<String>, what: impl Into<String>) -> FormatError {
-    FormatError::Invalid { path: path.to_path_buf(), at: at.into(), what: what.into() }
+    FormatError::Invalid {
+        path: path.to_path_buf(),
+        at: at.into(),
+        what: what.into(),
+    }
 }
 
 fn read_json(path: &Path) -> Result<Value, FormatError> {
-    let text = std::fs::read_to_string(path).map_err(|e| FormatError::Io { path: path.into(), source: e })?;
-    serde_json::from_str(&text).map_err(|e| FormatError::Json { path: path.into(), source: e })
+    let text = std::fs::read_to_string(path).map_err(|e| FormatError::Io {
+        path: path.into(),
+        source: e,
+    })?;
+    serde_json::from_str(&text).map_err(|e| FormatError::Json {
+        path: path.into(),
+        source: e,
+    })
 }
 
 fn check_header(path: &Path, v: &Value, format: &str) -> Result<(), FormatError> {
     let got = v.get("format").and_then(Value::as_str);
     if got != Some(format) {
-        return Err(invalid(path, "top level", format!("\"format\" must be {format:?}, found {got:?}")));
+        return Err(invalid(
+            path,
+            "top level",
+            format!("\"format\" must be {format:?}, found {got:?}"),
+        ));
     }
     if v.get("version").and_then(Value::as_u64) != Some(1) {
         return Err(invalid(path, "top level", "\"version\" must be 1"));
     }
     let sk = v.get("skeleton").and_then(Value::as_str);
     if sk != Some("h36m17") {
-        return Err(invalid(path, "top level", format!("\"skeleton\" must be \"h36m17\", found {sk:?}")));
+        return Err(invalid(
+            path,
+            "top level",
+            format!("\"skeleton\" must be \"h36m17\", found {sk:?}"),
+        ));
     }
     Ok(())
 }
 
 fn point<const D: usize>(v: &Value) -> Result<[f64; D], String> {
-    let a = v.as_array().ok_or_else(|| format!("expected [{}], found {v}", ["x", "y", "z"][..D].join(", ")))?;
+    let a = v
+        .as_array()
+        .ok_or_else(|| format!("expected [{}], found {v}", ["x", "y", "z"][..D].join(", ")))?;
     if a.len() != D {
         return Err(format!("expected {D} coordinates, found {}", a.len()));
     }
     let mut out = [0.0; D];
     for (o, c) in out.iter_mut().zip(a) {
-        *o = c.as_f64().filter(|x| x.is_finite()).ok_or_else(|| format!("coordinate {c} is not a finite number"))?;
+        *o = c
+            .as_f64()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("coordinate {c} is not a finite number"))?;
     }
     Ok(out)
 }
@@ -68,21 +101,32 @@ pub fn read_annotations(path: &Path) -> Result<Vec<Sequence>, FormatError> {
             .and_then(Value::as_str)
             .ok_or_else(|| invalid(path, format!("sequence #{si}"), "\"name\" must be a string"))?
             .to_string();
-        let frames = s
-            .get("frames")
-            .and_then(Value::as_array)
-            .ok_or_else(|| invalid(path, format!("sequence {name:?}"), "\"frames\" must be a list"))?;
+        let frames = s.get("frames").and_then(Value::as_array).ok_or_else(|| {
+            invalid(
+                path,
+                format!("sequence {name:?}"),
+                "\"frames\" must be a list",
+            )
+        })?;
         let mut fs = Vec::with_capacity(frames.len());
         let mut prev: Option<i64> = None;
         for (fi, f) in frames.iter().enumerate() {
             let n = f.get("frame").and_then(Value::as_i64).ok_or_else(|| {
-                invalid(path, format!("sequence {name:?}, frame entry #{fi}"), "\"frame\" must be an integer")
+                invalid(
+                    path,
+                    format!("sequence {name:?}, frame entry #{fi}"),
+                    "\"frame\" must be an integer",
+                )
             })?;
             let at = format!("sequence {name:?}, frame {n}");
             if let Some(p) = prev
                 && n <= p
             {
-                return Err(invalid(path, at, format!("follows frame {p}; frames must be in time order")));
+                return Err(invalid(
+                    path,
+                    at,
+                    format!("follows frame {p}; frames must be in time order"),
+                ));
             }
             prev = Some(n);
             let persons = f
@@ -90,24 +134,46 @@ pub fn read_annotations(path: &Path) -> Result<Vec<Sequence>, FormatError> {
                 .and_then(Value::as_array)
                 .ok_or_else(|| invalid(path, &at, "\"persons\" must be a list"))?;
             if persons.len() != 2 {
-                return Err(invalid(path, &at, format!("exactly two persons are needed, found {}", persons.len())));
+                return Err(invalid(
+                    path,
+                    &at,
+                    format!("exactly two persons are needed, found {}", persons.len()),
+                ));
             }
             let mut pp = [[DVec2::ZERO; NJ]; 2];
             for (pi, person) in persons.iter().enumerate() {
-                let pts = person
-                    .as_array()
-                    .ok_or_else(|| invalid(path, &at, format!("person {pi} must be a list of 17 points")))?;
+                let pts = person.as_array().ok_or_else(|| {
+                    invalid(
+                        path,
+                        &at,
+                        format!("person {pi} must be a list of 17 points"),
+                    )
+                })?;
                 if pts.len() != NJ {
-                    return Err(invalid(path, &at, format!("person {pi} has {} points, 17 are needed", pts.len())));
+                    return Err(invalid(
+                        path,
+                        &at,
+                        format!("person {pi} has {} points, 17 are needed", pts.len()),
+                    ));
                 }
                 for (j, q) in pts.iter().enumerate() {
                     let [x, y] = point::<2>(q).map_err(|e| {
-                        invalid(path, &at, format!("person {pi}, joint {j} ({}): {e}", pairlift_core::skeleton::NAMES[j]))
+                        invalid(
+                            path,
+                            &at,
+                            format!(
+                                "person {pi}, joint {j} ({}): {e}",
+                                pairlift_core::skeleton::NAMES[j]
+                            ),
+                        )
                     })?;
                     pp[pi][j] = DVec2::new(x, y);
                 }
             }
-            fs.push(Frame { frame: n, persons: pp });
+            fs.push(Frame {
+                frame: n,
+                persons: pp,
+            });
         }
         out.push(Sequence { name, frames: fs });
     }
@@ -128,9 +194,15 @@ pub fn read_posepairs(path: &Path) -> Result<Vec<PosePair>, FormatError> {
     let mut out = Vec::with_capacity(pairs.len());
     for (k, p) in pairs.iter().enumerate() {
         let at = format!("pair #{k}");
-        let joints = p.as_array().ok_or_else(|| invalid(path, &at, "must be a list of 34 points"))?;
+        let joints = p
+            .as_array()
+            .ok_or_else(|| invalid(path, &at, "must be a list of 34 points"))?;
         if joints.len() != NJ2 {
-            return Err(invalid(path, &at, format!("has {} points, 34 are needed", joints.len())));
+            return Err(invalid(
+                path,
+                &at,
+                format!("has {} points, 34 are needed", joints.len()),
+            ));
         }
         let mut rows = [[0.0; 3]; NJ2];
         for (j, q) in joints.iter().enumerate() {
@@ -143,7 +215,10 @@ pub fn read_posepairs(path: &Path) -> Result<Vec<PosePair>, FormatError> {
 
 /// Writes a file whole or not at all: to a temporary beside it, then renamed into place.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FormatError> {
-    let io = |e| FormatError::Io { path: path.into(), source: e };
+    let io = |e| FormatError::Io {
+        path: path.into(),
+        source: e,
+    };
     let tmp = path.with_extension(format!(
         "{}.tmp{}",
         path.extension().and_then(|e| e.to_str()).unwrap_or(""),
@@ -168,7 +243,13 @@ pub fn annotations_json(seqs: &[Sequence]) -> String {
                     let persons: Vec<Value> = f
                         .persons
                         .iter()
-                        .map(|p| Value::from(p.iter().map(|q| Value::from(vec![q.x, q.y])).collect::<Vec<_>>()))
+                        .map(|p| {
+                            Value::from(
+                                p.iter()
+                                    .map(|q| Value::from(vec![q.x, q.y]))
+                                    .collect::<Vec<_>>(),
+                            )
+                        })
                         .collect();
                     serde_json::json!({"frame": f.frame, "persons": persons})
                 })
@@ -182,7 +263,17 @@ pub fn annotations_json(seqs: &[Sequence]) -> String {
 
 /// The `pairlift.posepairs3d` text of some pose-pairs.
 pub fn posepairs_json(pairs: &[PosePair]) -> String {
-    let pairs: Vec<Value> = pairs.iter().map(|p| Value::from(p.to_rows().iter().map(|r| Value::from(r.to_vec())).collect::<Vec<_>>())).collect();
+    let pairs: Vec<Value> = pairs
+        .iter()
+        .map(|p| {
+            Value::from(
+                p.to_rows()
+                    .iter()
+                    .map(|r| Value::from(r.to_vec()))
+                    .collect::<Vec<_>>(),
+            )
+        })
+        .collect();
     serde_json::json!({"format": "pairlift.posepairs3d", "version": 1, "skeleton": "h36m17", "units": "m", "pairs": pairs})
         .to_string()
 }
@@ -200,18 +291,26 @@ mod tests {
     }
 
     fn person(x0: f64) -> String {
-        let pts: Vec<String> = (0..NJ).map(|k| format!("[{}, {}]", x0 + k as f64, 100 + 3 * k)).collect();
+        let pts: Vec<String> = (0..NJ)
+            .map(|k| format!("[{}, {}]", x0 + k as f64, 100 + 3 * k))
+            .collect();
         format!("[{}]", pts.join(","))
     }
 
     fn file(frames: &str) -> String {
-        format!(r#"{{"format": "pairlift.annotations2d", "version": 1, "skeleton": "h36m17",
-            "sequences": [{{"name": "clip-07", "frames": [{frames}]}}]}}"#)
+        format!(
+            r#"{{"format": "pairlift.annotations2d", "version": 1, "skeleton": "h36m17",
+            "sequences": [{{"name": "clip-07", "frames": [{frames}]}}]}}"#
+        )
     }
 
     #[test]
     fn annotations_round_trip() {
-        let f = file(&format!(r#"{{"frame": 41, "persons": [{}, {}]}}"#, person(0.0), person(50.0)));
+        let f = file(&format!(
+            r#"{{"frame": 41, "persons": [{}, {}]}}"#,
+            person(0.0),
+            person(50.0)
+        ));
         let seqs = read_annotations(&tmp("a.json", &f)).unwrap();
         assert_eq!(seqs[0].name, "clip-07");
         assert_eq!(seqs[0].frames[0].frame, 41);
@@ -222,20 +321,55 @@ mod tests {
     #[test]
     fn bad_frames_are_refused_with_file_sequence_and_frame() {
         let cases = [
-            (format!(r#"{{"frame": 41, "persons": [{}]}}"#, person(0.0)), "exactly two persons are needed, found 1"),
-            (format!(r#"{{"frame": 41, "persons": [{0}, {0}, {0}]}}"#, person(0.0)), "found 3"),
-            (format!(r#"{{"frame": 41, "persons": [{}, [[1,2]]]}}"#, person(0.0)), "person 1 has 1 points"),
-            (format!(r#"{{"frame": 41, "persons": [{}, {}]}}"#, person(0.0), person(1.0).replacen("[1, 100]", "[null, 100]", 1)), "joint 0 (pelvis)"),
-            (format!(r#"{{"frame": 41, "persons": [{0}, {0}]}}, {{"frame": 40, "persons": [{0}, {0}]}}"#, person(0.0)), "time order"),
+            (
+                format!(r#"{{"frame": 41, "persons": [{}]}}"#, person(0.0)),
+                "exactly two persons are needed, found 1",
+            ),
+            (
+                format!(
+                    r#"{{"frame": 41, "persons": [{0}, {0}, {0}]}}"#,
+                    person(0.0)
+                ),
+                "found 3",
+            ),
+            (
+                format!(r#"{{"frame": 41, "persons": [{}, [[1,2]]]}}"#, person(0.0)),
+                "person 1 has 1 points",
+            ),
+            (
+                format!(
+                    r#"{{"frame": 41, "persons": [{}, {}]}}"#,
+                    person(0.0),
+                    person(1.0).replacen("[1, 100]", "[null, 100]", 1)
+                ),
+                "joint 0 (pelvis)",
+            ),
+            (
+                format!(
+                    r#"{{"frame": 41, "persons": [{0}, {0}]}}, {{"frame": 40, "persons": [{0}, {0}]}}"#,
+                    person(0.0)
+                ),
+                "time order",
+            ),
         ];
         for (frames, want) in cases {
             let p = tmp("bad.json", &file(&frames));
             let err = read_annotations(&p).unwrap_err().to_string();
-            assert!(err.contains("bad.json") && err.contains("clip-07") && err.contains(want), "{err}");
+            assert!(
+                err.contains("bad.json") && err.contains("clip-07") && err.contains(want),
+                "{err}"
+            );
         }
-        let err = read_annotations(&tmp("c.json", "{\"format\": \"x\"")).unwrap_err().to_string();
-        assert!(err.contains("c.json") && err.contains("not valid JSON") && err.contains("line 1"), "{err}");
-        let err = read_annotations(&tmp("d.json", r#"{"format": "pairlift.posepairs3d"}"#)).unwrap_err().to_string();
+        let err = read_annotations(&tmp("c.json", "{\"format\": \"x\""))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("c.json") && err.contains("not valid JSON") && err.contains("line 1"),
+            "{err}"
+        );
+        let err = read_annotations(&tmp("d.json", r#"{"format": "pairlift.posepairs3d"}"#))
+            .unwrap_err()
+            .to_string();
         assert!(err.contains("must be \"pairlift.annotations2d\""), "{err}");
     }
 
@@ -245,8 +379,13 @@ mod tests {
         let p = tmp("p.json", &posepairs_json(&[pair, pair]));
         assert_eq!(read_posepairs(&p).unwrap(), vec![pair, pair]);
         let short = posepairs_json(&[pair]).replacen("[0.0,1.0,-0.5],", "", 1);
-        let err = read_posepairs(&tmp("q.json", &short)).unwrap_err().to_string();
-        assert!(err.contains("pair #0") && err.contains("33 points"), "{err}");
+        let err = read_posepairs(&tmp("q.json", &short))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("pair #0") && err.contains("33 points"),
+            "{err}"
+        );
     }
 
     #[test]

@@ -5,7 +5,9 @@ use pairlift_core::PosePair;
 use std::path::{Path, PathBuf};
 
 /// The takes present in the data (take 08 is missing from it).
-pub const TAKES: [&str; 14] = ["01", "02", "03", "04", "05", "06", "07", "09", "10", "11", "12", "13", "14", "15"];
+pub const TAKES: [&str; 14] = [
+    "01", "02", "03", "04", "05", "06", "07", "09", "10", "11", "12", "13", "14", "15",
+];
 
 /// One take: its number and its frames as pose-pairs (A = lead 60, B = follow 61).
 #[derive(Clone, Debug)]
@@ -16,7 +18,10 @@ pub struct Take {
 
 /// The two files of a take inside the `cmu-salsa` folder.
 pub fn take_paths(dir: &Path, take: &str) -> (PathBuf, PathBuf) {
-    (dir.join(format!("60/60_{take}_scaled.bvh")), dir.join(format!("61/61_{take}_scaled.bvh")))
+    (
+        dir.join(format!("60/60_{take}_scaled.bvh")),
+        dir.join(format!("61/61_{take}_scaled.bvh")),
+    )
 }
 
 /// Loads the named takes from the `cmu-salsa` folder.
@@ -26,7 +31,10 @@ pub fn load_takes(dir: &Path, takes: &[String]) -> Result<Vec<Take>, BvhError> {
         .iter()
         .map(|t| {
             let (a, b) = take_paths(dir, t);
-            Ok(Take { name: t.clone(), pairs: load_pair(&a, &b, &m)? })
+            Ok(Take {
+                name: t.clone(),
+                pairs: load_pair(&a, &b, &m)?,
+            })
         })
         .collect()
 }

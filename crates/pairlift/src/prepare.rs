@@ -61,7 +61,10 @@ fn takes_or_all(t: &[String]) -> Result<Vec<String>> {
     }
     for x in t {
         if !TAKES.contains(&x.as_str()) {
-            bail!("take {x:?} is not in the salsa data; takes are {}", TAKES.join(","));
+            bail!(
+                "take {x:?} is not in the salsa data; takes are {}",
+                TAKES.join(",")
+            );
         }
     }
     Ok(t.to_vec())
@@ -73,10 +76,16 @@ fn close(p: &PosePair, max: f64) -> bool {
 
 pub fn run(a: Args) -> Result<()> {
     if a.what != "salsa" {
-        bail!("unknown data set {:?}: `pairlift prepare salsa` is the one there is", a.what);
+        bail!(
+            "unknown data set {:?}: `pairlift prepare salsa` is the one there is",
+            a.what
+        );
     }
     if !a.data.join("60").is_dir() || !a.data.join("61").is_dir() {
-        bail!("{}: not a cmu-salsa folder (it needs 60/ and 61/ with the BVH takes)", a.data.display());
+        bail!(
+            "{}: not a cmu-salsa folder (it needs 60/ and 61/ with the BVH takes)",
+            a.data.display()
+        );
     }
     if a.clip_len == 0 || a.stride == 0 {
         bail!("--clip-len and --stride must be at least 1");
@@ -90,12 +99,21 @@ pub fn run(a: Args) -> Result<()> {
     let take = |n: &str| takes.iter().find(|t| t.name == n).expect("loaded");
 
     // Ground truth: close frames of the ground-truth takes, evenly subsampled.
-    let eligible: Vec<&PosePair> =
-        gt_takes.iter().flat_map(|t| take(t).pairs.iter()).filter(|p| close(p, a.max_pelvis)).collect();
+    let eligible: Vec<&PosePair> = gt_takes
+        .iter()
+        .flat_map(|t| take(t).pairs.iter())
+        .filter(|p| close(p, a.max_pelvis))
+        .collect();
     if eligible.len() < a.gt {
-        bail!("only {} close frames in takes {}; ask for fewer with --gt", eligible.len(), gt_takes.join(","));
+        bail!(
+            "only {} close frames in takes {}; ask for fewer with --gt",
+            eligible.len(),
+            gt_takes.join(",")
+        );
     }
-    let gt: Vec<PosePair> = (0..a.gt).map(|i| *eligible[i * eligible.len() / a.gt]).collect();
+    let gt: Vec<PosePair> = (0..a.gt)
+        .map(|i| *eligible[i * eligible.len() / a.gt])
+        .collect();
 
     // Knowledge base: clips whose every frame is close, each under one world-fixed random camera.
     let span = (a.clip_len - 1) * a.stride;
@@ -104,12 +122,20 @@ pub fn run(a: Args) -> Result<()> {
         .enumerate()
         .flat_map(|(ti, t)| {
             let pairs = &take(t).pairs;
-            let ok = move |s: usize| (0..a.clip_len).all(|k| close(&pairs[s + k * a.stride], a.max_pelvis));
-            (0..pairs.len().saturating_sub(span)).filter(move |&s| ok(s)).map(move |s| (ti, s))
+            let ok = move |s: usize| {
+                (0..a.clip_len).all(|k| close(&pairs[s + k * a.stride], a.max_pelvis))
+            };
+            (0..pairs.len().saturating_sub(span))
+                .filter(move |&s| ok(s))
+                .map(move |s| (ti, s))
         })
         .collect();
     if starts.is_empty() {
-        bail!("no clip of {} close frames in takes {}", a.clip_len, kb_takes.join(","));
+        bail!(
+            "no clip of {} close frames in takes {}",
+            a.clip_len,
+            kb_takes.join(",")
+        );
     }
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
     let mut seqs = Vec::with_capacity(a.clips);
@@ -117,7 +143,9 @@ pub fn run(a: Args) -> Result<()> {
     for c in 0..a.clips {
         let (ti, s) = starts[rng.random_range(0..starts.len())];
         let t = &kb_takes[ti];
-        let pairs: Vec<PosePair> = (0..a.clip_len).map(|k| take(t).pairs[s + k * a.stride]).collect();
+        let pairs: Vec<PosePair> = (0..a.clip_len)
+            .map(|k| take(t).pairs[s + k * a.stride])
+            .collect();
         let view = realistic_view(&mut rng);
         let clip = render_clip(&pairs, view, Pixels::default(), 0)
             .with_context(|| format!("take {t}, frame {s}: degenerate pose-pair"))?;
@@ -127,12 +155,21 @@ pub fn run(a: Args) -> Result<()> {
             "camera_view": {"psi": view.psi, "phi": view.phi},
             "views": clip.views.iter().map(|v| json!({"psi": v.psi, "phi": v.phi})).collect::<Vec<_>>(),
         }));
-        seqs.push(Sequence { name, frames: clip.frames });
+        seqs.push(Sequence {
+            name,
+            frames: clip.frames,
+        });
     }
 
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    write_atomic(&a.out.join("ground_truth.json"), posepairs_json(&gt).as_bytes())?;
-    write_atomic(&a.out.join("annotations.json"), annotations_json(&seqs).as_bytes())?;
+    write_atomic(
+        &a.out.join("ground_truth.json"),
+        posepairs_json(&gt).as_bytes(),
+    )?;
+    write_atomic(
+        &a.out.join("annotations.json"),
+        annotations_json(&seqs).as_bytes(),
+    )?;
     let views = json!({"format": "pairlift.salsa-views", "version": 1, "clips": views});
     write_atomic(&a.out.join("views.json"), views.to_string().as_bytes())?;
     let manifest = json!({
@@ -142,7 +179,10 @@ pub fn run(a: Args) -> Result<()> {
         "clip_starts": starts.len(),
         "view_distribution": "psi uniform in [-pi, pi), phi = pi/2 - U(0, 0.35) (pairlift_core::synth::realistic_view)",
     });
-    write_atomic(&a.out.join("prepare.json"), serde_json::to_string_pretty(&manifest)?.as_bytes())?;
+    write_atomic(
+        &a.out.join("prepare.json"),
+        serde_json::to_string_pretty(&manifest)?.as_bytes(),
+    )?;
     eprintln!(
         "wrote {}: {} ground-truth pairs (of {} close frames), {} clips x {} frames = {} annotations",
         a.out.display(),

@@ -15,7 +15,9 @@ use std::path::PathBuf;
 /// Prints one JSON object a pair, in input order (JSON Lines). A negative angle is written
 /// `--view=-0.5,1.5`.
 #[derive(clap::Args)]
-#[command(after_help = "Example:\n  pairlift score --annotations ann.json --pairs pairs.json --view 0.1,1.5 --view=-2.0,1.4 --exact")]
+#[command(
+    after_help = "Example:\n  pairlift score --annotations ann.json --pairs pairs.json --view 0.1,1.5 --view=-2.0,1.4 --exact"
+)]
 pub struct Args {
     /// The 2D annotations (pairlift.annotations2d).
     #[arg(long)]
@@ -32,9 +34,15 @@ pub struct Args {
 }
 
 fn parse_view(s: &str) -> std::result::Result<View, String> {
-    let (a, b) = s.split_once(',').ok_or_else(|| format!("expected PSI,PHI in radians, found {s:?}"))?;
+    let (a, b) = s
+        .split_once(',')
+        .ok_or_else(|| format!("expected PSI,PHI in radians, found {s:?}"))?;
     let num = |t: &str| {
-        t.trim().parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| format!("{t:?} is not a finite number"))
+        t.trim()
+            .parse::<f64>()
+            .ok()
+            .filter(|x| x.is_finite())
+            .ok_or_else(|| format!("{t:?} is not a finite number"))
     };
     Ok(View::new(num(a)?, num(b)?))
 }
@@ -50,9 +58,16 @@ pub fn run(a: Args) -> Result<()> {
     if pairs.is_empty() {
         bail!("{}: no pose-pairs to score", a.pairs.display());
     }
-    let cands = if a.exact { Candidates::Exact } else { Candidates::DEFAULT_RESTRICTED };
+    let cands = if a.exact {
+        Candidates::Exact
+    } else {
+        Candidates::DEFAULT_RESTRICTED
+    };
     let lik = Likelihood::new(&kb, cands);
-    let prior = PhysicalPrior::new(Anatomical::built_in(), Capsules::new(SelfPairs::OneBoneApart));
+    let prior = PhysicalPrior::new(
+        Anatomical::built_in(),
+        Capsules::new(SelfPairs::OneBoneApart),
+    );
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut matches: Vec<ViewMatch> = Vec::with_capacity(a.views.len());

@@ -27,7 +27,10 @@ fn restricted_candidates_against_exact() {
         };
         let clip: Vec<_> = (0..20).map(|k| pairs[s + 4 * k]).collect();
         let r = render_clip(&clip, realistic_view(&mut rng), Pixels::default(), 0).unwrap();
-        seqs.push(Sequence { name: format!("c{c}"), frames: r.frames });
+        seqs.push(Sequence {
+            name: format!("c{c}"),
+            frames: r.frames,
+        });
     }
     let kb = KnowledgeBase::new(&seqs).unwrap();
     let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();

@@ -22,7 +22,10 @@ fn joint_limits_accept_the_salsa_frames() {
             let why: Vec<String> = (0..2)
                 .flat_map(|p| {
                     let who = ["lead 60", "follow 61"][p];
-                    model.violations_of(&pair.person(p)).into_iter().map(move |v| format!("{who} {}: {}", NAMES[v.joint], v.why))
+                    model
+                        .violations_of(&pair.person(p))
+                        .into_iter()
+                        .map(move |v| format!("{who} {}: {}", NAMES[v.joint], v.why))
                 })
                 .collect();
             if !why.is_empty() {
@@ -31,14 +34,22 @@ fn joint_limits_accept_the_salsa_frames() {
         }
     }
     let rate = 1.0 - rejected.len() as f64 / n as f64;
-    eprintln!("anatomical limits: {} of {n} salsa frames accepted ({:.3} %); rejected:", n - rejected.len(), 100.0 * rate);
+    eprintln!(
+        "anatomical limits: {} of {n} salsa frames accepted ({:.3} %); rejected:",
+        n - rejected.len(),
+        100.0 * rate
+    );
     for r in &rejected {
         eprintln!("  {r}");
     }
     assert!(rate >= 0.999, "only {:.3} % accepted", 100.0 * rate);
     // The trait's view agrees.
     let (take, pairs) = &takes[0];
-    assert_eq!(model.violations(&pairs[1000].person(0)), 0, "take {take} frame 1000");
+    assert_eq!(
+        model.violations(&pairs[1000].person(0)),
+        0,
+        "take {take} frame 1000"
+    );
 }
 
 #[test]
@@ -46,10 +57,18 @@ fn real_poses_hardly_penetrate() {
     let Some(takes) = common::salsa() else { return };
     for rule in [SelfPairs::SharedJoint, SelfPairs::OneBoneApart] {
         let caps = Capsules::new(rule);
-        let mut eta: Vec<f64> = takes.iter().flat_map(|(_, p)| p.iter().step_by(5)).map(|p| caps.penetration(p)).collect();
+        let mut eta: Vec<f64> = takes
+            .iter()
+            .flat_map(|(_, p)| p.iter().step_by(5))
+            .map(|p| caps.penetration(p))
+            .collect();
         let nonzero = eta.iter().filter(|e| **e > 0.0).count() as f64 / eta.len() as f64;
         let mean = eta.iter().sum::<f64>() / eta.len() as f64;
-        let (p50, p95, max) = (quantile(&mut eta, 0.5), quantile(&mut eta, 0.95), quantile(&mut eta, 1.0));
+        let (p50, p95, max) = (
+            quantile(&mut eta, 0.5),
+            quantile(&mut eta, 0.95),
+            quantile(&mut eta, 1.0),
+        );
         eprintln!(
             "eta on salsa, {rule:?} ({} pairs tested): mean {mean:.4} m, median {p50:.4}, p95 {p95:.4}, max {max:.4}, nonzero in {:.1} % of {} frames",
             caps.n_pairs(),
@@ -57,7 +76,10 @@ fn real_poses_hardly_penetrate() {
             eta.len()
         );
         if rule == SelfPairs::OneBoneApart {
-            assert!(p50 < 0.06 && p95 < 0.25, "real dancers penetrate too much: median {p50}, p95 {p95}");
+            assert!(
+                p50 < 0.06 && p95 < 0.25,
+                "real dancers penetrate too much: median {p50}, p95 {p95}"
+            );
         } else {
             // SPEC 7's rule tests bones joined through a short bone (a thigh and the pelvis ->
             // spine bone): every real frame penetrates. This is why the default is OneBoneApart.

@@ -18,7 +18,9 @@ fn view_estimate_error_on_salsa() {
             if (pair.0[0] - pair.0[NJ]).length() >= 1.0 {
                 continue;
             }
-            let Ok(frame) = LocalFrame::of(pair) else { continue };
+            let Ok(frame) = LocalFrame::of(pair) else {
+                continue;
+            };
             // Cameras all round, at about eye height looking slightly down (elevation 0 to 0.35).
             let v = View::new(
                 rng.random_range(-std::f64::consts::PI..std::f64::consts::PI),

@@ -2,7 +2,9 @@
 //! `data/anatomical-limits.toml` (its header gives the sources of its figures).
 
 use super::limits::JointLimits;
-use crate::pose::{NP, REST_DIR, bone_offset, fk_person, ik_person, local_directions, swing_angles};
+use crate::pose::{
+    NP, REST_DIR, bone_offset, fk_person, ik_person, local_directions, swing_angles,
+};
 use crate::skeleton::{NAMES, NJ, Person, joint_index, parent};
 use crate::view::TEMPLATE_BONE_LENGTHS;
 use glam::DVec3;
@@ -102,7 +104,12 @@ impl Anatomical {
                     })
                     .collect();
                 let max = b.max_angle_deg.to_radians();
-                bones[j] = Some(BoneLimit { cos_max: max.cos(), max, length: b.length, cones });
+                bones[j] = Some(BoneLimit {
+                    cos_max: max.cos(),
+                    max,
+                    length: b.length,
+                    cones,
+                });
             }
         }
         let mut out = vec![BoneLimit::default(); NJ];
@@ -126,16 +133,25 @@ impl Anatomical {
             let len = p[bone_offset(c) + 2] / TEMPLATE_BONE_LENGTHS[c];
             if d.dot(REST_DIR[c]) < lim.cos_max - 1e-12 {
                 let deg = d.dot(REST_DIR[c]).clamp(-1.0, 1.0).acos().to_degrees();
-                out.push(Violation { joint: c, why: format!("{deg:.0} degrees from rest") });
+                out.push(Violation {
+                    joint: c,
+                    why: format!("{deg:.0} degrees from rest"),
+                });
             }
             let pd = dirs[parent(c)];
             for cone in &lim.cones {
                 if Self::cone_applies(cone, pd) && d.dot(cone.axis) > cone.cos_half + 1e-12 {
-                    out.push(Violation { joint: c, why: cone.why.clone() });
+                    out.push(Violation {
+                        joint: c,
+                        why: cone.why.clone(),
+                    });
                 }
             }
             if !(lim.length[0]..=lim.length[1]).contains(&len) {
-                out.push(Violation { joint: c, why: format!("bone length {len:.2} x template") });
+                out.push(Violation {
+                    joint: c,
+                    why: format!("bone length {len:.2} x template"),
+                });
             }
         }
         out.dedup_by_key(|v| v.joint);
@@ -191,7 +207,11 @@ impl Anatomical {
 /// `d` turned on the great circle through `toward` so that their angle is `max`.
 fn rotate_towards(d: DVec3, toward: DVec3, max: f64) -> DVec3 {
     let perp = d - toward * d.dot(toward);
-    let perp = if perp.length() < 1e-12 { toward.any_orthonormal_vector() } else { perp.normalize() };
+    let perp = if perp.length() < 1e-12 {
+        toward.any_orthonormal_vector()
+    } else {
+        perp.normalize()
+    };
     toward * max.cos() + perp * max.sin()
 }
 
@@ -254,13 +274,25 @@ mod tests {
         let s = standing();
         // Knee bent backwards: the shank swings forward (+z) 60 degrees with the thigh straight.
         let knee_back = bend(s, L_KNEE, L_ANKLE, DVec3::new(0.0, -0.5, 0.866));
-        assert!(m.violations_of(&knee_back).iter().any(|v| v.why.contains("knee bent backwards")));
+        assert!(
+            m.violations_of(&knee_back)
+                .iter()
+                .any(|v| v.why.contains("knee bent backwards"))
+        );
         // Elbow bent backwards: arm down, forearm pointing behind (-z).
         let elbow_back = bend(s, R_ELBOW, R_WRIST, DVec3::new(0.0, -0.3, -0.95));
-        assert!(m.violations_of(&elbow_back).iter().any(|v| v.why.contains("elbow bent backwards")));
+        assert!(
+            m.violations_of(&elbow_back)
+                .iter()
+                .any(|v| v.why.contains("elbow bent backwards"))
+        );
         // Upper arm through the torso: the left upper arm pointing right (medially).
         let through = bend(s, L_SHOULDER, L_ELBOW, DVec3::new(-1.0, -0.1, 0.05));
-        assert!(m.violations_of(&through).iter().any(|v| v.why.contains("through the torso")));
+        assert!(
+            m.violations_of(&through)
+                .iter()
+                .any(|v| v.why.contains("through the torso"))
+        );
         // Ordinary flexion is fine: knee bent 90 degrees backwards-down, elbow bent forward.
         let knee_ok = bend(s, L_KNEE, L_ANKLE, DVec3::new(0.0, 0.0, -1.0));
         let elbow_ok = bend(s, R_ELBOW, R_WRIST, DVec3::new(0.0, 0.0, 1.0));
@@ -272,20 +304,38 @@ mod tests {
     fn nearest_valid_is_valid_and_keeps_valid_bones() {
         let m = Anatomical::built_in();
         let s = standing();
-        let bad = bend(bend(s, L_KNEE, L_ANKLE, DVec3::new(0.0, -0.5, 0.866)), R_ELBOW, R_WRIST, DVec3::new(0.0, -0.3, -0.95));
+        let bad = bend(
+            bend(s, L_KNEE, L_ANKLE, DVec3::new(0.0, -0.5, 0.866)),
+            R_ELBOW,
+            R_WRIST,
+            DVec3::new(0.0, -0.3, -0.95),
+        );
         let fixed = m.nearest_valid(&bad);
         assert_eq!(m.violations_of(&fixed), vec![]);
         // Untouched joints stay where they were.
-        for j in [PELVIS, R_HIP, R_KNEE, R_ANKLE, SPINE, THORAX, HEAD, L_WRIST, R_ELBOW] {
+        for j in [
+            PELVIS, R_HIP, R_KNEE, R_ANKLE, SPINE, THORAX, HEAD, L_WRIST, R_ELBOW,
+        ] {
             assert!((fixed[j] - bad[j]).length() < 1e-9, "{}", NAMES[j]);
         }
-        assert_eq!(m.nearest_valid(&s).map(|p| (p * 1e9).round()), s.map(|p| (p * 1e9).round()));
+        assert_eq!(
+            m.nearest_valid(&s).map(|p| (p * 1e9).round()),
+            s.map(|p| (p * 1e9).round())
+        );
     }
 
     #[test]
     fn limits_files_are_checked() {
-        assert!(Anatomical::from_toml("bone = []").unwrap_err().contains("no limits"));
+        assert!(
+            Anatomical::from_toml("bone = []")
+                .unwrap_err()
+                .contains("no limits")
+        );
         let t = "[[bone]]\njoints=[\"tail\"]\nwhat=\"\"\nmax_angle_deg=1\nlength=[1,1]";
-        assert!(Anatomical::from_toml(t).unwrap_err().contains("unknown bone"));
+        assert!(
+            Anatomical::from_toml(t)
+                .unwrap_err()
+                .contains("unknown bone")
+        );
     }
 }

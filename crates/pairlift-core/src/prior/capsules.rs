@@ -78,7 +78,11 @@ impl Capsules {
                     if rule == SelfPairs::OneBoneApart {
                         let joined = bones.iter().any(|&c| {
                             let jc = joints_of(c);
-                            c / NJ == a / NJ && c != a && c != b && adjacent(jc, ja) && adjacent(jc, jb)
+                            c / NJ == a / NJ
+                                && c != a
+                                && c != b
+                                && adjacent(jc, ja)
+                                && adjacent(jc, jb)
                         });
                         if joined {
                             continue;
@@ -92,7 +96,11 @@ impl Capsules {
         for (k, r) in radius.iter_mut().enumerate() {
             *r = RADIUS[k % NJ];
         }
-        Capsules { pairs, radius, rule }
+        Capsules {
+            pairs,
+            radius,
+            rule,
+        }
     }
 
     /// The rule for pairs within a person.
@@ -107,7 +115,10 @@ impl Capsules {
 
     /// eta: the sum of penetration depths (metres) over the tested pairs.
     pub fn penetration(&self, pair: &PosePair) -> f64 {
-        self.pairs.iter().map(|&(a, b)| self.depth(pair, a as usize, b as usize)).sum()
+        self.pairs
+            .iter()
+            .map(|&(a, b)| self.depth(pair, a as usize, b as usize))
+            .sum()
     }
 
     #[inline]
@@ -123,7 +134,13 @@ impl Capsules {
     pub fn penetrating(&self, pair: &PosePair) -> Vec<(usize, usize, f64)> {
         self.pairs
             .iter()
-            .map(|&(a, b)| (a as usize, b as usize, self.depth(pair, a as usize, b as usize)))
+            .map(|&(a, b)| {
+                (
+                    a as usize,
+                    b as usize,
+                    self.depth(pair, a as usize, b as usize),
+                )
+            })
             .filter(|x| x.2 > 0.0)
             .collect()
     }
@@ -153,7 +170,11 @@ pub fn segment_distance(p1: DVec3, q1: DVec3, p2: DVec3, q2: DVec3) -> f64 {
         } else {
             let b = d1.dot(d2);
             let denom = a * e - b * b;
-            let mut s0 = if denom > EPS * a * e { ((b * f - c * e) / denom).clamp(0.0, 1.0) } else { 0.0 };
+            let mut s0 = if denom > EPS * a * e {
+                ((b * f - c * e) / denom).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let mut t0 = (b * s0 + f) / e;
             if t0 < 0.0 {
                 t0 = 0.0;
@@ -179,13 +200,39 @@ mod tests {
     fn hand_computed_distances() {
         let v = DVec3::new;
         // Crossing perpendicular segments 0.3 apart in z.
-        assert!((segment_distance(v(-1., 0., 0.), v(1., 0., 0.), v(0., -1., 0.3), v(0., 1., 0.3)) - 0.3).abs() < 1e-15);
+        assert!(
+            (segment_distance(
+                v(-1., 0., 0.),
+                v(1., 0., 0.),
+                v(0., -1., 0.3),
+                v(0., 1., 0.3)
+            ) - 0.3)
+                .abs()
+                < 1e-15
+        );
         // Parallel, overlapping: their gap.
-        assert!((segment_distance(v(0., 0., 0.), v(1., 0., 0.), v(0.5, 0.2, 0.), v(2., 0.2, 0.)) - 0.2).abs() < 1e-15);
+        assert!(
+            (segment_distance(
+                v(0., 0., 0.),
+                v(1., 0., 0.),
+                v(0.5, 0.2, 0.),
+                v(2., 0.2, 0.)
+            ) - 0.2)
+                .abs()
+                < 1e-15
+        );
         // Collinear, apart: end to end.
-        assert!((segment_distance(v(0., 0., 0.), v(1., 0., 0.), v(1.5, 0., 0.), v(2., 0., 0.)) - 0.5).abs() < 1e-15);
+        assert!(
+            (segment_distance(v(0., 0., 0.), v(1., 0., 0.), v(1.5, 0., 0.), v(2., 0., 0.)) - 0.5)
+                .abs()
+                < 1e-15
+        );
         // A point against a segment.
-        assert!((segment_distance(v(0., 1., 0.), v(0., 1., 0.), v(-1., 0., 0.), v(1., 0., 0.)) - 1.0).abs() < 1e-15);
+        assert!(
+            (segment_distance(v(0., 1., 0.), v(0., 1., 0.), v(-1., 0., 0.), v(1., 0., 0.)) - 1.0)
+                .abs()
+                < 1e-15
+        );
     }
 
     #[test]
@@ -230,7 +277,10 @@ mod tests {
         let pair = PosePair::from_persons(&s, &far);
         let caps = Capsules::new(SelfPairs::OneBoneApart);
         assert_eq!(caps.penetrating(&pair), vec![]);
-        assert_eq!(Capsules::new(SelfPairs::OneBoneApart).penetration(&pair), 0.0);
+        assert_eq!(
+            Capsules::new(SelfPairs::OneBoneApart).penetration(&pair),
+            0.0
+        );
     }
 
     proptest! {

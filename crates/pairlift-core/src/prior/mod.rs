@@ -24,7 +24,11 @@ pub struct PriorSettings {
 
 impl Default for PriorSettings {
     fn default() -> Self {
-        PriorSettings { alpha: 10.0, sigma_p: 0.05, max_invalid: 8 }
+        PriorSettings {
+            alpha: 10.0,
+            sigma_p: 0.05,
+            max_invalid: 8,
+        }
     }
 }
 
@@ -68,7 +72,11 @@ pub fn param_dist2(a: &Params, b: &Params) -> f64 {
 impl<L: JointLimits> PhysicalPrior<L> {
     /// The prior with the SPEC's settings and the given model and capsules.
     pub fn new(limits: L, capsules: Capsules) -> Self {
-        PhysicalPrior { limits, capsules, settings: PriorSettings::default() }
+        PhysicalPrior {
+            limits,
+            capsules,
+            settings: PriorSettings::default(),
+        }
     }
 
     /// Evaluates log f at a pose-pair given as positions and parameters (both of the same pair).
@@ -89,7 +97,12 @@ impl<L: JointLimits> PhysicalPrior<L> {
         } else {
             -(dist2 + s.alpha * penetration * penetration) / (2.0 * s.sigma_p * s.sigma_p)
         };
-        PriorEval { log_prior, n_invalid, penetration, dist2 }
+        PriorEval {
+            log_prior,
+            n_invalid,
+            penetration,
+            dist2,
+        }
     }
 
     /// Evaluates log f at a pose-pair given as positions.
@@ -108,7 +121,10 @@ mod tests {
     use glam::DVec3;
 
     fn prior() -> PhysicalPrior<Anatomical> {
-        PhysicalPrior::new(Anatomical::built_in(), Capsules::new(SelfPairs::OneBoneApart))
+        PhysicalPrior::new(
+            Anatomical::built_in(),
+            Capsules::new(SelfPairs::OneBoneApart),
+        )
     }
 
     #[test]
@@ -154,7 +170,9 @@ mod tests {
         let mut pair = facing_pair();
         // Fold every limb straight up: knees, elbows and more break their limits.
         for p in 0..2 {
-            for &c in &[R_KNEE, R_ANKLE, L_KNEE, L_ANKLE, L_ELBOW, L_WRIST, R_ELBOW, R_WRIST, HEAD] {
+            for &c in &[
+                R_KNEE, R_ANKLE, L_KNEE, L_ANKLE, L_ELBOW, L_WRIST, R_ELBOW, R_WRIST, HEAD,
+            ] {
                 let k = p * NJ + c;
                 let par = p * NJ + crate::skeleton::parent(c);
                 let len = (pair.0[k] - pair.0[par]).length() * 3.0;

@@ -5,7 +5,9 @@ use pairlift_core::PosePair;
 use pairlift_io::bvh::{JointMapping, load_pair};
 
 /// The 14 salsa takes present in the data (take 08 is missing).
-pub const TAKES: [&str; 14] = ["01", "02", "03", "04", "05", "06", "07", "09", "10", "11", "12", "13", "14", "15"];
+pub const TAKES: [&str; 14] = [
+    "01", "02", "03", "04", "05", "06", "07", "09", "10", "11", "12", "13", "14", "15",
+];
 
 /// Every salsa take as pose-pairs (lead = A, follow = B), or `None` with a skip message.
 pub fn salsa() -> Option<Vec<(String, Vec<PosePair>)>> {
@@ -17,7 +19,10 @@ pub fn salsa() -> Option<Vec<(String, Vec<PosePair>)>> {
             .map(|t| {
                 let a = dir.join(format!("60/60_{t}_scaled.bvh"));
                 let b = dir.join(format!("61/61_{t}_scaled.bvh"));
-                (t.to_string(), load_pair(&a, &b, &m).expect("salsa take loads"))
+                (
+                    t.to_string(),
+                    load_pair(&a, &b, &m).expect("salsa take loads"),
+                )
             })
             .collect(),
     )
