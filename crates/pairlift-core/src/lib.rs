@@ -9,6 +9,7 @@ pub mod math;
 pub mod pose;
 pub mod posterior;
 pub mod prior;
+pub mod sampler;
 pub mod skeleton;
 pub mod synth;
 pub mod view;

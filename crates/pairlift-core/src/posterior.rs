@@ -40,6 +40,67 @@ pub fn log_posterior(log_prior: f64, log_likelihood: f64) -> f64 {
     }
 }
 
+
+use crate::likelihood::{Dissimilarity, Likelihood, ViewMatch};
+use crate::pose::{Params, fk};
+use crate::prior::{JointLimits, PhysicalPrior, PriorEval};
+use crate::skeleton::PosePair;
+use crate::view::View;
+
+/// Everything one evaluation of the pair posterior found.
+#[derive(Clone, Debug)]
+pub struct PairEval {
+    /// The pair's joint positions.
+    pub pair: PosePair,
+    pub prior: PriorEval,
+    /// log L; -infinity where the pair has no local frame.
+    pub log_likelihood: f64,
+    /// log prior + log L, untruncated.
+    pub log_posterior: f64,
+    /// The truncated log density the chain targets (eq. 11).
+    pub log_target: f64,
+    /// Each view sample's best annotation.
+    pub matches: Vec<ViewMatch>,
+}
+
+/// The truncated pair posterior of eq. 11 over a fixed set of view samples.
+///
+/// The views are fixed for a chain ("common random views"): a fresh draw at each evaluation
+/// makes log L a noisy estimate (its spread on salsa is hundreds of nats against a truncation
+/// window of +-4.6), which freezes a pseudo-marginal chain; fixed views make the target a
+/// deterministic function, so plain Metropolis-Hastings is exact for it, and different chains
+/// draw different views.
+pub struct PairPosterior<'a, L: JointLimits, D: Dissimilarity> {
+    pub prior: &'a PhysicalPrior<L>,
+    pub likelihood: &'a Likelihood<'a, D>,
+    pub views: Vec<View>,
+    /// `None`: no likelihood term (prior only, as in the paper's Fig. 6a).
+    pub use_likelihood: bool,
+    pub truncation: Option<Truncation>,
+}
+
+impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
+    /// Evaluates the posterior at parameters `theta`.
+    pub fn evaluate(&self, theta: &Params) -> PairEval {
+        let pair = fk(theta);
+        let prior = self.prior.evaluate(&pair, theta);
+        let mut matches = Vec::with_capacity(self.views.len());
+        let log_likelihood = if !self.use_likelihood {
+            0.0
+        } else if prior.log_prior == f64::NEG_INFINITY {
+            f64::NEG_INFINITY
+        } else {
+            self.likelihood.log_likelihood(&pair, &self.views, &mut matches).unwrap_or(f64::NEG_INFINITY)
+        };
+        let log_posterior = log_posterior(prior.log_prior, log_likelihood);
+        let log_target = match self.truncation {
+            Some(t) => t.apply(log_posterior),
+            None => log_posterior,
+        };
+        PairEval { pair, prior, log_likelihood, log_posterior, log_target, matches }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
