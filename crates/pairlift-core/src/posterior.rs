@@ -40,7 +40,6 @@ pub fn log_posterior(log_prior: f64, log_likelihood: f64) -> f64 {
     }
 }
 
-
 use crate::likelihood::{Dissimilarity, Likelihood, ViewMatch};
 use crate::pose::{Params, fk};
 use crate::prior::{JointLimits, PhysicalPrior, PriorEval};
@@ -90,14 +89,23 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         } else if prior.log_prior == f64::NEG_INFINITY {
             f64::NEG_INFINITY
         } else {
-            self.likelihood.log_likelihood(&pair, &self.views, &mut matches).unwrap_or(f64::NEG_INFINITY)
+            self.likelihood
+                .log_likelihood(&pair, &self.views, &mut matches)
+                .unwrap_or(f64::NEG_INFINITY)
         };
         let log_posterior = log_posterior(prior.log_prior, log_likelihood);
         let log_target = match self.truncation {
             Some(t) => t.apply(log_posterior),
             None => log_posterior,
         };
-        PairEval { pair, prior, log_likelihood, log_posterior, log_target, matches }
+        PairEval {
+            pair,
+            prior,
+            log_likelihood,
+            log_posterior,
+            log_target,
+            matches,
+        }
     }
 }
 

@@ -3,4 +3,5 @@
 pub mod bvh;
 pub mod data;
 pub mod json;
+pub mod run;
 pub mod salsa;

@@ -1,6 +1,8 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
+mod model;
 mod prepare;
+mod sample;
 mod score;
 
 use clap::{Parser, Subcommand};
@@ -18,6 +20,7 @@ struct Cli {
 enum Command {
     Score(score::Args),
     Prepare(prepare::Args),
+    Sample(sample::Args),
 }
 
 fn main() -> ExitCode {
@@ -25,6 +28,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Score(a) => score::run(a),
         Command::Prepare(a) => prepare::run(a),
+        Command::Sample(a) => sample::run_cmd(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

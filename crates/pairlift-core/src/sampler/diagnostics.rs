@@ -5,10 +5,35 @@
 
 /// The standard normal quantile function (Acklam's rational approximation, |error| < 1.2e-9).
 pub fn normal_quantile(p: f64) -> f64 {
-    const A: [f64; 6] = [-3.969683028665376e1, 2.209460984245205e2, -2.759285104469687e2, 1.383577518672690e2, -3.066479806614716e1, 2.506628277459239];
-    const B: [f64; 5] = [-5.447609879822406e1, 1.615858368580409e2, -1.556989798598866e2, 6.680131188771972e1, -1.328068155288572e1];
-    const C: [f64; 6] = [-7.784894002430293e-3, -3.223964580411365e-1, -2.400758277161838, -2.549732539343734, 4.374664141464968, 2.938163982698783];
-    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.383577518672690e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [
+        7.784695709041462e-3,
+        3.224671290700398e-1,
+        2.445134137142996,
+        3.754408661907416,
+    ];
     let pl = 0.02425;
     if p <= 0.0 {
         return f64::NEG_INFINITY;
@@ -16,7 +41,10 @@ pub fn normal_quantile(p: f64) -> f64 {
     if p >= 1.0 {
         return f64::INFINITY;
     }
-    let tail = |q: f64| (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5]) / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0);
+    let tail = |q: f64| {
+        (((((C[0] * q + C[1]) * q + C[2]) * q + C[3]) * q + C[4]) * q + C[5])
+            / ((((D[0] * q + D[1]) * q + D[2]) * q + D[3]) * q + 1.0)
+    };
     if p < pl {
         tail((-2.0 * p.ln()).sqrt())
     } else if p > 1.0 - pl {
@@ -24,20 +52,27 @@ pub fn normal_quantile(p: f64) -> f64 {
     } else {
         let q = p - 0.5;
         let r = q * q;
-        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
     }
 }
 
 /// Splits each chain in two halves (the odd middle draw dropped), all of the same length.
 fn split(chains: &[Vec<f64>]) -> Vec<Vec<f64>> {
     let n = chains.iter().map(|c| c.len()).min().unwrap_or(0) / 2;
-    chains.iter().flat_map(|c| [c[..n].to_vec(), c[c.len() - n..].to_vec()]).collect()
+    chains
+        .iter()
+        .flat_map(|c| [c[..n].to_vec(), c[c.len() - n..].to_vec()])
+        .collect()
 }
 
 /// Replaces draws by normal scores of their pooled ranks (ties share the average rank).
 fn rank_normalize(seqs: &[Vec<f64>]) -> Vec<Vec<f64>> {
-    let mut all: Vec<(f64, usize, usize)> =
-        seqs.iter().enumerate().flat_map(|(i, s)| s.iter().enumerate().map(move |(j, x)| (*x, i, j))).collect();
+    let mut all: Vec<(f64, usize, usize)> = seqs
+        .iter()
+        .enumerate()
+        .flat_map(|(i, s)| s.iter().enumerate().map(move |(j, x)| (*x, i, j)))
+        .collect();
     all.sort_by(|a, b| a.0.total_cmp(&b.0));
     let s = all.len() as f64;
     let mut out: Vec<Vec<f64>> = seqs.iter().map(|q| vec![0.0; q.len()]).collect();
@@ -66,7 +101,13 @@ fn rhat_of(seqs: &[Vec<f64>]) -> f64 {
     let means: Vec<f64> = seqs.iter().map(|s| mean(s)).collect();
     let grand = mean(&means);
     let b = n / (means.len() as f64 - 1.0) * means.iter().map(|m| (m - grand).powi(2)).sum::<f64>();
-    let w = mean(&seqs.iter().zip(&means).map(|(s, m)| s.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)).collect::<Vec<_>>());
+    let w = mean(
+        &seqs
+            .iter()
+            .zip(&means)
+            .map(|(s, m)| s.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0))
+            .collect::<Vec<_>>(),
+    );
     if w <= 0.0 {
         return if b <= 0.0 { 1.0 } else { f64::INFINITY };
     }
@@ -94,15 +135,32 @@ pub fn bulk_ess(chains: &[Vec<f64>]) -> f64 {
     let n = z[0].len();
     let means: Vec<f64> = z.iter().map(|c| mean(c)).collect();
     // Autocovariance of each sequence at lag t, computed on demand: Geyer's sum stops early.
-    let acov = |c: &[f64], mu: f64, t: usize| (0..n - t).map(|i| (c[i] - mu) * (c[i + t] - mu)).sum::<f64>() / n as f64;
-    let w = mean(&z.iter().zip(&means).map(|(c, mu)| acov(c, *mu, 0) * n as f64 / (n as f64 - 1.0)).collect::<Vec<_>>());
+    let acov = |c: &[f64], mu: f64, t: usize| {
+        (0..n - t)
+            .map(|i| (c[i] - mu) * (c[i + t] - mu))
+            .sum::<f64>()
+            / n as f64
+    };
+    let w = mean(
+        &z.iter()
+            .zip(&means)
+            .map(|(c, mu)| acov(c, *mu, 0) * n as f64 / (n as f64 - 1.0))
+            .collect::<Vec<_>>(),
+    );
     let grand = mean(&means);
     let b = n as f64 / (m as f64 - 1.0) * means.iter().map(|x| (x - grand).powi(2)).sum::<f64>();
     let var_plus = (n as f64 - 1.0) / n as f64 * w + b / n as f64;
     if var_plus <= 0.0 {
         return f64::NAN;
     }
-    let rho = |t: usize| 1.0 - (w - mean(&z.iter().zip(&means).map(|(c, mu)| acov(c, *mu, t)).collect::<Vec<_>>())) / var_plus;
+    let rho = |t: usize| {
+        1.0 - (w - mean(
+            &z.iter()
+                .zip(&means)
+                .map(|(c, mu)| acov(c, *mu, t))
+                .collect::<Vec<_>>(),
+        )) / var_plus
+    };
     // Geyer: sum pairs P_k = rho_2k + rho_2k+1 while positive, forced monotone.
     let mut tau = -1.0;
     let mut prev = f64::INFINITY;
@@ -133,7 +191,8 @@ mod tests {
                 let mut x = 0.0;
                 (0..n)
                     .map(|_| {
-                        x = rho * x + (1.0 - rho * rho).sqrt() * rng.sample::<f64, _>(StandardNormal);
+                        x = rho * x
+                            + (1.0 - rho * rho).sqrt() * rng.sample::<f64, _>(StandardNormal);
                         x + shift * c as f64
                     })
                     .collect()

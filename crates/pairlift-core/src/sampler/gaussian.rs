@@ -21,7 +21,12 @@ pub struct Widths {
 
 impl Widths {
     /// pairlift's defaults in SPEC units (chosen by the mixing study in docs/sampler.md).
-    pub const DEFAULT: Widths = Widths { root_rotation: 0.01, root_translation: 0.005, swing: 0.02, length: 0.002 };
+    pub const DEFAULT: Widths = Widths {
+        root_rotation: 0.01,
+        root_translation: 0.005,
+        swing: 0.02,
+        length: 0.002,
+    };
 
     /// The 108 widths, in parameter order.
     pub fn vector(&self) -> [f64; NP2] {
@@ -62,7 +67,11 @@ pub fn draw_diag<R: Rng + ?Sized>(x: &Params, sigma: &[f64; NP2], rng: &mut R) -
 
 /// log N(to; from, diag sigma^2) without the constant.
 pub fn log_q_diag(to: &Params, from: &Params, sigma: &[f64; NP2]) -> f64 {
-    to.0.iter().zip(&from.0).zip(sigma).map(|((a, b), s)| -(a - b).powi(2) / (2.0 * s * s) - s.ln()).sum()
+    to.0.iter()
+        .zip(&from.0)
+        .zip(sigma)
+        .map(|((a, b), s)| -(a - b).powi(2) / (2.0 * s * s) - s.ln())
+        .sum()
 }
 
 /// The unbiased Gaussian proposal with fixed widths.

@@ -4,6 +4,7 @@
 pub mod diagnostics;
 pub mod gaussian;
 pub mod pair;
+pub mod run;
 pub mod velocity;
 
 use rand::{Rng, RngExt};
@@ -51,17 +52,33 @@ impl<S: Clone, C: Clone, A: Clone> ChainState<S, C, A> {
     {
         let (log_target, cache) = target.evaluate(&x);
         let aux = proposal.aux(target, &x, &cache);
-        ChainState { x, log_target, cache, aux, steps: 0, accepted: 0 }
+        ChainState {
+            x,
+            log_target,
+            cache,
+            aux,
+            steps: 0,
+            accepted: 0,
+        }
     }
 
     /// The acceptance rate so far.
     pub fn acceptance(&self) -> f64 {
-        if self.steps == 0 { 0.0 } else { self.accepted as f64 / self.steps as f64 }
+        if self.steps == 0 {
+            0.0
+        } else {
+            self.accepted as f64 / self.steps as f64
+        }
     }
 }
 
 /// One Metropolis-Hastings step (eq. 10); returns whether the proposal was accepted.
-pub fn step<T, P, R>(target: &T, proposal: &P, s: &mut ChainState<T::State, T::Cache, P::Aux>, rng: &mut R) -> bool
+pub fn step<T, P, R>(
+    target: &T,
+    proposal: &P,
+    s: &mut ChainState<T::State, T::Cache, P::Aux>,
+    rng: &mut R,
+) -> bool
 where
     T: Target,
     P: Proposal<T>,
@@ -76,7 +93,8 @@ where
         return false;
     }
     let aux = proposal.aux(target, &y, &cache);
-    let log_alpha = lt - s.log_target + proposal.log_q(&s.x, &y, &aux) - proposal.log_q(&y, &s.x, &s.aux);
+    let log_alpha =
+        lt - s.log_target + proposal.log_q(&s.x, &y, &aux) - proposal.log_q(&y, &s.x, &s.aux);
     if u.ln() < log_alpha {
         s.x = y;
         s.log_target = lt;
@@ -143,7 +161,10 @@ mod tests {
     fn a_state_dependent_proposal_recovers_the_target() {
         // Mean 0 and variance 1 within 0.05 (the chain's standard errors are about 0.01).
         let (mean, var) = moments(true);
-        assert!(mean.abs() < 0.05 && (var - 1.0).abs() < 0.05, "mean {mean}, var {var}");
+        assert!(
+            mean.abs() < 0.05 && (var - 1.0).abs() < 0.05,
+            "mean {mean}, var {var}"
+        );
     }
 
     #[test]
@@ -151,6 +172,9 @@ mod tests {
         // Without Q(x|x')/Q(x'|x) the wide proposals far out are over-accepted: the variance inflates.
         let (mean, var) = moments(false);
         assert!(mean.abs() < 0.1, "mean {mean}");
-        assert!((var - 1.0).abs() > 0.2, "variance {var} should be off without the Hastings term");
+        assert!(
+            (var - 1.0).abs() > 0.2,
+            "variance {var} should be off without the Hastings term"
+        );
     }
 }

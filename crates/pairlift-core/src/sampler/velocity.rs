@@ -37,7 +37,11 @@ pub struct VelocitySettings {
 
 impl Default for VelocitySettings {
     fn default() -> Self {
-        VelocitySettings { sigma0: Widths::DEFAULT.scaled(0.5), damping: 0.03, scale: 1.0 }
+        VelocitySettings {
+            sigma0: Widths::DEFAULT.scaled(0.5),
+            damping: 0.03,
+            scale: 1.0,
+        }
     }
 }
 
@@ -51,7 +55,10 @@ pub struct VelocityBiased {
 impl VelocityBiased {
     /// The proposal with these settings.
     pub fn new(settings: VelocitySettings) -> Self {
-        VelocityBiased { settings, sigma0: settings.sigma0.vector() }
+        VelocityBiased {
+            settings,
+            sigma0: settings.sigma0.vector(),
+        }
     }
 }
 
@@ -85,9 +92,15 @@ pub fn lifted_motions<L: JointLimits, D: Dissimilarity>(
     let mut out = Vec::new();
     for m in matches {
         let e = &kb.entries()[m.best];
-        let Some(nb) = e.next.or(e.prev).map(|n| &kb.entries()[n]) else { continue };
-        let Some(q) = project(&base, m.view) else { continue };
-        let Some(qn) = ic::normalize(&q) else { continue };
+        let Some(nb) = e.next.or(e.prev).map(|n| &kb.entries()[n]) else {
+            continue;
+        };
+        let Some(q) = project(&base, m.view) else {
+            continue;
+        };
+        let Some(qn) = ic::normalize(&q) else {
+            continue;
+        };
         let c = q.iter().copied().sum::<DVec2>() / NJ2 as f64;
         let rms = (q.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64).sqrt();
         let sim = ic::align(&e.ic.pts, &qn);

@@ -1,0 +1,367 @@
+//! `pairlift sample`: MCMC from seeds to a run folder; `--resume` continues an interrupted run.
+
+use anyhow::{Context, Result, bail};
+use indicatif::{ProgressBar, ProgressStyle};
+use pairlift_core::PosePair;
+use pairlift_core::knowledge::KnowledgeBase;
+use pairlift_core::likelihood::{Candidates, Likelihood};
+use pairlift_core::pose::{Params, ik};
+use pairlift_core::sampler::diagnostics::{bulk_ess, split_rhat};
+use pairlift_core::sampler::pair::{Checkpoint, Record};
+use pairlift_core::sampler::run::{ProposalKind, SampleSettings, Sink, run};
+use pairlift_core::skeleton::{NJ, joint};
+use pairlift_core::view::{SIGMA_V, ViewKde};
+use pairlift_io::run::{RunFolder, for_each_sample, read_checkpoints, read_run_json};
+use serde_json::{Value, json};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Sample 3D pose-pairs by Metropolis-Hastings from seeds, guided by 2D annotations.
+#[derive(clap::Args)]
+#[command(after_help = "Examples:
+  pairlift sample --annotations ann.json --seeds seed.json --out run1 --chains 4 --steps 5000
+  pairlift sample --annotations ann.json --bvh 60_01.bvh 61_01.bvh --frame 1200 --out run2
+  pairlift sample --resume run1        # after Ctrl-C or a kill: continues bit-identically
+
+The run folder holds samples.npy (float32 [N, 34, 3]), samples.csv, run.json and checkpoint/.")]
+pub struct Args {
+    /// Continue the run in this folder (all other options come from its run.json).
+    #[arg(long, conflicts_with_all = ["annotations", "out"])]
+    resume: Option<PathBuf>,
+    /// The 2D annotations (pairlift.annotations2d).
+    #[arg(long, required_unless_present = "resume")]
+    annotations: Option<PathBuf>,
+    /// Seed pose-pairs (pairlift.posepairs3d); chain k starts from seed k mod their number.
+    #[arg(long, conflicts_with = "bvh")]
+    seeds: Option<PathBuf>,
+    /// A seed from a BVH pair of takes (person A's file, person B's file), with --frame.
+    #[arg(long, num_args = 2, value_names = ["A_BVH", "B_BVH"])]
+    bvh: Vec<PathBuf>,
+    /// The frame of the BVH takes to seed from.
+    #[arg(long, requires = "bvh")]
+    frame: Option<usize>,
+    /// Joint mapping for --bvh (TOML or JSON; default: the CMU salsa mapping).
+    #[arg(long, requires = "bvh")]
+    mapping: Option<PathBuf>,
+    /// The run folder to create.
+    #[arg(long, required_unless_present = "resume")]
+    out: Option<PathBuf>,
+    /// Chains, run in parallel.
+    #[arg(long, default_value_t = 2)]
+    chains: usize,
+    /// Steps a chain.
+    #[arg(long, default_value_t = 1000)]
+    steps: u64,
+    /// Steps between writes and checkpoints.
+    #[arg(long, default_value_t = 100)]
+    block: u64,
+    /// Keep every N-th step.
+    #[arg(long, default_value_t = 1)]
+    thin: u64,
+    /// View samples m a likelihood (fixed per chain).
+    #[arg(long, default_value_t = 16)]
+    views: usize,
+    /// Random seed; with the chain index it fixes every random stream.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Truncation constant c of eq. 11.
+    #[arg(long, default_value_t = 100.0)]
+    c: f64,
+    /// Proposal: velocity (eq. 12) or gaussian.
+    #[arg(long, default_value = "velocity", value_parser = ["velocity", "gaussian"])]
+    proposal: String,
+    /// Scale the proposal widths sigma_0.
+    #[arg(long, default_value_t = 1.0)]
+    width_scale: f64,
+    /// Sample the prior alone (no likelihood; Gaussian proposal), the paper's Fig. 6(a).
+    #[arg(long)]
+    prior_only: bool,
+    /// Threads (default: all cores); the output does not depend on it.
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+pub fn load_seeds(a: &Args) -> Result<(Vec<PosePair>, Value)> {
+    if let Some(p) = &a.seeds {
+        let pairs = pairlift_io::json::read_posepairs(p)?;
+        if pairs.is_empty() {
+            bail!("{}: no pose-pairs to seed from", p.display());
+        }
+        return Ok((pairs, json!({"seeds": p})));
+    }
+    if a.bvh.len() == 2 {
+        let frame = a.frame.context("--bvh needs --frame F")?;
+        let m = match &a.mapping {
+            Some(p) => pairlift_io::bvh::JointMapping::read(p)?,
+            None => pairlift_io::bvh::JointMapping::cmu_salsa(),
+        };
+        let pairs = pairlift_io::bvh::load_pair(&a.bvh[0], &a.bvh[1], &m)?;
+        let pair = *pairs.get(frame).with_context(|| {
+            format!(
+                "{}: frame {frame} asked for, the takes have {} frames",
+                a.bvh[0].display(),
+                pairs.len()
+            )
+        })?;
+        return Ok((
+            vec![pair],
+            json!({"bvh": a.bvh, "frame": frame, "mapping": a.mapping}),
+        ));
+    }
+    bail!("no seed: give --seeds PAIRS.json, or --bvh A.bvh B.bvh --frame F")
+}
+
+/// Writes each block to the run folder and keeps run.json current.
+struct FolderSink {
+    folder: RunFolder,
+    meta: Value,
+    started: Instant,
+    elapsed_before: f64,
+}
+
+impl FolderSink {
+    fn meta_with(&self, status: &str, cps: &[Checkpoint]) -> Value {
+        let mut m = self.meta.clone();
+        m["status"] = json!(status);
+        m["samples"] = json!(self.folder.rows());
+        m["elapsed_s"] = json!(self.elapsed_before + self.started.elapsed().as_secs_f64());
+        m["chains"] = cps
+            .iter()
+            .map(|c| json!({"chain": c.chain, "steps": c.steps, "accepted": c.accepted,
+                "acceptance": if c.steps > 0 { c.accepted as f64 / c.steps as f64 } else { 0.0 }, "log_f0": c.log_f0}))
+            .collect();
+        m
+    }
+}
+
+impl Sink for FolderSink {
+    fn block(&mut self, records: &[Record], cps: &[Checkpoint]) -> std::result::Result<(), String> {
+        self.folder.append(records).map_err(|e| e.to_string())?;
+        self.folder.checkpoint(cps).map_err(|e| e.to_string())?;
+        let m = self.meta_with("running", cps);
+        self.folder.write_run_json(&m).map_err(|e| e.to_string())
+    }
+}
+
+fn angle_at(j: &[[f32; 3]], a: usize, b: usize, c: usize) -> f64 {
+    let v = |k: usize| glam::DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64);
+    (v(a) - v(b)).angle_between(v(c) - v(b))
+}
+
+/// R-hat, ESS and distance from the seed over the run folder's samples.
+pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) -> Result<Value> {
+    let names = [
+        "root_distance",
+        "a_l_knee_angle",
+        "b_r_elbow_angle",
+        "a_b_head_distance",
+    ];
+    let mut series: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); chains]; names.len()];
+    let mut travel = vec![(0.0f64, 0.0f64); chains];
+    for_each_sample(dir, |c, j| {
+        if c >= chains {
+            return;
+        }
+        let d = |a: usize, b: usize| {
+            ((j[a][0] - j[b][0]).powi(2)
+                + (j[a][1] - j[b][1]).powi(2)
+                + (j[a][2] - j[b][2]).powi(2))
+            .sqrt() as f64
+        };
+        series[0][c].push(d(joint::PELVIS, NJ + joint::PELVIS));
+        series[1][c].push(angle_at(j, joint::L_HIP, joint::L_KNEE, joint::L_ANKLE));
+        series[2][c].push(angle_at(
+            j,
+            NJ + joint::R_SHOULDER,
+            NJ + joint::R_ELBOW,
+            NJ + joint::R_WRIST,
+        ));
+        series[3][c].push(d(joint::HEAD, NJ + joint::HEAD));
+        let s = &seeds[c % seeds.len()];
+        let mean: f64 = (0..2 * NJ)
+            .map(|k| {
+                (glam::DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64) - s.0[k]).length()
+            })
+            .sum::<f64>()
+            / (2 * NJ) as f64;
+        travel[c] = (mean, travel[c].1.max(mean));
+    })?;
+    let mut out = serde_json::Map::new();
+    for (n, s) in names.iter().zip(&series) {
+        let ess = bulk_ess(s);
+        out.insert(
+            n.to_string(),
+            json!({"split_rhat": split_rhat(s), "bulk_ess": ess, "ess_per_s": ess / elapsed.max(1e-9)}),
+        );
+    }
+    out.insert(
+        "distance_from_seed_m".into(),
+        travel
+            .iter()
+            .map(|(last, max)| json!({"last": last, "max": max}))
+            .collect(),
+    );
+    Ok(Value::Object(out))
+}
+
+pub fn run_cmd(a: Args) -> Result<()> {
+    if let Some(t) = a.threads {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(t)
+            .build_global()
+            .context("setting up threads")?;
+    }
+    let (dir, meta, settings, resume, seeds, ann_path) = match &a.resume {
+        Some(dir) => {
+            let meta = read_run_json(dir)?;
+            let settings: SampleSettings = serde_json::from_value(meta["settings"].clone())
+                .with_context(|| {
+                    format!("{}: settings unreadable", dir.join("run.json").display())
+                })?;
+            if meta["status"] == "complete" {
+                bail!(
+                    "{}: the run is complete ({} samples); nothing to resume",
+                    dir.display(),
+                    meta["samples"]
+                );
+            }
+            let cps = read_checkpoints(dir)?;
+            let seeds: Vec<PosePair> =
+                serde_json::from_value::<Vec<Vec<[f64; 3]>>>(meta["seed_pairs"].clone())
+                    .context("run.json: seed_pairs unreadable")?
+                    .iter()
+                    .map(|p| PosePair::from_rows(&std::array::from_fn(|k| p[k])))
+                    .collect();
+            let ann = PathBuf::from(
+                meta["inputs"]["annotations"]
+                    .as_str()
+                    .context("run.json: inputs.annotations")?,
+            );
+            (dir.clone(), meta, settings, Some(cps), seeds, ann)
+        }
+        None => {
+            let out = a.out.clone().expect("clap requires --out");
+            let ann = a.annotations.clone().expect("clap requires --annotations");
+            if a.chains == 0 || a.steps == 0 {
+                bail!("--chains and --steps must be at least 1");
+            }
+            if !(a.c > 1.0) || !(a.width_scale > 0.0) {
+                bail!("--c must be above 1 and --width-scale above 0");
+            }
+            let (seeds, seed_src) = load_seeds(&a)?;
+            let mut settings = SampleSettings {
+                chains: a.chains,
+                steps: a.steps,
+                block: a.block.max(1),
+                thin: a.thin.max(1),
+                views: a.views.max(1),
+                seed: a.seed,
+                c: a.c,
+                proposal: if a.proposal == "gaussian" {
+                    ProposalKind::Gaussian
+                } else {
+                    ProposalKind::Velocity
+                },
+                prior_only: a.prior_only,
+                ..SampleSettings::default()
+            };
+            settings.widths = settings.widths.scaled(a.width_scale);
+            settings.velocity.sigma0 = settings.velocity.sigma0.scaled(a.width_scale);
+            let ann_abs =
+                std::fs::canonicalize(&ann).with_context(|| format!("{}", ann.display()))?;
+            let meta = json!({
+                "format": "pairlift.run", "version": 1, "pairlift": env!("CARGO_PKG_VERSION"),
+                "command": std::env::args().collect::<Vec<_>>(),
+                "inputs": {"annotations": ann_abs, "seed_source": seed_src},
+                "settings": settings,
+                "likelihood": {"dissimilarity": "interaction-coordinates", "sigma_l": 0.01, "candidates": "exact", "sigma_v": SIGMA_V},
+                "prior": {"limits": "anatomical", "capsules": "one-bone-apart", "alpha": 10.0, "sigma_p": 0.05, "max_invalid": 8},
+                "seed_pairs": seeds.iter().map(|p| p.to_rows().to_vec()).collect::<Vec<_>>(),
+            });
+            (out, meta, settings, None, seeds, ann_abs)
+        }
+    };
+    let seqs = pairlift_io::json::read_annotations(&ann_path)?;
+    let kb = KnowledgeBase::new(&seqs).with_context(|| ann_path.display().to_string())?;
+    let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
+    let lik = Likelihood::new(&kb, Candidates::Exact);
+    let prior = crate::model::default_prior();
+    let folder = match &resume {
+        None => RunFolder::create(&dir)?,
+        Some(cps) => RunFolder::reopen(&dir, cps.iter().map(|c| c.steps / settings.thin).sum())?,
+    };
+    let elapsed_before = meta["elapsed_s"].as_f64().unwrap_or(0.0);
+    let mut sink = FolderSink {
+        folder,
+        meta,
+        started: Instant::now(),
+        elapsed_before,
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || {
+            if stop.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+            eprintln!("\nstopping after this block (press Ctrl-C again to quit at once; --resume continues)");
+        })
+        .context("installing the Ctrl-C handler")?;
+    }
+    let total = settings.steps * settings.chains as u64;
+    let bar = if std::io::stderr().is_terminal() {
+        ProgressBar::new(total)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  {msg}  eta {eta}")
+            .expect("a valid template"),
+    );
+    let thetas: Vec<Params> = seeds.iter().map(ik).collect();
+    let summaries = run(
+        &prior,
+        &lik,
+        &kde,
+        &thetas,
+        &settings,
+        resume.as_deref(),
+        &mut sink,
+        &stop,
+        &mut |p| {
+            bar.set_position(p.steps);
+            bar.set_message(format!(
+                "acceptance {:.3}",
+                p.accepted as f64 / p.steps.max(1) as f64
+            ));
+        },
+    )?;
+    bar.finish_and_clear();
+    let steps_done: u64 = summaries.iter().map(|s| s.steps).sum();
+    let complete = summaries.iter().all(|s| s.steps >= settings.steps);
+    let elapsed = sink.elapsed_before + sink.started.elapsed().as_secs_f64();
+    let cps = read_checkpoints(&dir)?;
+    let mut m = sink.meta_with(if complete { "complete" } else { "interrupted" }, &cps);
+    m["steps_per_s"] = json!(steps_done as f64 / elapsed.max(1e-9));
+    let accepted: u64 = summaries.iter().map(|s| s.accepted).sum();
+    m["accepted_per_s"] = json!(accepted as f64 / elapsed.max(1e-9));
+    m["diagnostics"] = diagnostics(&dir, settings.chains, &seeds, elapsed)?;
+    sink.folder.write_run_json(&m)?;
+    eprintln!(
+        "{}: {} samples from {} chains, {steps_done} steps in {elapsed:.1} s ({:.1} steps/s), acceptance {:.3}{}",
+        dir.display(),
+        sink.folder.rows(),
+        settings.chains,
+        steps_done as f64 / elapsed.max(1e-9),
+        accepted as f64 / steps_done.max(1) as f64,
+        if complete {
+            ""
+        } else {
+            "; interrupted: continue with --resume"
+        }
+    );
+    Ok(())
+}
