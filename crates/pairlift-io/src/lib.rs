@@ -1,3 +1,4 @@
 //! pairlift-io: every file format pairlift reads or writes.
 
 pub mod data;
+pub mod mat5;
