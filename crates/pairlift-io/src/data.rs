@@ -24,6 +24,9 @@ pub fn test_data(set: &str) -> Option<PathBuf> {
             dir.display()
         );
     }
-    eprintln!("SKIPPED: data set {} absent; set PAIRLIFT_DATA to run this test", dir.display());
+    eprintln!(
+        "SKIPPED: data set {} absent; set PAIRLIFT_DATA to run this test",
+        dir.display()
+    );
     None
 }
