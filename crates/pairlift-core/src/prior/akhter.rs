@@ -14,30 +14,38 @@
 //! `angleSprd` grid; any other bone, at its parent's bin, must lie on the inner side of
 //! `sepPlane` and inside the `bounds` box of its projection on the plane (axes from `E2`).
 //! As in the release, a NaN plane is invalid, a NaN box coordinate never is. Unlike it, a
-//! bone of zero or non-finite length is invalid (the release would call it valid).
+//! bone of zero or non-finite length is invalid (the release would call it valid), and a
+//! bone at exactly +180 degrees azimuth (local y = +0, x < 0) or +90 elevation is binned
+//! as -180 / the top row: the release's bins 121 (azimuth) and 61 (elevation) hold only
+//! those exact values and are empty in every grid, so it refuses, for one, a right upper
+//! arm held exactly horizontal and sideways, though 1 degree up or down passes.
 //! Frames come from the pose itself, so the test ignores rotation, translation and scale.
 //!
 //! # Mapping to our skeleton (SPEC 1)
-//! | model joint | ours | | model joint | ours |
-//! |---|---|---|---|---|
-//! | 1 belly | pelvis | | 10 / 14 R/L-hip | r_hip / l_hip |
-//! | 2 neck | thorax | | 11 / 15 R/L-knee | r_knee / l_knee |
-//! | 3-5 R-shoulder, elbow, wrist | r_shoulder, r_elbow, r_wrist | | 12 / 16 R/L-ankle | r_ankle / l_ankle |
-//! | 6-8 L-shoulder, elbow, wrist | l_shoulder, l_elbow, l_wrist | | 13 / 17 R/L-foot | none |
-//! | 9 face/upper neck | head | | | |
+//! | model joints (1-based) | ours |
+//! |---|---|
+//! | 1 belly, 2 neck, 9 face/upper neck | pelvis, thorax, head |
+//! | 3, 4, 5: R-shoulder, elbow, wrist | r_shoulder, r_elbow, r_wrist |
+//! | 6, 7, 8: L-shoulder, elbow, wrist | l_shoulder, l_elbow, l_wrist |
+//! | 10, 11, 12: R-hip, knee, ankle | r_hip, r_knee, r_ankle |
+//! | 14, 15, 16: L-hip, knee, ankle | l_hip, l_knee, l_ankle |
+//! | 13, 17: R-foot, L-foot | none |
 //!
 //! The model's back-bone is our pelvis → thorax (through spine) and its head bone our
-//! thorax → head (through neck); `head` rather than `neck` because the model's head bone is
-//! about as long as thorax → head and runs along the back-bone. Our skeleton has no feet, so
-//! the two foot bones are not tested: 9 bones are, and [`JointLimits::violations`] counts
-//! them by their child joint (r/l elbow, wrist, knee, ankle and head), at most 9.
+//! thorax → head (through neck); `head` rather than `neck` because the model's head bone,
+//! measured against its upper leg, is as long as our thorax → head, and runs along the
+//! back-bone. Our skeleton has no feet, so the two foot bones are not tested: 9 bones are,
+//! and [`JointLimits::violations`] counts them by their child joint (r/l elbow, wrist, knee,
+//! ankle and head), at most 9. The release's readme.pdf lists another joint order (2
+//! R-shldr, ..., 8 Neck); the files' `edges` and `Si` agree with the order above.
 //!
 //! Handedness: the model's data are left-handed. In `staticPose.mat` and `testPose.mat`,
 //! y up, the toes, forearms and shanks show the body facing −x, with its right side at +z;
 //! a right-handed body facing −x with y up has its right at −z. So our poses (right-handed,
-//! SPEC 9) are mirrored (x → −x) before the test and mirrored back after a repair. The
-//! io tests confirm it: a right upper arm pointing through the chest to the left is
-//! refused only with the mirror; without it, it reads as a right arm held out sideways.
+//! SPEC 9) are mirrored (x → −x) before the test and mirrored back after a repair. Without
+//! the mirror a left-right symmetric pose in effect faces backwards: a hand-made standing
+//! pose, forearms bent 20 degrees forwards, then fails at both wrists, and a right upper arm
+//! raised forwards fails too; with it, both pass (the io tests check this).
 //!
 //! # The repair ([`JointLimits::nearest_valid`]), after the release's `isvalid` second output
 //! Bones are visited in order; a repaired bone keeps its length, and a bone's children keep
@@ -45,22 +53,40 @@
 //! does. A torso child snaps to the centre of the nearest occupied `angleSprd` bin
 //! (nearest by angle; the release takes the nearest `boundries` point in bin-index space,
 //! which ignores the azimuth wrap and the crowding of bins near the poles) among the bins
-//! where its child has a plane. Any other bone is projected along the plane normal, its
-//! projection clamped into the box shrunk by 0.06 a side (the release's margin, here at most
-//! a quarter of the box width), then lifted back onto the unit sphere on the inner side of
-//! the plane; a lower leg that lands outside its `angleSprd` grid then moves to the nearest
-//! occupied bin that passes plane and box, as the release does. Unlike the release, a child
-//! valid before its parent moved is tested again under the parent's new bin, and the lift is
-//! exact (the release's uses |Xh| for |Xh|^2, so its bones change length). The torso (hips,
-//! shoulders, spine) never moves. Only directions change; a pose with a degenerate torso or
-//! non-finite joints is returned unchanged.
+//! where its child has a plane. For any other bone, the release's candidate: its projection
+//! on the plane clamped into the box shrunk by 0.06 a side (at most a quarter of the box
+//! width here), lifted back onto the unit sphere on the inner side of the plane. A bone
+//! beyond the plane keeps its in-plane coordinates, so it is reflected through the plane,
+//! which can turn it far; so the point of the plane's circle nearest the bone (along its
+//! great circle) is tried too, as it is and clamped and lifted the same way, and of the
+//! candidates that pass the test the nearest is kept. A lower leg that lands outside its
+//! `angleSprd` grid then moves to the nearest occupied bin that passes plane and box, as in
+//! the release. Unlike the release, a child
+//! that was valid before its parent moved is tested again under the parent's new bin, a
+//! torso child is moved when its child has no plane at its bin, and the lift is exact (the
+//! release's uses |Xh| for |Xh|^2, so its bones change length). The torso (hips, shoulders,
+//! spine) never moves. A pose with non-finite joints or a degenerate torso comes back
+//! unchanged.
 //!
-//! What was checked (the io crate's tests, which read the files in place): `staticPose` `Si`
-//! passes (0 of 11 bones invalid); `testPose` `S1` has 1 invalid bone, the left lower leg;
-//! both give the same flags after 1,000 random rotations, translations and scalings; a knee
-//! bent backwards, an elbow bent backwards and a right upper arm through the chest are
-//! refused; repair leaves 0 invalid bones on `S1` and on every one of 2,000 random poses,
-//! with bone lengths kept to 1e-9.
+//! # What was checked
+//! By the io crate's tests, which read the files in place:
+//! - `staticPose` `Si` and `testPose` `S1` pass: 0 of their 11 tested bones are invalid,
+//!   and both stay so under 10 random rotations, translations and scalings each, as do 100
+//!   random poses (over 300 invalid bones among them); a standing pose of ours stays valid
+//!   under 1,000 rotations.
+//! - A knee bent 60 degrees backwards, an elbow bent 60 degrees backwards and a right upper
+//!   arm pointing through the chest are refused (r_ankle, l_wrist, r_elbow), and repaired.
+//!   A T-pose arm passes, exactly horizontal too (thanks to the wrapped bin 121).
+//! - After a repair, 2,000 random poses of ours have 0 violations, bone lengths kept to
+//!   1e-9. With the model's own skeleton the feet can stay invalid (about 9% of random
+//!   poses): when a lower leg's bin has no foot plane only moving the lower leg would help,
+//!   which the repair does not do; our skeleton has no feet, so this never shows here.
+//! - Once, outside the repository: a stdlib-only Python transcription of the Python port
+//!   (SaadManzur/PosePriorPython) gave the same flags on `Si`, `S1` and 400 random poses.
+//! - The extra repair candidates lower the mean turn of a repaired bone over 1,000 random
+//!   poses from 51.2 to 48.4 degrees; the knee bent backwards turns 63 degrees instead of
+//!   85, the elbow 96 instead of 122.
+//! - Cost (opt-level 2, this machine): `violations` about 2 µs, `nearest_valid` about 25 µs.
 
 use glam::{DMat3, DQuat, DVec3};
 
@@ -239,6 +265,10 @@ pub struct AkhterBlack {
     jmp: f64,
     n_az: usize,
     n_el: usize,
+    /// Whether `jmp` divides 360, so the last azimuth bin holds only +180.
+    az_seam: bool,
+    /// Whether `jmp` divides 180, so the last elevation bin holds only +90.
+    el_seam: bool,
     a: DVec3,
     di: [DVec3; MODEL_NB],
     parts: Vec<Part>,
@@ -331,6 +361,8 @@ impl AkhterBlack {
             jmp: p.jmp,
             n_az,
             n_el,
+            az_seam: (360.0 / p.jmp).fract() == 0.0,
+            el_seam: (180.0 / p.jmp).fract() == 0.0,
             a,
             di,
             parts: Vec::with_capacity(CHLDS.len()),
@@ -437,14 +469,21 @@ impl AkhterBlack {
         out
     }
 
-    /// The bin of a local bone (column-major index), as the release computes it.
+    /// The bin of a local bone (column-major index), as the release computes it, except that
+    /// the bins holding exactly +180 azimuth or +90 elevation (never filled) are wrapped.
     fn bin(&self, b: DVec3) -> Option<usize> {
         let t = b.y.atan2(b.x).to_degrees();
         let p = b.z.atan2(b.x.hypot(b.y)).to_degrees();
-        let tj = ((t + 180.0) / self.jmp + 1.0).floor();
-        let pj = ((p + 90.0) / self.jmp + 1.0).floor();
+        let mut tj = ((t + 180.0) / self.jmp + 1.0).floor();
+        let mut pj = ((p + 90.0) / self.jmp + 1.0).floor();
         if !(tj >= 1.0 && tj <= self.n_az as f64 && pj >= 1.0 && pj <= self.n_el as f64) {
             return None;
+        }
+        if self.az_seam && tj == self.n_az as f64 {
+            tj = 1.0; // +180 is -180
+        }
+        if self.el_seam && pj == self.n_el as f64 {
+            pj -= 1.0; // the pole, into the top row
         }
         Some((tj as usize - 1) + self.n_az * (pj as usize - 1))
     }
@@ -641,26 +680,58 @@ impl AkhterBlack {
                 };
                 let bx = shrink(bnd);
                 let rmax = disc_radius(pl.d)?;
-                let u = project_box_disc([t2.dot(bn), t3.dot(bn)], bx, rmax);
-                let mut x = lift(u, pl.e1, t2, t3, pl.d, pl.e1.dot(bn))?;
+                let alpha0 = pl.e1.dot(bn);
+                let u0 = [t2.dot(bn), t3.dot(bn)];
+                let admits =
+                    |x: &DVec3| self.verdict(part, *x, bins, RETEST_MARGIN) == Verdict::Valid;
+                let mut best: Option<DVec3> = None;
+                let mut consider = |x: Option<DVec3>| {
+                    if let Some(x) = x.filter(admits)
+                        && best.is_none_or(|b| x.dot(bn) > b.dot(bn))
+                    {
+                        best = Some(x);
+                    }
+                };
+                // The release's candidate: the projection clamped into the box, lifted.
+                consider(lift(
+                    project_box_disc(u0, bx, rmax),
+                    pl.e1,
+                    t2,
+                    t3,
+                    pl.d,
+                    alpha0,
+                ));
+                // A bone beyond the plane: the nearest point of the plane's circle on the
+                // sphere (along the great circle), as it is and clamped into the box.
+                let h = pl.d + 2.0 * PLANE_MARGIN;
+                let n0 = u0[0].hypot(u0[1]);
+                if alpha0 + pl.d > -PLANE_MARGIN && h.abs() < 1.0 && n0 > 0.0 {
+                    let rb = (1.0 - h * h).sqrt();
+                    let ub = [u0[0] * rb / n0, u0[1] * rb / n0];
+                    consider(Some((t2 * ub[0] + t3 * ub[1] - pl.e1 * h).normalize()));
+                    let uc = project_box_disc(ub, bx, rmax);
+                    consider(lift(uc, pl.e1, t2, t3, pl.d, alpha0));
+                }
+                let mut x = best?;
+                let u = [t2.dot(x), t3.dot(x)];
                 if let Some((occ, cands)) = spread
                     && !self.bin(x).is_some_and(|k| occ[k])
                 {
                     // As the release does for the lower legs: the nearest occupied bin that
                     // passes the plane, its projection clamped into the box.
-                    let mut best: Option<([f64; 2], f64)> = None;
+                    let mut nearest_bin: Option<([f64; 2], f64)> = None;
                     for &(_, c) in cands {
                         if pl.e1.dot(c) + pl.d >= 0.0 {
                             continue;
                         }
                         let uc = project_box_disc([t2.dot(c), t3.dot(c)], bx, rmax);
                         let dist = (uc[0] - u[0]).powi(2) + (uc[1] - u[1]).powi(2);
-                        if best.is_none_or(|(_, d)| dist < d) {
-                            best = Some((uc, dist));
+                        if nearest_bin.is_none_or(|(_, d)| dist < d) {
+                            nearest_bin = Some((uc, dist));
                         }
                     }
-                    if let Some((uc, _)) = best
-                        && let Some(xc) = lift(uc, pl.e1, t2, t3, pl.d, pl.e1.dot(bn))
+                    if let Some((uc, _)) = nearest_bin
+                        && let Some(xc) = lift(uc, pl.e1, t2, t3, pl.d, alpha0).filter(admits)
                     {
                         x = xc;
                     }

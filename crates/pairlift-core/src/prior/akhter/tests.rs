@@ -209,12 +209,14 @@ fn akhter_bins_follow_the_release() {
     let m = model();
     // +x: azimuth 0, elevation 0 -> bins 61, 31 (1-based).
     assert_eq!(m.bin(DVec3::X), Some(60 + NAZ * 30));
-    // Just below azimuth 180 is bin 120; bin 121 holds exactly 180 only; -180 is bin 1.
+    // Just below azimuth 180 is bin 120; -180 is bin 1, and so is +180 exactly, which the
+    // release puts in a bin 121 of its own.
     assert_eq!(m.bin(DVec3::new(-1.0, 1e-9, 0.0)), Some(119 + NAZ * 30));
-    assert_eq!(m.bin(DVec3::new(-1.0, 0.0, 0.0)), Some(120 + NAZ * 30));
     assert_eq!(m.bin(DVec3::new(-1.0, -0.0, 0.0)), Some(NAZ * 30));
-    // Straight up is elevation 90: the last row.
-    assert_eq!(m.bin(DVec3::Z), Some(60 + NAZ * 60));
+    assert_eq!(m.bin(DVec3::new(-1.0, 0.0, 0.0)), Some(NAZ * 30));
+    // Straight up is elevation 90: the release's row 61, here the top row 60.
+    assert_eq!(m.bin(DVec3::Z), Some(60 + NAZ * 59));
+    assert_eq!(m.bin(DVec3::new(1.0, 0.0, 1e9)), Some(60 + NAZ * 59));
     assert_eq!(m.bin(DVec3::ZERO * f64::NAN), None);
     for (k, c) in m.centres(&vec![true; NAZ * NEL]) {
         assert_eq!(m.bin(c), Some(k));
