@@ -371,7 +371,8 @@ pub fn parse_with_limits(bytes: &[u8], limits: Limits) -> Result<MatFile, MatErr
                 return Err(MatError::Malformed {
                     at: el.at,
                     what: format!(
-                        "top-level element of type {t}; only miMATRIX (14) and miCOMPRESSED (15) may appear here"
+                        "top-level element of type {t}; only miMATRIX (14) and \
+                         miCOMPRESSED (15) may appear here"
                     ),
                 });
             }
