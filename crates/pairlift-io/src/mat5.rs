@@ -2,10 +2,11 @@
 //! the Akhter & Black joint-angle model: zlib-compressed variables, numeric arrays of any
 //! rank, logical, char, cell and struct arrays.
 //!
-//! Why hand-written: of the crates on crates.io (checked with `cargo info`, 2025), `matfile`
-//! 0.5.0 reads numeric arrays only and skips cell, struct and char arrays, and `mat5` 0.1.0
-//! reads dense and sparse numeric matrices but refuses cells, structs, chars and arrays of
-//! rank above 2. The model keeps its grids in cells of 121x61x4 arrays, so neither reads it.
+//! Why hand-written: of the crates on crates.io, `matfile` 0.5.0 reads numeric arrays only
+//! and skips cell, struct and char arrays (its README says so), and `mat5` 0.1.0 reads dense
+//! and sparse numeric matrices but refuses cells, structs, chars and arrays of rank above 2
+//! (read in their sources). The model keeps its grids in cells of 121x61x4 arrays, so
+//! neither reads it. Whether they are maintained was not judged, only what they read.
 //!
 //! Hostile input gives a [`MatError`] naming the byte offset, never a panic: every length is
 //! checked against the bytes present, array sizes are checked for overflow and against the
