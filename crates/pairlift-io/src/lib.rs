@@ -1,7 +1,9 @@
 //! pairlift-io: every file format pairlift reads or writes.
 
+pub mod akhter;
 pub mod bvh;
 pub mod data;
 pub mod json;
+pub mod mat5;
 pub mod run;
 pub mod salsa;

@@ -1,9 +1,11 @@
 //! The physical prior of eq. 2: joint limits, interpenetration, and their combination.
 
+pub mod akhter;
 pub mod anatomical;
 pub mod capsules;
 pub mod limits;
 
+pub use akhter::AkhterBlack;
 pub use anatomical::Anatomical;
 pub use capsules::{Capsules, SelfPairs};
 pub use limits::JointLimits;
