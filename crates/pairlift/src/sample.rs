@@ -76,9 +76,15 @@ pub struct Args {
     /// Scale the proposal widths sigma_0.
     #[arg(long, default_value_t = 1.0)]
     width_scale: f64,
+    /// Scale of the lifted annotated motion in the velocity-biased proposal (1 = eq. 12).
+    #[arg(long, default_value_t = 1.0)]
+    velocity_scale: f64,
     /// Sample the prior alone (no likelihood; Gaussian proposal), the paper's Fig. 6(a).
     #[arg(long)]
     prior_only: bool,
+    /// For tests: behave as if Ctrl-C came after this many blocks.
+    #[arg(long, hide = true)]
+    interrupt_after_blocks: Option<u64>,
     /// Threads (default: all cores); the output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -270,6 +276,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
             };
             settings.widths = settings.widths.scaled(a.width_scale);
             settings.velocity.sigma0 = settings.velocity.sigma0.scaled(a.width_scale);
+            settings.velocity.scale = a.velocity_scale;
             let ann_abs =
                 std::fs::canonicalize(&ann).with_context(|| format!("{}", ann.display()))?;
             let meta = json!({
@@ -322,6 +329,8 @@ pub fn run_cmd(a: Args) -> Result<()> {
             .expect("a valid template"),
     );
     let thetas: Vec<Params> = seeds.iter().map(ik).collect();
+    let interrupt_after = a.interrupt_after_blocks;
+    let mut blocks_done = 0u64;
     let summaries = run(
         &prior,
         &lik,
@@ -332,6 +341,10 @@ pub fn run_cmd(a: Args) -> Result<()> {
         &mut sink,
         &stop,
         &mut |p| {
+            blocks_done += 1;
+            if interrupt_after.is_some_and(|k| blocks_done >= k) {
+                stop.store(true, Ordering::SeqCst);
+            }
             bar.set_position(p.steps);
             bar.set_message(format!(
                 "acceptance {:.3}",
