@@ -1,5 +1,6 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
+mod demo;
 mod model;
 mod prepare;
 mod sample;
@@ -18,6 +19,7 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    Demo(demo::Args),
     Score(score::Args),
     Prepare(prepare::Args),
     Sample(sample::Args),
@@ -26,6 +28,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Demo(a) => demo::run(a),
         Command::Score(a) => score::run(a),
         Command::Prepare(a) => prepare::run(a),
         Command::Sample(a) => sample::run_cmd(a),

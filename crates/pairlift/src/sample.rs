@@ -4,7 +4,7 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
-use pairlift_core::likelihood::{Candidates, Likelihood};
+use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood};
 use pairlift_core::pose::{Params, ik};
 use pairlift_core::sampler::diagnostics::{bulk_ess, split_rhat};
 use pairlift_core::sampler::pair::{Checkpoint, Record};
@@ -76,8 +76,12 @@ pub struct Args {
     /// Scale the proposal widths sigma_0.
     #[arg(long, default_value_t = 1.0)]
     width_scale: f64,
-    /// Scale of the lifted annotated motion in the velocity-biased proposal (1 = eq. 12).
-    #[arg(long, default_value_t = 1.0)]
+    /// The likelihood bandwidth sigma_l (the paper's and SPEC 6's is 0.01).
+    #[arg(long, default_value_t = 0.01)]
+    sigma_l: f64,
+    /// Scale of the lifted annotated motion in the velocity-biased proposal (1 = eq. 12 as
+    /// written, which stalls: see docs/sampler.md).
+    #[arg(long, default_value_t = 0.1)]
     velocity_scale: f64,
     /// Sample the prior alone (no likelihood; Gaussian proposal), the paper's Fig. 6(a).
     #[arg(long)]
@@ -213,6 +217,37 @@ pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) 
     Ok(Value::Object(out))
 }
 
+/// A sampling run to start or continue, however it was asked for (CLI, demo).
+pub struct Job {
+    pub dir: PathBuf,
+    pub meta: Value,
+    pub settings: SampleSettings,
+    pub resume: Option<Vec<Checkpoint>>,
+    pub seeds: Vec<PosePair>,
+    pub annotations: PathBuf,
+    pub interrupt_after_blocks: Option<u64>,
+    /// Print the closing summary line.
+    pub verbose: bool,
+}
+
+/// The run.json skeleton of a new run.
+pub fn new_meta(
+    annotations: &Path,
+    seed_source: Value,
+    settings: &SampleSettings,
+    seeds: &[PosePair],
+) -> Value {
+    json!({
+        "format": "pairlift.run", "version": 1, "pairlift": env!("CARGO_PKG_VERSION"),
+        "command": std::env::args().collect::<Vec<_>>(),
+        "inputs": {"annotations": annotations, "seed_source": seed_source},
+        "settings": settings,
+        "likelihood": {"dissimilarity": "interaction-coordinates", "candidates": "exact", "sigma_v": SIGMA_V},
+        "prior": {"limits": "anatomical", "capsules": "one-bone-apart", "alpha": 10.0, "sigma_p": 0.05, "max_invalid": 8},
+        "seed_pairs": seeds.iter().map(|p| p.to_rows().to_vec()).collect::<Vec<_>>(),
+    })
+}
+
 pub fn run_cmd(a: Args) -> Result<()> {
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new()
@@ -254,8 +289,8 @@ pub fn run_cmd(a: Args) -> Result<()> {
             if a.chains == 0 || a.steps == 0 {
                 bail!("--chains and --steps must be at least 1");
             }
-            if !(a.c > 1.0) || !(a.width_scale > 0.0) {
-                bail!("--c must be above 1 and --width-scale above 0");
+            if !(a.c > 1.0 && a.width_scale > 0.0 && a.sigma_l > 0.0) {
+                bail!("--c must be above 1, --width-scale and --sigma-l above 0");
             }
             let (seeds, seed_src) = load_seeds(&a)?;
             let mut settings = SampleSettings {
@@ -272,6 +307,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
                     ProposalKind::Velocity
                 },
                 prior_only: a.prior_only,
+                sigma_l: a.sigma_l,
                 ..SampleSettings::default()
             };
             settings.widths = settings.widths.scaled(a.width_scale);
@@ -279,22 +315,50 @@ pub fn run_cmd(a: Args) -> Result<()> {
             settings.velocity.scale = a.velocity_scale;
             let ann_abs =
                 std::fs::canonicalize(&ann).with_context(|| format!("{}", ann.display()))?;
-            let meta = json!({
-                "format": "pairlift.run", "version": 1, "pairlift": env!("CARGO_PKG_VERSION"),
-                "command": std::env::args().collect::<Vec<_>>(),
-                "inputs": {"annotations": ann_abs, "seed_source": seed_src},
-                "settings": settings,
-                "likelihood": {"dissimilarity": "interaction-coordinates", "sigma_l": 0.01, "candidates": "exact", "sigma_v": SIGMA_V},
-                "prior": {"limits": "anatomical", "capsules": "one-bone-apart", "alpha": 10.0, "sigma_p": 0.05, "max_invalid": 8},
-                "seed_pairs": seeds.iter().map(|p| p.to_rows().to_vec()).collect::<Vec<_>>(),
-            });
+            let meta = new_meta(&ann_abs, seed_src, &settings, &seeds);
             (out, meta, settings, None, seeds, ann_abs)
         }
     };
+    run_job(Job {
+        dir,
+        meta,
+        settings,
+        resume,
+        seeds,
+        annotations: ann_path,
+        interrupt_after_blocks: a.interrupt_after_blocks,
+        verbose: true,
+    })
+    .map(|_| ())
+}
+
+/// What a finished (or interrupted) run did.
+pub struct Outcome {
+    pub steps: u64,
+    pub accepted: u64,
+}
+
+/// Runs a job to its end or to an interruption, writing the run folder.
+pub fn run_job(job: Job) -> Result<Outcome> {
+    let Job {
+        dir,
+        meta,
+        settings,
+        resume,
+        seeds,
+        annotations: ann_path,
+        interrupt_after_blocks,
+        verbose,
+    } = job;
     let seqs = pairlift_io::json::read_annotations(&ann_path)?;
     let kb = KnowledgeBase::new(&seqs).with_context(|| ann_path.display().to_string())?;
     let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
-    let lik = Likelihood::new(&kb, Candidates::Exact);
+    let lik = Likelihood::with(
+        &kb,
+        InteractionCoordinates,
+        settings.sigma_l,
+        Candidates::Exact,
+    );
     let prior = crate::model::default_prior();
     let folder = match &resume {
         None => RunFolder::create(&dir)?,
@@ -329,7 +393,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
             .expect("a valid template"),
     );
     let thetas: Vec<Params> = seeds.iter().map(ik).collect();
-    let interrupt_after = a.interrupt_after_blocks;
+    let interrupt_after = interrupt_after_blocks;
     let mut blocks_done = 0u64;
     let summaries = run(
         &prior,
@@ -363,18 +427,23 @@ pub fn run_cmd(a: Args) -> Result<()> {
     m["accepted_per_s"] = json!(accepted as f64 / elapsed.max(1e-9));
     m["diagnostics"] = diagnostics(&dir, settings.chains, &seeds, elapsed)?;
     sink.folder.write_run_json(&m)?;
-    eprintln!(
-        "{}: {} samples from {} chains, {steps_done} steps in {elapsed:.1} s ({:.1} steps/s), acceptance {:.3}{}",
-        dir.display(),
-        sink.folder.rows(),
-        settings.chains,
-        steps_done as f64 / elapsed.max(1e-9),
-        accepted as f64 / steps_done.max(1) as f64,
-        if complete {
-            ""
-        } else {
-            "; interrupted: continue with --resume"
-        }
-    );
-    Ok(())
+    if verbose {
+        eprintln!(
+            "{}: {} samples from {} chains, {steps_done} steps in {elapsed:.1} s ({:.1} steps/s), acceptance {:.3}{}",
+            dir.display(),
+            sink.folder.rows(),
+            settings.chains,
+            steps_done as f64 / elapsed.max(1e-9),
+            accepted as f64 / steps_done.max(1) as f64,
+            if complete {
+                ""
+            } else {
+                "; interrupted: continue with --resume"
+            }
+        );
+    }
+    Ok(Outcome {
+        steps: steps_done,
+        accepted,
+    })
 }

@@ -45,6 +45,8 @@ pub struct SampleSettings {
     pub velocity: VelocitySettings,
     /// Sample the prior alone (no likelihood), as in the paper's Fig. 6(a).
     pub prior_only: bool,
+    /// The likelihood bandwidth sigma_l the chains use.
+    pub sigma_l: f64,
 }
 
 impl Default for SampleSettings {
@@ -61,6 +63,7 @@ impl Default for SampleSettings {
             widths: Widths::DEFAULT,
             velocity: VelocitySettings::default(),
             prior_only: false,
+            sigma_l: crate::likelihood::SIGMA_L,
         }
     }
 }

@@ -40,7 +40,7 @@ impl Default for VelocitySettings {
         VelocitySettings {
             sigma0: Widths::DEFAULT.scaled(0.5),
             damping: 0.03,
-            scale: 0.2,
+            scale: 0.1,
         }
     }
 }

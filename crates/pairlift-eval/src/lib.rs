@@ -1,0 +1,3 @@
+//! pairlift-eval: reading run folders into reports and pictures.
+
+pub mod sheet;

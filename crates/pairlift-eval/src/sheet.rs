@@ -1,0 +1,111 @@
+//! A sheet of samples beside the 2D annotations that support them (the paper's Fig. 11), PNG.
+
+use glam::DVec2;
+use pairlift_core::skeleton::{NJ, NJ2, bones};
+use plotters::prelude::*;
+use std::path::Path;
+
+/// One row: a sample's projection, then the annotations nearest to it (normalised, y up).
+pub struct Row {
+    pub sample: [DVec2; NJ2],
+    pub annotations: Vec<[DVec2; NJ2]>,
+}
+
+/// Writing the picture failed.
+#[derive(Debug, thiserror::Error)]
+#[error("{path}: {what}")]
+pub struct SheetError {
+    pub path: String,
+    pub what: String,
+}
+
+const PANEL: u32 = 240;
+const PERSON: [RGBColor; 2] = [RGBColor(30, 90, 200), RGBColor(210, 50, 40)];
+
+fn draw_pair<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    pts: &[DVec2; NJ2],
+    grey: bool,
+) -> Result<(), String> {
+    let (w, h) = area.dim_in_pixel();
+    let bg = if grey { RGBColor(242, 242, 242) } else { WHITE };
+    area.fill(&bg).map_err(|e| e.to_string())?;
+    // Fit the pair into the panel with a margin, keeping its aspect.
+    let (mut lo, mut hi) = (DVec2::splat(f64::INFINITY), DVec2::splat(f64::NEG_INFINITY));
+    for p in pts {
+        lo = lo.min(*p);
+        hi = hi.max(*p);
+    }
+    let span = (hi - lo).max_element().max(1e-9);
+    let scale = 0.85 * w.min(h) as f64 / span;
+    let mid = (lo + hi) * 0.5;
+    let px = |p: DVec2| {
+        let q = (p - mid) * scale;
+        ((w as f64 / 2.0 + q.x) as i32, (h as f64 / 2.0 - q.y) as i32)
+    };
+    for (person, colour) in PERSON.iter().enumerate() {
+        let o = person * NJ;
+        for (a, b) in bones() {
+            let line =
+                PathElement::new(vec![px(pts[o + a]), px(pts[o + b])], colour.stroke_width(3));
+            area.draw(&line).map_err(|e| e.to_string())?;
+        }
+        for p in &pts[o..o + NJ] {
+            area.draw(&Circle::new(px(*p), 3, colour.filled()))
+                .map_err(|e| e.to_string())?;
+        }
+    }
+    Ok(())
+}
+
+/// Draws the rows: each sample (white panel) then its annotations (grey panels); person A blue,
+/// person B red. Written to a temporary beside `path` and renamed, so no half picture is left.
+pub fn write_sheet(path: &Path, rows: &[Row]) -> Result<(), SheetError> {
+    let err = |what: String| SheetError {
+        path: path.display().to_string(),
+        what,
+    };
+    let cols = 1 + rows.iter().map(|r| r.annotations.len()).max().unwrap_or(0) as u32;
+    let tmp = path.with_extension("tmp.png");
+    {
+        let root = BitMapBackend::new(&tmp, (cols * PANEL, rows.len().max(1) as u32 * PANEL))
+            .into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let panels = root.split_evenly((rows.len().max(1), cols as usize));
+        for (r, row) in rows.iter().enumerate() {
+            let c0 = r * cols as usize;
+            draw_pair(&panels[c0].margin(4, 4, 4, 4), &row.sample, false).map_err(err)?;
+            for (k, a) in row.annotations.iter().enumerate() {
+                draw_pair(&panels[c0 + 1 + k].margin(4, 4, 4, 4), a, true).map_err(err)?;
+            }
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_sheet_is_a_png_with_drawn_pixels() {
+        let pair: [DVec2; NJ2] =
+            std::array::from_fn(|k| DVec2::new((k % 7) as f64, (k / 7) as f64 + (k / NJ) as f64));
+        let rows = vec![
+            Row {
+                sample: pair,
+                annotations: vec![pair, pair],
+            },
+            Row {
+                sample: pair,
+                annotations: vec![pair],
+            },
+        ];
+        let p = std::env::temp_dir().join(format!("pairlift-sheet-{}.png", std::process::id()));
+        write_sheet(&p, &rows).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        assert_eq!(&bytes[1..4], b"PNG");
+        assert!(bytes.len() > 2000, "something was drawn");
+    }
+}

@@ -1,0 +1,218 @@
+//! `pairlift demo`: the built-in interaction rendered to 2D clips, one seed from it, a short
+//! sampling run, and a picture of samples beside the annotations that support them (Fig. 11).
+
+use crate::sample::{Job, new_meta, run_job};
+use anyhow::{Context, Result, bail};
+use glam::DVec3;
+use pairlift_core::PosePair;
+use pairlift_core::frame::LocalFrame;
+use pairlift_core::ic::d_i;
+use pairlift_core::knowledge::{KnowledgeBase, Sequence};
+use pairlift_core::likelihood::{InteractionCoordinates, Likelihood};
+use pairlift_core::sampler::run::SampleSettings;
+use pairlift_core::skeleton::NJ2;
+use pairlift_core::synth::{Pixels, realistic_view, render_clip};
+use pairlift_eval::sheet::{Row, write_sheet};
+use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
+use pairlift_io::run::{for_each_sample, read_checkpoints, read_run_json};
+use rand::SeedableRng;
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Run the built-in demo: a procedural couple in dance hold, seen in 8 clips from random views,
+/// sampled from one seed; writes a run folder, a summary and a picture.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Example:\n  pairlift demo --out pairlift-demo\n\nThen look at pairlift-demo/samples.png and pairlift-demo/summary.md."
+)]
+pub struct Args {
+    /// Output folder.
+    #[arg(long, default_value = "pairlift-demo")]
+    out: PathBuf,
+    /// Chains.
+    #[arg(long, default_value_t = 2)]
+    chains: usize,
+    /// Steps a chain.
+    #[arg(long, default_value_t = 2000)]
+    steps: u64,
+    /// Random seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Replace an earlier demo in --out.
+    #[arg(long)]
+    force: bool,
+}
+
+const CLIPS: usize = 8;
+const CLIP_LEN: usize = 30;
+
+pub fn run(a: Args) -> Result<()> {
+    let t0 = Instant::now();
+    if a.out.join("run").exists() {
+        if !a.force {
+            bail!(
+                "{} holds a demo already: pass --force to replace it, or choose another --out",
+                a.out.display()
+            );
+        }
+        if !a.out.join("demo.json").exists() {
+            bail!(
+                "{}: not a pairlift demo folder; not replacing it",
+                a.out.display()
+            );
+        }
+        std::fs::remove_dir_all(&a.out).with_context(|| format!("removing {}", a.out.display()))?;
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let frames = pairlift_core::demo::animation(8.0);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let mut seqs = Vec::new();
+    for c in 0..CLIPS {
+        let start = c * (frames.len() - CLIP_LEN) / (CLIPS - 1);
+        let clip = render_clip(
+            &frames[start..start + CLIP_LEN],
+            realistic_view(&mut rng),
+            Pixels::default(),
+            start as i64,
+        )?;
+        seqs.push(Sequence {
+            name: format!("demo-clip-{c}"),
+            frames: clip.frames,
+        });
+    }
+    let seed_pair = frames[frames.len() / 2];
+    let ann_path = a.out.join("annotations.json");
+    write_atomic(&ann_path, annotations_json(&seqs).as_bytes())?;
+    write_atomic(
+        &a.out.join("seed.json"),
+        posepairs_json(&[seed_pair]).as_bytes(),
+    )?;
+    write_atomic(
+        &a.out.join("truth.json"),
+        posepairs_json(&frames).as_bytes(),
+    )?;
+    write_atomic(
+        &a.out.join("demo.json"),
+        json!({"pairlift": env!("CARGO_PKG_VERSION"), "seed": a.seed})
+            .to_string()
+            .as_bytes(),
+    )?;
+
+    let settings = SampleSettings {
+        chains: a.chains.max(1),
+        steps: a.steps.max(1),
+        block: 100,
+        views: 8,
+        seed: a.seed,
+        ..SampleSettings::default()
+    };
+    let ann_abs = std::fs::canonicalize(&ann_path)?;
+    let dir = a.out.join("run");
+    let seeds = vec![seed_pair];
+    let meta = new_meta(
+        &ann_abs,
+        json!({"demo": "couple at t = 4 s"}),
+        &settings,
+        &seeds,
+    );
+    eprintln!(
+        "demo: {} annotations in {CLIPS} clips; sampling {} chains x {} steps ...",
+        CLIPS * CLIP_LEN,
+        settings.chains,
+        settings.steps
+    );
+    let outcome = run_job(Job {
+        dir: dir.clone(),
+        meta,
+        settings: settings.clone(),
+        resume: None,
+        seeds,
+        annotations: ann_abs,
+        interrupt_after_blocks: None,
+        verbose: true,
+    })?;
+
+    // The picture: per chain, samples at a third, two thirds and the end, each beside its three
+    // nearest annotations under the chain's own view samples.
+    let kb = KnowledgeBase::new(&seqs)?;
+    let cps = read_checkpoints(&dir)?;
+    let per_chain = settings.steps;
+    let picks: Vec<u64> = (0..settings.chains as u64)
+        .flat_map(|c| [per_chain / 3, 2 * per_chain / 3, per_chain - 1].map(|s| c * per_chain + s))
+        .collect();
+    let mut chosen: Vec<(usize, PosePair)> = Vec::new();
+    let mut row = 0u64;
+    for_each_sample(&dir, |chain, j| {
+        if picks.contains(&row) {
+            let pts: [DVec3; NJ2] =
+                std::array::from_fn(|k| DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64));
+            chosen.push((chain, PosePair(pts)));
+        }
+        row += 1;
+    })?;
+    let mut rows = Vec::new();
+    for (chain, pair) in &chosen {
+        let Ok(frame) = LocalFrame::of(pair) else {
+            continue;
+        };
+        let mut scored: Vec<(f64, usize, usize)> = Vec::new();
+        for (vi, v) in cps[*chain].views.iter().enumerate() {
+            let q = Likelihood::<InteractionCoordinates>::project(pair, &frame, *v);
+            for (k, e) in kb.entries().iter().enumerate() {
+                scored.push((d_i(&e.ic, &q), k, vi));
+            }
+        }
+        scored.sort_by(|x, y| x.0.total_cmp(&y.0));
+        let mut best: Vec<(f64, usize, usize)> = Vec::new();
+        for s in scored {
+            if best.len() == 3 {
+                break;
+            }
+            if !best.iter().any(|b| b.1 == s.1) {
+                best.push(s);
+            }
+        }
+        let Some(first) = best.first() else { continue };
+        let q =
+            Likelihood::<InteractionCoordinates>::project(pair, &frame, cps[*chain].views[first.2]);
+        rows.push(Row {
+            sample: q.pts,
+            annotations: best.iter().map(|b| kb.entries()[b.1].ic.pts).collect(),
+        });
+    }
+    let png = a.out.join("samples.png");
+    write_sheet(&png, &rows)?;
+
+    let m = read_run_json(&dir)?;
+    let d = &m["diagnostics"];
+    let summary = format!(
+        "# pairlift demo\n\n{} annotations ({CLIPS} clips of {CLIP_LEN} frames, random views) of a procedural couple in dance hold;\n\
+         seed: the couple at t = 4 s. {} chains x {} steps, m = {} views, seed {}.\n\n\
+         | figure | value |\n|---|---|\n| samples | {} |\n| acceptance | {:.3} |\n| steps/s | {:.1} |\n\
+         | split R-hat, pelvis distance | {:.3} |\n| bulk ESS, pelvis distance | {:.1} |\n| wall time, whole demo | {:.1} s |\n\n\
+         ![samples](samples.png)\n\nEach row: a sample (white, person A blue, B red) projected under its best view, then the three\n\
+         annotations nearest to it in d_I (grey). Rows: each chain at a third, two thirds and the end of its run.\n",
+        CLIPS * CLIP_LEN,
+        settings.chains,
+        settings.steps,
+        settings.views,
+        a.seed,
+        m["samples"],
+        outcome.accepted as f64 / outcome.steps.max(1) as f64,
+        m["steps_per_s"].as_f64().unwrap_or(0.0),
+        d["root_distance"]["split_rhat"]
+            .as_f64()
+            .unwrap_or(f64::NAN),
+        d["root_distance"]["bulk_ess"].as_f64().unwrap_or(f64::NAN),
+        t0.elapsed().as_secs_f64()
+    );
+    write_atomic(&a.out.join("summary.md"), summary.as_bytes())?;
+    eprintln!(
+        "demo: done in {:.1} s; see {} and {}",
+        t0.elapsed().as_secs_f64(),
+        a.out.join("summary.md").display(),
+        png.display()
+    );
+    Ok(())
+}
