@@ -7,15 +7,13 @@ use glam::DVec3;
 use pairlift_core::PosePair;
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::ic::d_i;
-use pairlift_core::knowledge::{KnowledgeBase, Sequence};
+use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{InteractionCoordinates, Likelihood};
 use pairlift_core::sampler::run::SampleSettings;
 use pairlift_core::skeleton::NJ2;
-use pairlift_core::synth::{Pixels, realistic_view, render_clip};
 use pairlift_eval::sheet::{Row, write_sheet};
 use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
 use pairlift_io::run::{for_each_sample, read_checkpoints, read_run_json};
-use rand::SeedableRng;
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -66,21 +64,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let frames = pairlift_core::demo::animation(8.0);
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
-    let mut seqs = Vec::new();
-    for c in 0..CLIPS {
-        let start = c * (frames.len() - CLIP_LEN) / (CLIPS - 1);
-        let clip = render_clip(
-            &frames[start..start + CLIP_LEN],
-            realistic_view(&mut rng),
-            Pixels::default(),
-            start as i64,
-        )?;
-        seqs.push(Sequence {
-            name: format!("demo-clip-{c}"),
-            frames: clip.frames,
-        });
-    }
+    let seqs = pairlift::demo_annotations(a.seed);
     let seed_pair = frames[frames.len() / 2];
     let ann_path = a.out.join("annotations.json");
     write_atomic(&ann_path, annotations_json(&seqs).as_bytes())?;

@@ -1,7 +1,6 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
 mod demo;
-mod model;
 mod prepare;
 mod sample;
 mod score;

@@ -4,7 +4,6 @@ use anyhow::{Context, Result, bail};
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{Candidates, Likelihood, ViewMatch};
 use pairlift_core::pose::ik;
-use pairlift_core::prior::{Anatomical, Capsules, PhysicalPrior, SelfPairs};
 use pairlift_core::view::View;
 use serde_json::{Value, json};
 use std::io::Write;
@@ -64,10 +63,7 @@ pub fn run(a: Args) -> Result<()> {
         Candidates::DEFAULT_RESTRICTED
     };
     let lik = Likelihood::new(&kb, cands);
-    let prior = PhysicalPrior::new(
-        Anatomical::built_in(),
-        Capsules::new(SelfPairs::OneBoneApart),
-    );
+    let prior = pairlift::default_prior();
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut matches: Vec<ViewMatch> = Vec::with_capacity(a.views.len());

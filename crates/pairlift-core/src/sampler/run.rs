@@ -314,3 +314,18 @@ where
         })
         .collect())
 }
+
+/// A sink that keeps every record in memory (for library use and tests; a run folder streams).
+#[derive(Default)]
+pub struct VecSink {
+    pub records: Vec<Record>,
+    pub checkpoints: Vec<Checkpoint>,
+}
+
+impl Sink for VecSink {
+    fn block(&mut self, records: &[Record], checkpoints: &[Checkpoint]) -> Result<(), String> {
+        self.records.extend_from_slice(records);
+        self.checkpoints = checkpoints.to_vec();
+        Ok(())
+    }
+}
