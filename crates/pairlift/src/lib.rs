@@ -43,7 +43,7 @@ pub use pairlift_eval as eval;
 pub use pairlift_io as io;
 
 use pairlift_core::knowledge::Sequence;
-use pairlift_core::prior::{Anatomical, Capsules, PhysicalPrior, SelfPairs};
+use pairlift_core::prior::{Anatomical, Capsules, JointLimits, PhysicalPrior, SelfPairs};
 use pairlift_core::synth::{Pixels, realistic_view, render_clip};
 use rand::SeedableRng;
 
@@ -77,4 +77,19 @@ pub fn demo_annotations(seed: u64) -> Vec<Sequence> {
             }
         })
         .collect()
+}
+
+/// The prior with the anatomical limits, or with Akhter & Black's model read from a user's
+/// `jointAngleModel_v2.mat` (research-only licence: pairlift never ships it).
+pub fn prior_with(
+    akhter_black: Option<&std::path::Path>,
+) -> Result<PhysicalPrior<Box<dyn JointLimits>>, String> {
+    let limits: Box<dyn JointLimits> = match akhter_black {
+        None => Box::new(Anatomical::built_in()),
+        Some(p) => Box::new(pairlift_io::akhter::load_akhter_black(p).map_err(|e| e.to_string())?),
+    };
+    Ok(PhysicalPrior::new(
+        limits,
+        Capsules::new(SelfPairs::OneBoneApart),
+    ))
 }

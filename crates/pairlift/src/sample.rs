@@ -83,6 +83,9 @@ pub struct Args {
     /// written, which stalls: see docs/sampler.md).
     #[arg(long, default_value_t = 0.1)]
     velocity_scale: f64,
+    /// Use Akhter & Black's joint-angle limits from this jointAngleModel_v2.mat (your copy).
+    #[arg(long, value_name = "MAT")]
+    akhter_black: Option<PathBuf>,
     /// Sample the prior alone (no likelihood; Gaussian proposal), the paper's Fig. 6(a).
     #[arg(long)]
     prior_only: bool,
@@ -315,7 +318,12 @@ pub fn run_cmd(a: Args) -> Result<()> {
             settings.velocity.scale = a.velocity_scale;
             let ann_abs =
                 std::fs::canonicalize(&ann).with_context(|| format!("{}", ann.display()))?;
-            let meta = new_meta(&ann_abs, seed_src, &settings, &seeds);
+            let mut meta = new_meta(&ann_abs, seed_src, &settings, &seeds);
+            if let Some(p) = &a.akhter_black {
+                let p = std::fs::canonicalize(p).with_context(|| p.display().to_string())?;
+                meta["prior"]["limits"] = json!("akhter-black");
+                meta["prior"]["akhter_black"] = json!(p);
+            }
             (out, meta, settings, None, seeds, ann_abs)
         }
     };
@@ -359,7 +367,8 @@ pub fn run_job(job: Job) -> Result<Outcome> {
         settings.sigma_l,
         Candidates::Exact,
     );
-    let prior = pairlift::default_prior();
+    let akhter = meta["prior"]["akhter_black"].as_str().map(PathBuf::from);
+    let prior = pairlift::prior_with(akhter.as_deref()).map_err(anyhow::Error::msg)?;
     let folder = match &resume {
         None => RunFolder::create(&dir)?,
         Some(cps) => RunFolder::reopen(&dir, cps.iter().map(|c| c.steps / settings.thin).sum())?,

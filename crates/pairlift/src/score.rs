@@ -27,6 +27,9 @@ pub struct Args {
     /// A view PSI,PHI in radians; repeat for several view samples.
     #[arg(long = "view", required = true, value_parser = parse_view, allow_hyphen_values = true)]
     views: Vec<View>,
+    /// Use Akhter & Black's joint-angle limits from this jointAngleModel_v2.mat (your copy).
+    #[arg(long, value_name = "MAT")]
+    akhter_black: Option<PathBuf>,
     /// Every annotation is a candidate (otherwise those of similar view, within 0.5 rad).
     #[arg(long)]
     exact: bool,
@@ -63,7 +66,7 @@ pub fn run(a: Args) -> Result<()> {
         Candidates::DEFAULT_RESTRICTED
     };
     let lik = Likelihood::new(&kb, cands);
-    let prior = pairlift::default_prior();
+    let prior = pairlift::prior_with(a.akhter_black.as_deref()).map_err(anyhow::Error::msg)?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut matches: Vec<ViewMatch> = Vec::with_capacity(a.views.len());

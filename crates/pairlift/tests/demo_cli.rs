@@ -15,16 +15,35 @@ fn demo_runs_end_to_end() {
     };
     let o = run(&[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for f in ["annotations.json", "seed.json", "truth.json", "summary.md", "samples.png", "run/samples.npy", "run/samples.csv", "run/run.json"] {
+    for f in [
+        "annotations.json",
+        "seed.json",
+        "truth.json",
+        "summary.md",
+        "samples.png",
+        "run/samples.npy",
+        "run/samples.csv",
+        "run/run.json",
+    ] {
         assert!(out.join(f).is_file(), "{f} missing");
     }
     let png = std::fs::read(out.join("samples.png")).unwrap();
     assert_eq!(&png[1..4], b"PNG");
-    assert!(png.len() > 10_000, "the picture has content ({} bytes)", png.len());
-    let run_json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("run/run.json")).unwrap()).unwrap();
+    assert!(
+        png.len() > 10_000,
+        "the picture has content ({} bytes)",
+        png.len()
+    );
+    let run_json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("run/run.json")).unwrap()).unwrap();
     assert_eq!(run_json["status"], "complete");
     assert_eq!(run_json["samples"], 600);
-    let accepted: u64 = run_json["chains"].as_array().unwrap().iter().map(|c| c["accepted"].as_u64().unwrap()).sum();
+    let accepted: u64 = run_json["chains"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|c| c["accepted"].as_u64().unwrap())
+        .sum();
     assert!(accepted > 10, "the chains move: {accepted} accepted");
     let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(summary.contains("acceptance") && summary.contains("samples.png"));

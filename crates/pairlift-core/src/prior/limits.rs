@@ -14,3 +14,16 @@ pub trait JointLimits: Send + Sync {
     /// The nearest pose the model accepts: bones keep their lengths, only directions move.
     fn nearest_valid(&self, person: &Person) -> Person;
 }
+
+/// A boxed model is a model, so the choice can be made at run time.
+impl<T: JointLimits + ?Sized> JointLimits for Box<T> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn violations(&self, person: &Person) -> usize {
+        (**self).violations(person)
+    }
+    fn nearest_valid(&self, person: &Person) -> Person {
+        (**self).nearest_valid(person)
+    }
+}
