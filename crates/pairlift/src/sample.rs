@@ -380,6 +380,9 @@ pub fn run_job(job: Job) -> Result<Outcome> {
         started: Instant::now(),
         elapsed_before,
     };
+    // run.json exists from the start, so a folder is never without its settings.
+    let start_meta = sink.meta_with("running", resume.as_deref().unwrap_or(&[]));
+    sink.folder.write_run_json(&start_meta)?;
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();

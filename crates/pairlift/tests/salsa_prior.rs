@@ -91,7 +91,9 @@ fn real_poses_hardly_penetrate() {
 #[test]
 fn akhter_black_on_the_salsa_frames() {
     let Some(takes) = common::salsa() else { return };
-    let Some(dir) = pairlift_io::data::test_data("akhter-black-poseprior") else { return };
+    let Some(dir) = pairlift_io::data::test_data("akhter-black-poseprior") else {
+        return;
+    };
     let model = pairlift_io::akhter::load_akhter_black(dir.join("jointAngleModel_v2.mat")).unwrap();
     let (mut n, mut ok) = (0usize, 0usize);
     let mut per_bone = [0usize; 17];
@@ -111,8 +113,17 @@ fn akhter_black_on_the_salsa_frames() {
             ok += good as usize;
         }
     }
-    let worst: Vec<String> = per_bone.iter().enumerate().filter(|(_, c)| **c > 0).map(|(j, c)| format!("{} {c}", NAMES[j])).collect();
-    eprintln!("akhter-black limits: {ok} of {n} salsa frames accepted ({:.1} %); invalid bones: {}", 100.0 * ok as f64 / n as f64, worst.join(", "));
+    let worst: Vec<String> = per_bone
+        .iter()
+        .enumerate()
+        .filter(|(_, c)| **c > 0)
+        .map(|(j, c)| format!("{} {c}", NAMES[j]))
+        .collect();
+    eprintln!(
+        "akhter-black limits: {ok} of {n} salsa frames accepted ({:.1} %); invalid bones: {}",
+        100.0 * ok as f64 / n as f64,
+        worst.join(", ")
+    );
     // The model comes from other people's motion capture: it is reported, not required to accept salsa.
     assert!(n > 5000);
 }

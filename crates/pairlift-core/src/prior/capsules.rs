@@ -2,9 +2,10 @@
 //!
 //! The segment-segment distance is written by hand (Ericson, "Real-Time Collision Detection",
 //! sec. 5.1.9) rather than taken from parry3d: for 32 capsules the whole sum is one small loop of
-//! closed-form distances (measured on this machine, release: about 5 us against 411 us for
-//! parry3d's general contact queries, which also cost 24 s of build). The tests check it against
-//! a brute-force minimum over sampled points.
+//! closed-form distances. Measured on this machine (release): 15 us for the whole sum over the
+//! 414 pairs of a pose-pair, against 411 us for parry3d's general contact query over 32 capsules
+//! (which also costs 24 s of build). The tests check it against a brute-force minimum over
+//! sampled points.
 
 use crate::skeleton::{NJ, NJ2, PosePair, joint::*, parent};
 use glam::DVec3;
