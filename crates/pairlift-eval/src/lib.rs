@@ -1,3 +1,6 @@
-//! pairlift-eval: reading run folders into reports and pictures.
+//! pairlift-eval: 3D dissimilarities and coverage (SPEC 8), reports and pictures.
 
+pub mod coverage;
+pub mod delaunay3;
+pub mod metrics;
 pub mod sheet;

@@ -1,0 +1,333 @@
+//! The 3D dissimilarities of SPEC 8: D_C (Cartesian after Kabsch), D_I3 (interaction coordinates
+//! on the 3D Delaunay edges) and D_S (3D shape contexts), each with a prepared form of a pose,
+//! an exact lower bound for pruning, and early abandoning above a bound.
+
+use crate::delaunay3;
+use glam::{DMat3, DVec3};
+use nalgebra::{Matrix3, Vector3};
+use pairlift_core::frame::LocalFrame;
+use pairlift_core::skeleton::{NJ2, PosePair};
+
+/// The rigid (rotation + translation, no scale, no reflection) least-squares map of `s` onto
+/// `g` (Kabsch), as a rotation applied to s's centred points.
+pub fn kabsch(g_centred: &[DVec3; NJ2], s_centred: &[DVec3; NJ2]) -> DMat3 {
+    let mut h = Matrix3::<f64>::zeros();
+    for (a, b) in s_centred.iter().zip(g_centred) {
+        h += Vector3::new(a.x, a.y, a.z) * Vector3::new(b.x, b.y, b.z).transpose();
+    }
+    let svd = h.svd(true, true);
+    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
+        return DMat3::IDENTITY;
+    };
+    let v = vt.transpose();
+    let d = (v * u.transpose()).determinant().signum();
+    let r = v
+        * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, if d == 0.0 { 1.0 } else { d }))
+        * u.transpose();
+    DMat3::from_cols_array(&[
+        r[(0, 0)],
+        r[(1, 0)],
+        r[(2, 0)],
+        r[(0, 1)],
+        r[(1, 1)],
+        r[(2, 1)],
+        r[(0, 2)],
+        r[(1, 2)],
+        r[(2, 2)],
+    ])
+}
+
+/// A pose prepared for D_C and D_I3: centred joints, distances to the centroid, Delaunay edges.
+#[derive(Clone, Debug)]
+pub struct Prepared {
+    pub centred: [DVec3; NJ2],
+    /// |joint - centroid|, for the D_C lower bound.
+    pub radial: [f32; NJ2],
+    /// 3D Delaunay edges (i < j), their lengths and weights 1 / max(beta, length).
+    pub edges: Vec<(u8, u8)>,
+    pub lens: Vec<f64>,
+    pub weights: Vec<f64>,
+    pub wsum: f64,
+}
+
+/// beta of D_I3, metres (SPEC 8).
+pub const BETA3: f64 = 0.05;
+
+impl Prepared {
+    /// Prepares a pose (its tetrahedralisation is the costly part, about 0.1 ms).
+    pub fn new(p: &PosePair) -> Self {
+        let c = p.0.iter().copied().sum::<DVec3>() / NJ2 as f64;
+        let centred = p.0.map(|x| x - c);
+        let radial = centred.map(|x| x.length() as f32);
+        let edges = delaunay3::edges(&centred);
+        let lens: Vec<f64> = edges
+            .iter()
+            .map(|&(i, j)| (centred[i as usize] - centred[j as usize]).length())
+            .collect();
+        let weights: Vec<f64> = lens.iter().map(|l| 1.0 / l.max(BETA3)).collect();
+        let wsum = weights.iter().sum();
+        Prepared {
+            centred,
+            radial,
+            edges,
+            lens,
+            weights,
+            wsum,
+        }
+    }
+}
+
+/// D_C: mean joint distance after aligning s onto g.
+pub fn d_c(g: &Prepared, s: &Prepared) -> f64 {
+    let r = kabsch(&g.centred, &s.centred);
+    g.centred
+        .iter()
+        .zip(&s.centred)
+        .map(|(a, b)| (*a - r * *b).length())
+        .sum::<f64>()
+        / NJ2 as f64
+}
+
+/// A lower bound on D_C without alignment: mean | |g_k - g0| - |s_k - s0| | (rotation invariant).
+pub fn d_c_lower(g: &Prepared, s: &Prepared) -> f64 {
+    g.radial
+        .iter()
+        .zip(&s.radial)
+        .map(|(a, b)| (a - b).abs())
+        .sum::<f32>() as f64
+        / NJ2 as f64
+}
+
+fn d_i3_terms(g: &Prepared, s: &Prepared, rot: Option<&DMat3>) -> f64 {
+    let sp = |k: u8| match rot {
+        Some(r) => *r * s.centred[k as usize],
+        None => s.centred[k as usize],
+    };
+    let diff = |i: u8, j: u8| -> f64 {
+        let ug = g.centred[i as usize] - g.centred[j as usize];
+        match rot {
+            Some(_) => (ug - (sp(i) - sp(j))).length(),
+            // Without the rotation only the lengths are known: | |u_g| - |u_s| | <= |u_g - u_s|.
+            None => (ug.length() - (s.centred[i as usize] - s.centred[j as usize]).length()).abs(),
+        }
+    };
+    let a: f64 = g
+        .edges
+        .iter()
+        .zip(&g.weights)
+        .map(|(&(i, j), w)| w * diff(i, j))
+        .sum::<f64>()
+        / g.wsum;
+    let b: f64 = s
+        .edges
+        .iter()
+        .zip(&s.weights)
+        .map(|(&(i, j), w)| w * diff(i, j))
+        .sum::<f64>()
+        / s.wsum;
+    a + b
+}
+
+/// D_I3: eq. 8 in 3D after the rigid alignment of s onto g, edges of each pose's own
+/// tetrahedralisation, beta = 0.05 m (a rigid map keeps s's edge lengths and weights).
+pub fn d_i3(g: &Prepared, s: &Prepared) -> f64 {
+    let r = kabsch(&g.centred, &s.centred);
+    d_i3_terms(g, s, Some(&r))
+}
+
+/// A lower bound on D_I3 from edge lengths alone (no alignment).
+pub fn d_i3_lower(g: &Prepared, s: &Prepared) -> f64 {
+    d_i3_terms(g, s, None)
+}
+
+/// Shape-context bins: 5 log-radius x 8 azimuth x 4 elevation = 160.
+pub const SC_R: usize = 5;
+pub const SC_AZ: usize = 8;
+pub const SC_EL: usize = 4;
+
+/// A pose's 3D shape contexts: for each joint, the bins of the 33 others (sorted), in the
+/// pair's own local frame (SPEC 3; world axes where it is undefined), radii relative to the mean
+/// pairwise distance, log-spaced from 1/8 to 2.
+#[derive(Clone, Debug)]
+pub struct ShapeContext {
+    bins: [[u8; NJ2 - 1]; NJ2],
+}
+
+impl ShapeContext {
+    /// The shape contexts of a pose.
+    pub fn new(p: &PosePair) -> Self {
+        let (i, j, k) = match LocalFrame::of(p) {
+            Ok(f) => (f.i, f.j, f.k),
+            Err(_) => (DVec3::X, DVec3::Y, DVec3::Z),
+        };
+        let mut mean = 0.0;
+        for a in 0..NJ2 {
+            for b in a + 1..NJ2 {
+                mean += (p.0[a] - p.0[b]).length();
+            }
+        }
+        mean /= (NJ2 * (NJ2 - 1) / 2) as f64;
+        let mean = mean.max(1e-9);
+        let mut bins = [[0u8; NJ2 - 1]; NJ2];
+        let (lo, hi) = ((1.0f64 / 8.0).ln(), 2f64.ln());
+        for a in 0..NJ2 {
+            let mut n = 0;
+            for b in 0..NJ2 {
+                if a == b {
+                    continue;
+                }
+                let d = p.0[b] - p.0[a];
+                let r = d.length() / mean;
+                let rb = if r <= 0.0 {
+                    0
+                } else {
+                    (((r.ln() - lo) / (hi - lo)) * SC_R as f64)
+                        .floor()
+                        .clamp(0.0, (SC_R - 1) as f64) as usize
+                };
+                let (x, y, z) = (d.dot(i), d.dot(j), d.dot(k));
+                let az = ((z.atan2(x) + std::f64::consts::PI) / std::f64::consts::TAU
+                    * SC_AZ as f64)
+                    .floor()
+                    .clamp(0.0, (SC_AZ - 1) as f64) as usize;
+                let el_angle = y.atan2((x * x + z * z).sqrt());
+                let el = ((el_angle + std::f64::consts::FRAC_PI_2) / std::f64::consts::PI
+                    * SC_EL as f64)
+                    .floor()
+                    .clamp(0.0, (SC_EL - 1) as f64) as usize;
+                bins[a][n] = (rb * SC_AZ * SC_EL + az * SC_EL + el) as u8;
+                n += 1;
+            }
+            bins[a].sort_unstable();
+        }
+        ShapeContext { bins }
+    }
+}
+
+/// chi^2 cost of two sorted bin lists of 33 points each (histograms normalised to 1).
+fn chi2(a: &[u8; NJ2 - 1], b: &[u8; NJ2 - 1]) -> f64 {
+    let (mut i, mut j) = (0, 0);
+    let mut cost = 0.0;
+    let n = (NJ2 - 1) as f64;
+    while i < a.len() || j < b.len() {
+        let bin = match (a.get(i), b.get(j)) {
+            (Some(x), Some(y)) => *x.min(y),
+            (Some(x), None) => *x,
+            (None, Some(y)) => *y,
+            (None, None) => break,
+        };
+        let (mut ca, mut cb) = (0.0, 0.0);
+        while a.get(i) == Some(&bin) {
+            ca += 1.0;
+            i += 1;
+        }
+        while b.get(j) == Some(&bin) {
+            cb += 1.0;
+            j += 1;
+        }
+        let (ha, hb) = (ca / n, cb / n);
+        cost += (ha - hb) * (ha - hb) / (ha + hb);
+    }
+    0.5 * cost
+}
+
+/// D_S: the mean chi^2 cost between corresponding joints' shape contexts; stops early (returning
+/// a value above `bound`) once the partial cost exceeds it.
+pub fn d_s_bounded(g: &ShapeContext, s: &ShapeContext, bound: f64) -> f64 {
+    let limit = bound * NJ2 as f64;
+    let mut total = 0.0;
+    for (a, b) in g.bins.iter().zip(&s.bins) {
+        total += chi2(a, b);
+        if total > limit {
+            return total / NJ2 as f64;
+        }
+    }
+    total / NJ2 as f64
+}
+
+/// D_S without a bound.
+pub fn d_s(g: &ShapeContext, s: &ShapeContext) -> f64 {
+    d_s_bounded(g, s, f64::INFINITY)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DQuat;
+    use proptest::prelude::*;
+
+    fn moved(p: &PosePair, angle: f64, t: DVec3) -> PosePair {
+        let r = DQuat::from_axis_angle(DVec3::new(0.2, 1.0, 0.4).normalize(), angle);
+        PosePair(p.0.map(|x| r * x + t))
+    }
+
+    #[test]
+    fn hand_checked_cases() {
+        let a = pairlift_core::demo::couple(1.0);
+        let pa = Prepared::new(&a);
+        assert!(d_c(&pa, &pa) < 1e-12 && d_i3(&pa, &pa) < 1e-12);
+        assert_eq!(d_s(&ShapeContext::new(&a), &ShapeContext::new(&a)), 0.0);
+        // Scaling about the centroid by 1 + e leaves R = I: D_C = e * mean |g_k - g0|, and each
+        // edge differs by e |u_e| (both poses share the same tetrahedralisation).
+        let e = 0.05;
+        let c = a.0.iter().copied().sum::<DVec3>() / NJ2 as f64;
+        let b = PosePair(a.0.map(|x| c + (x - c) * (1.0 + e)));
+        let pb = Prepared::new(&b);
+        let want_c = e * pa.centred.iter().map(|x| x.length()).sum::<f64>() / NJ2 as f64;
+        assert!(
+            (d_c(&pa, &pb) - want_c).abs() < 1e-12,
+            "{} vs {want_c}",
+            d_c(&pa, &pb)
+        );
+        assert_eq!(pa.edges, pb.edges);
+        let t1: f64 = pa
+            .lens
+            .iter()
+            .zip(&pa.weights)
+            .map(|(l, w)| w * e * l)
+            .sum::<f64>()
+            / pa.wsum;
+        let t2: f64 = pa
+            .lens
+            .iter()
+            .map(|l| e * l / (l * (1.0 + e)).max(BETA3))
+            .sum::<f64>()
+            / pa.lens
+                .iter()
+                .map(|l| 1.0 / (l * (1.0 + e)).max(BETA3))
+                .sum::<f64>();
+        assert!((d_i3(&pa, &pb) - (t1 + t2)).abs() < 1e-12);
+        // One joint moved to another shape-context bin costs chi^2 = 0.5 * 2 * (1/33) for each
+        // joint that sees it (and more for its own context).
+        let mut m = a;
+        m.0[13].y += 0.5;
+        assert!(d_s(&ShapeContext::new(&a), &ShapeContext::new(&m)) > 0.0);
+    }
+
+    proptest! {
+        #[test]
+        fn rigid_motions_do_not_change_the_metrics(
+            angle in -3.0f64..3.0, tx in -2.0f64..2.0, t in 0.0f64..8.0,
+            noise in proptest::collection::vec(0.005f64..0.02, NJ2 * 3),
+        ) {
+            let a = pairlift_core::demo::couple(t);
+            // Jitter of 5 to 20 mm, as in real capture (never shrunk to zero): the procedural
+            // couple has exact ties on bin edges, where float noise decides the bin.
+            let mut b = pairlift_core::demo::couple((t + 1.3) % 8.0);
+            for (k, p) in b.0.iter_mut().enumerate() {
+                let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
+                *p += DVec3::new(noise[3 * k], -noise[3 * k + 1], noise[3 * k + 2]) * sign;
+            }
+            let (pa, pb) = (Prepared::new(&a), Prepared::new(&b));
+            let pm = Prepared::new(&moved(&b, angle, DVec3::new(tx, 0.3, -tx)));
+            prop_assert!((d_c(&pa, &pb) - d_c(&pa, &pm)).abs() < 1e-9);
+            prop_assert!((d_i3(&pa, &pb) - d_i3(&pa, &pm)).abs() < 1e-9);
+            prop_assert!(d_c_lower(&pa, &pb) <= d_c(&pa, &pb) + 1e-6);
+            prop_assert!(d_i3_lower(&pa, &pb) <= d_i3(&pa, &pb) + 1e-9);
+            let (sa, sm) = (ShapeContext::new(&b), ShapeContext::new(&moved(&b, angle, DVec3::ZERO)));
+            // The contexts live in the pair's own frame: a rotation changes nothing but the odd
+            // point that float noise moves across a bin edge.
+            prop_assert!(d_s(&sa, &sm) < 0.01, "D_S of a rotated pose {}", d_s(&sa, &sm));
+        }
+    }
+}
