@@ -2,7 +2,7 @@
 //! lengths of S in one pass (1k, 10k, 100k samples), pruned by exact lower bounds and early
 //! abandoning, parallel over G.
 
-use crate::metrics::{Prepared, ShapeContext, d_c, d_c_lower, d_i3, d_i3_lower, d_s_bounded};
+use crate::metrics::{Prepared, ShapeContext, d_c, d_c_lower, d_i3, d_i3_bounded, d_s_bounded};
 use pairlift_core::PosePair;
 use rayon::prelude::*;
 
@@ -82,11 +82,10 @@ pub fn coverage(metric: Metric, g: &Set, s: &Set, prefixes: &[usize]) -> (Vec<f6
                         d_c(&gv[gi], &sv[si])
                     }
                     (Metric::InteractionCoordinates, Set::Rigid(gv), Set::Rigid(sv)) => {
-                        if d_i3_lower(&gv[gi], &sv[si]) >= best {
-                            continue;
-                        }
+                        // The edge-length bound costs about what the exact value does here, so
+                        // the exact value is computed with early abandoning instead.
                         work.exact += 1;
-                        d_i3(&gv[gi], &sv[si])
+                        d_i3_bounded(&gv[gi], &sv[si], best)
                     }
                     (Metric::ShapeContext, Set::Context(gv), Set::Context(sv)) => {
                         work.exact += 1;

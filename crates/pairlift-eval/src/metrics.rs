@@ -131,8 +131,30 @@ fn d_i3_terms(g: &Prepared, s: &Prepared, rot: Option<&DMat3>) -> f64 {
 /// D_I3: eq. 8 in 3D after the rigid alignment of s onto g, edges of each pose's own
 /// tetrahedralisation, beta = 0.05 m (a rigid map keeps s's edge lengths and weights).
 pub fn d_i3(g: &Prepared, s: &Prepared) -> f64 {
+    d_i3_bounded(g, s, f64::INFINITY)
+}
+
+/// D_I3, stopping early (returning a value above `bound`) once its partial sum exceeds it.
+pub fn d_i3_bounded(g: &Prepared, s: &Prepared, bound: f64) -> f64 {
     let r = kabsch(&g.centred, &s.centred);
-    d_i3_terms(g, s, Some(&r))
+    let sr: [DVec3; NJ2] = s.centred.map(|x| r * x);
+    let diff = |i: u8, j: u8| {
+        let (i, j) = (i as usize, j as usize);
+        ((g.centred[i] - g.centred[j]) - (sr[i] - sr[j])).length()
+    };
+    let mut total = 0.0;
+    let inv = 1.0 / g.wsum;
+    for (&(i, j), w) in g.edges.iter().zip(&g.weights) {
+        total += w * inv * diff(i, j);
+    }
+    if total > bound {
+        return total;
+    }
+    let inv = 1.0 / s.wsum;
+    for (&(i, j), w) in s.edges.iter().zip(&s.weights) {
+        total += w * inv * diff(i, j);
+    }
+    total
 }
 
 /// A lower bound on D_I3 from edge lengths alone (no alignment).
@@ -145,12 +167,14 @@ pub const SC_R: usize = 5;
 pub const SC_AZ: usize = 8;
 pub const SC_EL: usize = 4;
 
-/// A pose's 3D shape contexts: for each joint, the bins of the 33 others (sorted), in the
-/// pair's own local frame (SPEC 3; world axes where it is undefined), radii relative to the mean
-/// pairwise distance, log-spaced from 1/8 to 2.
+/// A pose's 3D shape contexts: for each joint, the bins of the 33 others, in the pair's own
+/// local frame (SPEC 3; world axes where it is undefined), radii relative to the mean pairwise
+/// distance, log-spaced from 1/8 to 2. Stored per joint as a 160-bit occupancy set and the
+/// counts of the occupied bins in bin order.
 #[derive(Clone, Debug)]
 pub struct ShapeContext {
-    bins: [[u8; NJ2 - 1]; NJ2],
+    occupied: [[u64; 3]; NJ2],
+    counts: [[u8; NJ2 - 1]; NJ2],
 }
 
 impl ShapeContext {
@@ -200,35 +224,49 @@ impl ShapeContext {
             }
             bins[a].sort_unstable();
         }
-        ShapeContext { bins }
+        let mut occupied = [[0u64; 3]; NJ2];
+        let mut counts = [[0u8; NJ2 - 1]; NJ2];
+        for a in 0..NJ2 {
+            let mut k = 0;
+            for (idx, &b) in bins[a].iter().enumerate() {
+                let (w, bit) = (b as usize / 64, b as usize % 64);
+                if occupied[a][w] & (1 << bit) == 0 {
+                    occupied[a][w] |= 1 << bit;
+                    if idx > 0 {
+                        k += 1;
+                    }
+                }
+                counts[a][k] += 1;
+            }
+        }
+        ShapeContext { occupied, counts }
     }
 }
 
-/// chi^2 cost of two sorted bin lists of 33 points each (histograms normalised to 1).
-fn chi2(a: &[u8; NJ2 - 1], b: &[u8; NJ2 - 1]) -> f64 {
-    let (mut i, mut j) = (0, 0);
-    let mut cost = 0.0;
+/// The rank of bin `b` among the occupied bins of `set` (how many are below it).
+#[inline]
+fn rank(set: &[u64; 3], w: usize, bit: usize) -> usize {
+    let below = (0..w).map(|k| set[k].count_ones()).sum::<u32>();
+    (below + (set[w] & ((1u64 << bit) - 1)).count_ones()) as usize
+}
+
+/// chi^2 of two joints' normalised histograms: 0.5 sum (a - b)^2 / (a + b) over bins equals
+/// 1 - 2 sum_{shared bins} a b / (a + b), so only the bins both occupy are visited.
+#[inline]
+fn chi2(sa: &[u64; 3], ca: &[u8; NJ2 - 1], sb: &[u64; 3], cb: &[u8; NJ2 - 1]) -> f64 {
     let n = (NJ2 - 1) as f64;
-    while i < a.len() || j < b.len() {
-        let bin = match (a.get(i), b.get(j)) {
-            (Some(x), Some(y)) => *x.min(y),
-            (Some(x), None) => *x,
-            (None, Some(y)) => *y,
-            (None, None) => break,
-        };
-        let (mut ca, mut cb) = (0.0, 0.0);
-        while a.get(i) == Some(&bin) {
-            ca += 1.0;
-            i += 1;
+    let mut shared = 0.0;
+    for w in 0..3 {
+        let mut both = sa[w] & sb[w];
+        while both != 0 {
+            let bit = both.trailing_zeros() as usize;
+            both &= both - 1;
+            let x = ca[rank(sa, w, bit)] as f64 / n;
+            let y = cb[rank(sb, w, bit)] as f64 / n;
+            shared += x * y / (x + y);
         }
-        while b.get(j) == Some(&bin) {
-            cb += 1.0;
-            j += 1;
-        }
-        let (ha, hb) = (ca / n, cb / n);
-        cost += (ha - hb) * (ha - hb) / (ha + hb);
     }
-    0.5 * cost
+    1.0 - 2.0 * shared
 }
 
 /// D_S: the mean chi^2 cost between corresponding joints' shape contexts; stops early (returning
@@ -236,8 +274,8 @@ fn chi2(a: &[u8; NJ2 - 1], b: &[u8; NJ2 - 1]) -> f64 {
 pub fn d_s_bounded(g: &ShapeContext, s: &ShapeContext, bound: f64) -> f64 {
     let limit = bound * NJ2 as f64;
     let mut total = 0.0;
-    for (a, b) in g.bins.iter().zip(&s.bins) {
-        total += chi2(a, b);
+    for k in 0..NJ2 {
+        total += chi2(&g.occupied[k], &g.counts[k], &s.occupied[k], &s.counts[k]);
         if total > limit {
             return total / NJ2 as f64;
         }
@@ -266,7 +304,7 @@ mod tests {
         let a = pairlift_core::demo::couple(1.0);
         let pa = Prepared::new(&a);
         assert!(d_c(&pa, &pa) < 1e-12 && d_i3(&pa, &pa) < 1e-12);
-        assert_eq!(d_s(&ShapeContext::new(&a), &ShapeContext::new(&a)), 0.0);
+        assert!(d_s(&ShapeContext::new(&a), &ShapeContext::new(&a)).abs() < 1e-12);
         // Scaling about the centroid by 1 + e leaves R = I: D_C = e * mean |g_k - g0|, and each
         // edge differs by e |u_e| (both poses share the same tetrahedralisation).
         let e = 0.05;
@@ -308,15 +346,17 @@ mod tests {
         #[test]
         fn rigid_motions_do_not_change_the_metrics(
             angle in -3.0f64..3.0, tx in -2.0f64..2.0, t in 0.0f64..8.0,
-            noise in proptest::collection::vec(0.005f64..0.02, NJ2 * 3),
+            seed in 0u64..1_000_000,
         ) {
+            use rand::{RngExt, SeedableRng};
             let a = pairlift_core::demo::couple(t);
-            // Jitter of 5 to 20 mm, as in real capture (never shrunk to zero): the procedural
-            // couple has exact ties on bin edges, where float noise decides the bin.
+            // Independent jitter of up to 2 cm, as in real capture, from a seed (shrinking cannot
+            // make it structured): the procedural couple is symmetric, and its exact ties (joints
+            // on one sphere, on a bin edge) have no unique tetrahedralisation or bin.
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
             let mut b = pairlift_core::demo::couple((t + 1.3) % 8.0);
-            for (k, p) in b.0.iter_mut().enumerate() {
-                let sign = if k % 2 == 0 { 1.0 } else { -1.0 };
-                *p += DVec3::new(noise[3 * k], -noise[3 * k + 1], noise[3 * k + 2]) * sign;
+            for p in b.0.iter_mut() {
+                *p += DVec3::new(rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02));
             }
             let (pa, pb) = (Prepared::new(&a), Prepared::new(&b));
             let pm = Prepared::new(&moved(&b, angle, DVec3::new(tx, 0.3, -tx)));

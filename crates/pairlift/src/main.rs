@@ -1,6 +1,7 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
 mod demo;
+mod eval;
 mod prepare;
 mod sample;
 mod score;
@@ -19,6 +20,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     Demo(demo::Args),
+    Eval(eval::Args),
     Score(score::Args),
     Prepare(prepare::Args),
     Sample(sample::Args),
@@ -28,6 +30,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),
+        Command::Eval(a) => eval::run(a),
         Command::Score(a) => score::run(a),
         Command::Prepare(a) => prepare::run(a),
         Command::Sample(a) => sample::run_cmd(a),

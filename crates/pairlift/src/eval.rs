@@ -1,0 +1,105 @@
+//! `pairlift eval coverage`: how well a run's samples cover a ground-truth set (eq. 13, SPEC 8).
+
+use anyhow::{Context, Result, bail};
+use glam::DVec3;
+use pairlift_core::PosePair;
+use pairlift_core::skeleton::NJ2;
+use pairlift_eval::coverage::{Metric, Set, coverage};
+use pairlift_io::run::for_each_sample;
+use serde_json::json;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Evaluate runs against ground truth.
+#[derive(clap::Args)]
+#[command(after_help = "Example:
+  pairlift eval coverage --ground-truth salsa/ground_truth.json --run salsa-run --at 1000,10000 --metrics C,I3,S
+
+Prints, for each metric, C(G, S) over the run's first N samples for each N of --at (exact:
+pruned by lower bounds, never approximated), and writes the same as JSON with --json.")]
+pub struct Args {
+    /// What to evaluate (only `coverage`).
+    what: String,
+    /// Ground-truth pose-pairs (pairlift.posepairs3d).
+    #[arg(long)]
+    ground_truth: PathBuf,
+    /// The run folder whose samples are scored.
+    #[arg(long)]
+    run: PathBuf,
+    /// Prefix lengths N (comma-separated).
+    #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000")]
+    at: Vec<usize>,
+    /// Metrics: C (Cartesian), I3 (interaction coordinates), S (shape context).
+    #[arg(long, value_delimiter = ',', default_value = "C,I3,S")]
+    metrics: Vec<String>,
+    /// Use only every k-th ground-truth pair.
+    #[arg(long, default_value_t = 1)]
+    gt_stride: usize,
+    /// Also write the figures here as JSON.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    if a.what != "coverage" {
+        bail!(
+            "unknown evaluation {:?}: `pairlift eval coverage` is the one there is",
+            a.what
+        );
+    }
+    let gt: Vec<PosePair> = pairlift_io::json::read_posepairs(&a.ground_truth)?
+        .into_iter()
+        .step_by(a.gt_stride.max(1))
+        .collect();
+    if gt.is_empty() {
+        bail!("{}: no ground-truth pairs", a.ground_truth.display());
+    }
+    let mut samples = Vec::new();
+    let max_n = a.at.iter().copied().max().unwrap_or(0);
+    for_each_sample(&a.run, |_, j| {
+        if samples.len() < max_n {
+            samples.push(PosePair(std::array::from_fn::<DVec3, NJ2, _>(|k| {
+                DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64)
+            })));
+        }
+    })
+    .with_context(|| format!("reading samples of {}", a.run.display()))?;
+    let mut at = a.at.clone();
+    at.sort_unstable();
+    at.dedup();
+    let mut out = Vec::new();
+    for m in &a.metrics {
+        let metric = match m.as_str() {
+            "C" => Metric::Cartesian,
+            "I3" => Metric::InteractionCoordinates,
+            "S" => Metric::ShapeContext,
+            other => bail!("unknown metric {other:?}: use C, I3 or S"),
+        };
+        let t = Instant::now();
+        let (gs, ss) = (Set::new(metric, &gt), Set::new(metric, &samples));
+        let prep = t.elapsed().as_secs_f64();
+        let (c, work) = coverage(metric, &gs, &ss, &at);
+        let secs = t.elapsed().as_secs_f64();
+        for (n, v) in at.iter().zip(&c) {
+            println!(
+                "{}  N = {:>7}  C = {v:.5}",
+                metric.name(),
+                n.min(&samples.len())
+            );
+        }
+        eprintln!(
+            "{}: {} x {} pairs in {secs:.1} s ({prep:.1} s preparing), {:.1} % scored exactly, {:.2} us a pair",
+            metric.name(),
+            gt.len(),
+            samples.len(),
+            100.0 * work.exact as f64 / work.pairs.max(1) as f64,
+            1e6 * (secs - prep) / work.pairs.max(1) as f64
+        );
+        out.push(json!({"metric": metric.name(), "at": at, "coverage": c, "seconds": secs,
+            "pairs": work.pairs, "exact": work.exact, "ground_truth": gt.len(), "samples": samples.len()}));
+    }
+    if let Some(p) = &a.json {
+        pairlift_io::json::write_atomic(p, serde_json::to_string_pretty(&out)?.as_bytes())?;
+    }
+    Ok(())
+}
