@@ -194,7 +194,7 @@ impl ShapeContext {
         let mean = mean.max(1e-9);
         let mut bins = [[0u8; NJ2 - 1]; NJ2];
         let (lo, hi) = ((1.0f64 / 8.0).ln(), 2f64.ln());
-        for a in 0..NJ2 {
+        for (a, row) in bins.iter_mut().enumerate() {
             let mut n = 0;
             for b in 0..NJ2 {
                 if a == b {
@@ -219,10 +219,10 @@ impl ShapeContext {
                     * SC_EL as f64)
                     .floor()
                     .clamp(0.0, (SC_EL - 1) as f64) as usize;
-                bins[a][n] = (rb * SC_AZ * SC_EL + az * SC_EL + el) as u8;
+                row[n] = (rb * SC_AZ * SC_EL + az * SC_EL + el) as u8;
                 n += 1;
             }
-            bins[a].sort_unstable();
+            row.sort_unstable();
         }
         let mut occupied = [[0u64; 3]; NJ2];
         let mut counts = [[0u8; NJ2 - 1]; NJ2];
