@@ -5,6 +5,7 @@ pub mod demo;
 pub mod frame;
 pub mod ic;
 pub mod knowledge;
+pub mod lift;
 pub mod likelihood;
 pub mod math;
 pub mod pose;

@@ -144,6 +144,17 @@ fn torso_scale(pts: &[DVec2]) -> Option<f64> {
     (u > 0.0 && u.is_finite()).then(|| 1.0 / u.sqrt())
 }
 
+/// The orthographic scale (image units a template metre) of a 2D pose-pair: the geometric mean
+/// of the two persons' torso-rigidity scales, else the largest bone-to-template ratio.
+pub fn orthographic_scale(pts: &[DVec2; NJ2]) -> Option<f64> {
+    let (a, b) = pts.split_at(NJ);
+    match (torso_scale(a), torso_scale(b)) {
+        (Some(x), Some(y)) => Some((x * y).sqrt()),
+        (Some(x), None) | (None, Some(x)) => Some(x),
+        (None, None) => taylor_scale(pts),
+    }
+}
+
 /// The largest ratio of a bone's image length to its template length (Taylor 2000).
 fn taylor_scale(pts: &[DVec2; NJ2]) -> Option<f64> {
     let mut s: f64 = 0.0;
@@ -210,18 +221,34 @@ pub fn estimate_view(pts: &[DVec2; NJ2]) -> Option<View> {
     Some(View::from_local_direction(DVec3::new(i.z, j.z, k.z)))
 }
 
+/// What the view estimate lifts from a 2D pose-pair, in camera coordinates (x right, y up, z
+/// towards the camera), lengths in template metres (image units divided by `scale`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TorsoEstimate {
+    /// Image units a template metre.
+    pub scale: f64,
+    pub i: DVec3,
+    pub j: DVec3,
+    /// Each person's backbone (pelvis -> thorax) and facing direction, unit vectors.
+    pub back: [DVec3; 2],
+    pub facing: [DVec3; 2],
+    /// B's pelvis relative to A's, template metres.
+    pub delta: DVec3,
+}
+
 /// The local axes i and j estimated from a 2D pose-pair, in camera coordinates (x right, y up,
 /// z towards the camera); see [`estimate_view`].
 pub fn estimate_axes(pts: &[DVec2; NJ2]) -> Option<(DVec3, DVec3)> {
+    estimate_torsos(pts).map(|t| (t.i, t.j))
+}
+
+/// The torsos, the frame and the relative placement lifted from a 2D pose-pair.
+pub fn estimate_torsos(pts: &[DVec2; NJ2]) -> Option<TorsoEstimate> {
     if !pts.iter().all(|p| p.is_finite()) {
         return None;
     }
     let (a, b) = pts.split_at(NJ);
-    let s = match (torso_scale(a), torso_scale(b)) {
-        (Some(x), Some(y)) => (x * y).sqrt(),
-        (Some(x), None) | (None, Some(x)) => x,
-        (None, None) => taylor_scale(pts)?,
-    };
+    let s = orthographic_scale(pts)?;
     let delta = (b[joint::PELVIS] - a[joint::PELVIS]) / s;
     let ta = Torso::lift(a, s, delta);
     let tb = Torso::lift(b, s, -delta);
@@ -249,7 +276,20 @@ pub fn estimate_axes(pts: &[DVec2; NJ2]) -> Option<(DVec3, DVec3)> {
             j = DVec3::X - i * i.x;
         }
     }
-    Some((i, j.normalize()))
+    let j = j.normalize();
+    let delta = if dl > 1e-9 {
+        i * (dl / i.truncate().length().max(1e-9))
+    } else {
+        DVec3::ZERO
+    };
+    Some(TorsoEstimate {
+        scale: s,
+        i,
+        j,
+        back: [ta.back.normalize_or_zero(), tb.back.normalize_or_zero()],
+        facing: [ta.facing(), tb.facing()],
+        delta,
+    })
 }
 
 /// The kernel density estimate of views (eq. 5): Gaussians of width sigma_v about each

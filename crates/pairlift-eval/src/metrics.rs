@@ -37,6 +37,31 @@ pub fn kabsch(g_centred: &[DVec3; NJ2], s_centred: &[DVec3; NJ2]) -> DMat3 {
     ])
 }
 
+/// PA-MPJPE: the mean joint distance after the least-squares similarity (rotation, translation
+/// and scale) of `s` onto `g`, over the given joints (all 34, or one person's 17).
+pub fn pa_mpjpe(g: &[DVec3], s: &[DVec3]) -> f64 {
+    let n = g.len().min(s.len());
+    let cg = g[..n].iter().copied().sum::<DVec3>() / n as f64;
+    let cs = s[..n].iter().copied().sum::<DVec3>() / n as f64;
+    let mut a = [DVec3::ZERO; NJ2];
+    let mut b = [DVec3::ZERO; NJ2];
+    for k in 0..n {
+        a[k] = g[k] - cg;
+        b[k] = s[k] - cs;
+    }
+    let r = kabsch(&a, &b);
+    let num: f64 = (0..n).map(|k| a[k].dot(r * b[k])).sum();
+    let den: f64 = (0..n)
+        .map(|k| b[k].length_squared())
+        .sum::<f64>()
+        .max(1e-18);
+    let scale = (num / den).max(0.0);
+    (0..n)
+        .map(|k| (a[k] - r * b[k] * scale).length())
+        .sum::<f64>()
+        / n as f64
+}
+
 /// A pose prepared for D_C and D_I3: centred joints, distances to the centroid, Delaunay edges.
 #[derive(Clone, Debug)]
 pub struct Prepared {

@@ -5,6 +5,7 @@ mod eval;
 mod prepare;
 mod sample;
 mod score;
+mod seed;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -22,6 +23,7 @@ enum Command {
     Demo(demo::Args),
     Eval(eval::Args),
     Score(score::Args),
+    Seed(seed::Args),
     Prepare(prepare::Args),
     Sample(sample::Args),
 }
@@ -32,6 +34,7 @@ fn main() -> ExitCode {
         Command::Demo(a) => demo::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Score(a) => score::run(a),
+        Command::Seed(a) => seed::run(a),
         Command::Prepare(a) => prepare::run(a),
         Command::Sample(a) => sample::run_cmd(a),
     };

@@ -1,0 +1,106 @@
+//! `pairlift seed`: lift one annotation (chosen, or the best of several) to a 3D seed pose-pair.
+
+use anyhow::{Context, Result, bail};
+use pairlift_core::knowledge::pixels_to_camera;
+use pairlift_core::lift::{LiftSettings, lift};
+use pairlift_io::json::{posepairs_json, write_atomic};
+use serde_json::json;
+use std::path::PathBuf;
+
+/// Lift a 2D annotation to a 3D pose-pair for `pairlift sample --seeds` ("lifting + IK").
+#[derive(clap::Args)]
+#[command(after_help = "Examples:
+  pairlift seed --annotations ann.json --sequence clip-07 --frame 41 --out seed.json
+  pairlift seed --annotations ann.json --best 40 --out seed.json     # the best of 40 annotations
+
+The seed is written only if it is valid: at most 8 joints outside their limits and the bodies
+interpenetrating by no more than --max-penetration.")]
+pub struct Args {
+    /// The 2D annotations (pairlift.annotations2d).
+    #[arg(long)]
+    annotations: PathBuf,
+    /// The sequence of the annotation to lift.
+    #[arg(long, requires = "frame", conflicts_with = "best")]
+    sequence: Option<String>,
+    /// Its frame number.
+    #[arg(long, requires = "sequence")]
+    frame: Option<i64>,
+    /// Lift this many annotations spread over the file and keep the best fit that is valid.
+    #[arg(long)]
+    best: Option<usize>,
+    /// Where to write the seed (pairlift.posepairs3d).
+    #[arg(long)]
+    out: PathBuf,
+    /// The largest interpenetration a seed may keep, metres.
+    #[arg(long, default_value_t = 0.05)]
+    max_penetration: f64,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let seqs = pairlift_io::json::read_annotations(&a.annotations)?;
+    let all: Vec<(String, i64, _)> = seqs
+        .iter()
+        .flat_map(|s| {
+            s.frames
+                .iter()
+                .map(move |f| (s.name.clone(), f.frame, pixels_to_camera(&f.persons)))
+        })
+        .collect();
+    if all.is_empty() {
+        bail!("{}: no annotations", a.annotations.display());
+    }
+    let picks: Vec<usize> = match (&a.sequence, a.frame, a.best) {
+        (Some(s), Some(f), _) => {
+            let k = all
+                .iter()
+                .position(|x| &x.0 == s && x.1 == f)
+                .with_context(|| {
+                    format!(
+                        "{}: no sequence {s:?} with frame {f}",
+                        a.annotations.display()
+                    )
+                })?;
+            vec![k]
+        }
+        (_, _, Some(n)) if n > 0 => (0..n.min(all.len()))
+            .map(|k| k * all.len() / n.min(all.len()))
+            .collect(),
+        _ => bail!("choose the annotation with --sequence S --frame F, or ask for --best N"),
+    };
+    let prior = pairlift::default_prior();
+    let settings = LiftSettings {
+        max_penetration: a.max_penetration,
+        ..LiftSettings::default()
+    };
+    let mut best: Option<(usize, pairlift_core::lift::Lifted)> = None;
+    let mut last_err = None;
+    for &k in &picks {
+        match lift(&all[k].2, &prior, &settings) {
+            Ok(l) => {
+                let better = best.as_ref().is_none_or(|(_, b)| l.energy.1 < b.energy.1);
+                if better {
+                    best = Some((k, l));
+                }
+            }
+            Err(e) => last_err = Some(format!("sequence {:?}, frame {}: {e}", all[k].0, all[k].1)),
+        }
+    }
+    let Some((k, l)) = best else {
+        bail!("no valid seed: {}", last_err.unwrap_or_default());
+    };
+    write_atomic(&a.out, posepairs_json(&[l.pair]).as_bytes())?;
+    let report = json!({"sequence": all[k].0, "frame": all[k].1, "reprojection_rms_px": l.reprojection_rms,
+        "log_prior": l.prior.log_prior, "n_invalid_joints": l.prior.n_invalid, "penetration": l.prior.penetration,
+        "iterations": l.iterations, "tried": picks.len()});
+    println!("{report}");
+    eprintln!(
+        "{}: seed from sequence {:?} frame {} (reprojection {:.1} px, {} invalid joints, penetration {:.3} m)",
+        a.out.display(),
+        all[k].0,
+        all[k].1,
+        l.reprojection_rms,
+        l.prior.n_invalid,
+        l.prior.penetration
+    );
+    Ok(())
+}
