@@ -224,30 +224,25 @@ impl RunFolder {
                 .dir
                 .join("checkpoint")
                 .join(format!("chain-{:03}.json", cp.chain));
-            let text = serde_json::to_string(cp).map_err(|e| RunError::Invalid {
-                path: p.clone(),
-                what: e.to_string(),
-            })?;
-            crate::json::write_atomic(&p, text.as_bytes()).map_err(|e| RunError::Invalid {
-                path: p.clone(),
-                what: e.to_string(),
-            })?;
+            write_json(&p, serde_json::to_string(cp))?;
         }
         Ok(())
     }
 
     /// Writes run.json whole.
     pub fn write_run_json(&self, v: &serde_json::Value) -> Result<(), RunError> {
-        let p = self.dir.join("run.json");
-        let text = serde_json::to_string_pretty(v).map_err(|e| RunError::Invalid {
-            path: p.clone(),
-            what: e.to_string(),
-        })?;
-        crate::json::write_atomic(&p, text.as_bytes()).map_err(|e| RunError::Invalid {
-            path: p.clone(),
-            what: e.to_string(),
-        })
+        write_json(&self.dir.join("run.json"), serde_json::to_string_pretty(v))
     }
+}
+
+/// Writes serialised JSON whole or not at all, naming the file in any error.
+fn write_json(path: &Path, text: serde_json::Result<String>) -> Result<(), RunError> {
+    let invalid = |what: String| RunError::Invalid {
+        path: path.to_path_buf(),
+        what,
+    };
+    let text = text.map_err(|e| invalid(e.to_string()))?;
+    crate::json::write_atomic(path, text.as_bytes()).map_err(|e| invalid(e.to_string()))
 }
 
 /// Reads every chain's checkpoint of a run folder, in chain order.

@@ -3,35 +3,18 @@
 
 mod common;
 
-use pairlift_core::knowledge::{KnowledgeBase, Sequence};
+use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{Candidates, Likelihood};
-use pairlift_core::skeleton::NJ;
-use pairlift_core::synth::{Pixels, realistic_view, render_clip};
 use pairlift_core::view::{SIGMA_V, ViewKde};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 
 #[test]
 fn restricted_candidates_against_exact() {
     let Some(takes) = common::salsa() else { return };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
     // A knowledge base of 60 clips x 20 frames from the even takes; query pairs from the odd ones.
-    let close = |p: &pairlift_core::PosePair| (p.0[0] - p.0[NJ]).length() < 1.0;
-    let mut seqs = Vec::new();
-    for c in 0..60 {
-        let (_, pairs) = &takes[2 * (c % 7)];
-        let s = loop {
-            let s = rng.random_range(0..pairs.len() - 80);
-            if (0..20).all(|k| close(&pairs[s + 4 * k])) {
-                break s;
-            }
-        };
-        let clip: Vec<_> = (0..20).map(|k| pairs[s + 4 * k]).collect();
-        let r = render_clip(&clip, realistic_view(&mut rng), Pixels::default(), 0).unwrap();
-        seqs.push(Sequence {
-            name: format!("c{c}"),
-            frames: r.frames,
-        });
-    }
+    let close = common::close;
+    let (seqs, _) = common::salsa_clips(&takes, 60, |c| 2 * (c % 7), &mut rng);
     let kb = KnowledgeBase::new(&seqs).unwrap();
     let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
     let exact = Likelihood::new(&kb, Candidates::Exact);

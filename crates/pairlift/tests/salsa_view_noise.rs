@@ -3,36 +3,17 @@
 
 mod common;
 
-use pairlift_core::knowledge::{KnowledgeBase, Sequence};
+use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{Candidates, Likelihood};
-use pairlift_core::skeleton::NJ;
-use pairlift_core::synth::{Pixels, realistic_view, render_clip};
 use pairlift_core::view::{SIGMA_V, ViewKde};
-use rand::{RngExt, SeedableRng};
+use rand::SeedableRng;
 
 #[test]
 fn fresh_views_make_log_l_noisy() {
     let Some(takes) = common::salsa() else { return };
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-    let close = |p: &pairlift_core::PosePair| (p.0[0] - p.0[NJ]).length() < 1.0;
-    let mut seqs = Vec::new();
-    let mut members = Vec::new();
-    for c in 0..100 {
-        let (_, pairs) = &takes[c % 10];
-        let s = loop {
-            let s = rng.random_range(0..pairs.len() - 80);
-            if (0..20).all(|k| close(&pairs[s + 4 * k])) {
-                break s;
-            }
-        };
-        let clip: Vec<_> = (0..20).map(|k| pairs[s + 4 * k]).collect();
-        members.push(clip[10]);
-        let r = render_clip(&clip, realistic_view(&mut rng), Pixels::default(), 0).unwrap();
-        seqs.push(Sequence {
-            name: format!("c{c}"),
-            frames: r.frames,
-        });
-    }
+    let close = common::close;
+    let (seqs, members) = common::salsa_clips(&takes, 100, |c| c % 10, &mut rng);
     let kb = KnowledgeBase::new(&seqs).unwrap();
     let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
     let lik = Likelihood::new(&kb, Candidates::Exact);

@@ -27,3 +27,39 @@ pub fn salsa() -> Option<Vec<(String, Vec<PosePair>)>> {
             .collect(),
     )
 }
+
+/// Pelvises closer than 1 m: the salsa experiment's close interaction (SPEC 9).
+pub fn close(p: &PosePair) -> bool {
+    (p.0[0] - p.0[pairlift_core::NJ]).length() < 1.0
+}
+
+/// `n` clips of 20 close frames (every 4th mocap frame), clip c from take `take_of(c)`, each
+/// rendered under a random realistic view; also each clip's middle pose-pair.
+pub fn salsa_clips(
+    takes: &[(String, Vec<PosePair>)],
+    n: usize,
+    take_of: impl Fn(usize) -> usize,
+    rng: &mut rand_chacha::ChaCha8Rng,
+) -> (Vec<pairlift_core::knowledge::Sequence>, Vec<PosePair>) {
+    use pairlift_core::synth::{Pixels, realistic_view, render_clip};
+    use rand::RngExt;
+    let mut seqs = Vec::with_capacity(n);
+    let mut middles = Vec::with_capacity(n);
+    for c in 0..n {
+        let (_, pairs) = &takes[take_of(c)];
+        let s = loop {
+            let s = rng.random_range(0..pairs.len() - 80);
+            if (0..20).all(|k| close(&pairs[s + 4 * k])) {
+                break s;
+            }
+        };
+        let clip: Vec<_> = (0..20).map(|k| pairs[s + 4 * k]).collect();
+        middles.push(clip[10]);
+        let r = render_clip(&clip, realistic_view(rng), Pixels::default(), 0).unwrap();
+        seqs.push(pairlift_core::knowledge::Sequence {
+            name: format!("c{c}"),
+            frames: r.frames,
+        });
+    }
+    (seqs, middles)
+}
