@@ -5,5 +5,6 @@ pub mod bvh;
 pub mod data;
 pub mod json;
 pub mod mat5;
+pub mod npy;
 pub mod run;
 pub mod salsa;
