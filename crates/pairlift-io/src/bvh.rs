@@ -99,6 +99,12 @@ pub enum BvhError {
         /// 0-based frame.
         frame: usize,
     },
+    /// Pose-pairs cannot be written as BVH (see [`crate::bvh_write`]).
+    #[error("BVH export: {msg}")]
+    Export {
+        /// What is wrong.
+        msg: String,
+    },
     /// Two takes to be paired have different frame counts.
     #[error("the two takes differ in length: {a} frames and {b} frames")]
     FrameCounts {

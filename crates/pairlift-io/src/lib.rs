@@ -2,6 +2,7 @@
 
 pub mod akhter;
 pub mod bvh;
+pub mod bvh_write;
 pub mod data;
 pub mod json;
 pub mod mat5;
