@@ -1,6 +1,7 @@
 //! pairlift-io: every file format pairlift reads or writes.
 
 pub mod akhter;
+pub mod asfamc;
 pub mod bvh;
 pub mod bvh_write;
 pub mod data;
