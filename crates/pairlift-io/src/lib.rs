@@ -6,6 +6,7 @@ pub mod bvh;
 pub mod bvh_write;
 pub mod data;
 pub mod json;
+pub mod keypoints;
 pub mod mat5;
 pub mod npy;
 pub mod run;
