@@ -12,9 +12,10 @@
 //! rest direction); the pelvis has the root frame (hip line and pelvis -> spine), the thorax the
 //! spine -> thorax bone's frame; end joints (ankles, wrists, head) do not turn. One rotation cannot
 //! place three children whose angles vary, so the children of the pelvis and thorax (hips, spine,
-//! neck, shoulders) also carry `Xposition Yposition Zposition`. Where any bone's length changes
-//! over the frames by more than [`LENGTH_TOLERANCE`] (samples may stretch bones), every joint
-//! carries position channels, so the positions stay exact.
+//! neck, shoulders) also carry `Xposition Yposition Zposition`, and so does the end joint of any
+//! bone whose length changes over the frames by more than [`LENGTH_TOLERANCE`] (samples may
+//! stretch bones; the salsa spine and shoulders do, being two BVH bones each), so the positions
+//! stay exact.
 
 use crate::bvh::{BvhError, JointMapping};
 use glam::{DMat3, DQuat, DVec3};
@@ -120,15 +121,15 @@ impl Character {
             msg: "nothing to export: no frames".into(),
         })?;
         let len0 = bone_lengths(first);
-        let stretch = persons.iter().any(|p| {
-            bone_lengths(p)
-                .iter()
-                .zip(&len0)
-                .any(|(a, b)| (a - b).abs() > LENGTH_TOLERANCE)
-        });
+        let mut stretch = [false; NJ];
+        for p in persons {
+            for (j, l) in bone_lengths(p).iter().enumerate() {
+                stretch[j] |= (l - len0[j]).abs() > LENGTH_TOLERANCE;
+            }
+        }
         let offsets: [DVec3; NJ] = std::array::from_fn(|j| REST_DIR[j] * len0[j] * units);
         let positions: [bool; NJ] =
-            std::array::from_fn(|j| j == joint::PELVIS || stretch || branch_child(j));
+            std::array::from_fn(|j| j == joint::PELVIS || stretch[j] || branch_child(j));
         let mut rows = Vec::with_capacity(persons.len());
         for (f, p) in persons.iter().enumerate() {
             if !p.iter().all(|v| v.is_finite()) {
@@ -357,6 +358,23 @@ mod tests {
     }
 
     #[test]
+    fn a_stretching_bone_gets_position_channels_alone() {
+        let s = standing();
+        let mut t = s;
+        t[joint::R_WRIST] = t[joint::R_ELBOW] + (s[joint::R_WRIST] - s[joint::R_ELBOW]) * 1.2;
+        let pairs = [
+            PosePair::from_persons(&s, &s),
+            PosePair::from_persons(&t, &s),
+        ];
+        let text = pairs_bvh(&pairs, &BvhExport::default()).unwrap();
+        let b = parse(&text).unwrap();
+        assert_eq!(b.channel_count(), 6 + 2 * (6 + 6 * 6 + 10 * 3) + 3);
+        let w = b.joint_index("A_r_wrist").unwrap();
+        assert_eq!(b.joints()[w].channels.len(), 6);
+        assert!(max_err(&pairs, &reread_pairs(&text, 100.0)) < 1e-7);
+    }
+
+    #[test]
     fn split_files_and_metres_round_trip() {
         let s = standing();
         let pairs = vec![PosePair::from_persons(
@@ -407,12 +425,13 @@ mod tests {
         fn any_positions_round_trip(
             coords in proptest::collection::vec(-1.5f64..1.5, 2 * 3 * NJ2),
         ) {
-            // Two frames of arbitrary joints: bones stretch, so every joint has positions.
+            // Two frames of arbitrary joints: every bone stretches, so every joint has positions.
             let pairs: Vec<PosePair> = coords
                 .chunks(3 * NJ2)
                 .map(|c| PosePair::from_rows(&std::array::from_fn(|j| [c[3 * j], c[3 * j + 1], c[3 * j + 2]])))
                 .collect();
             let text = pairs_bvh(&pairs, &BvhExport::default()).unwrap();
+            prop_assert_eq!(parse(&text).unwrap().channel_count(), 6 + 2 * 6 * NJ);
             let err = max_err(&pairs, &reread_pairs(&text, 100.0));
             prop_assert!(err < 1e-6, "{}", err);
         }

@@ -6,6 +6,7 @@ use pairlift_core::skeleton::joint;
 use pairlift_io::json::{annotations_json, read_annotations, write_atomic};
 use pairlift_io::keypoints::{KeypointOptions, Layout, coco_from_value, read_coco};
 use proptest::prelude::*;
+use proptest::test_runner::FileFailurePersistence;
 use std::path::Path;
 
 fn reasons(c: &pairlift_io::keypoints::Conversion) -> Vec<String> {
@@ -117,7 +118,11 @@ fn opts_3_10() -> KeypointOptions {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig::with_cases(64))]
+    #![proptest_config(ProptestConfig {
+        cases: 64,
+        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource("regressions"))),
+        ..ProptestConfig::default()
+    })]
     /// The two-person video file, mutated byte by byte, never panics the reader.
     #[test]
     fn mutated_posetrack_file_never_panics(

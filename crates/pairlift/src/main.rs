@@ -1,5 +1,6 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
+mod convert;
 mod demo;
 mod model;
 mod prepare;
@@ -23,6 +24,7 @@ enum Command {
     Score(score::Args),
     Prepare(prepare::Args),
     Sample(sample::Args),
+    Convert(convert::Args),
 }
 
 fn main() -> ExitCode {
@@ -32,6 +34,7 @@ fn main() -> ExitCode {
         Command::Score(a) => score::run(a),
         Command::Prepare(a) => prepare::run(a),
         Command::Sample(a) => sample::run_cmd(a),
+        Command::Convert(a) => convert::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
