@@ -19,7 +19,13 @@ use std::path::PathBuf;
       --kb-takes 01,02,03,04,05,06,07 --gt-takes 09,10,11,12,13,14,15
 
 Writes ground_truth.json (pairlift.posepairs3d), annotations.json (pairlift.annotations2d),
-views.json (each clip's take, mocap frames and true view of every frame) and prepare.json.")]
+views.json (each clip's take, mocap frames and true view of every frame) and prepare.json.
+
+Views: each clip has one camera, fixed in the world, set in its first frame's local frame
+(SPEC 3-4) by psi uniform in [-pi, pi) and phi = pi/2 - U(0, 0.35) rad: all round the pair, at
+about eye height, looking level to 20 degrees down. Orthographic, 400 pixels a metre, the first
+frame's pelvis midpoint at the centre of a 1920 x 1080 image. views.json keeps the camera view
+and each frame's true view in that frame's own local frame (the pair turns, the camera does not).")]
 pub struct Args {
     /// What to prepare (only `salsa`).
     what: String,
