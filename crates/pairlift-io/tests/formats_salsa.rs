@@ -149,9 +149,7 @@ proptest! {
         if let Ok(s) = parse_asf(&asf) {
             let amc = String::from_utf8_lossy(&mutate(r.amc.as_bytes(), &e2)).into_owned();
             if let Ok(m) = parse_amc(&amc, &s) {
-                if s.bone_index("lradius").is_some() && s.bone_index("rradius").is_some() {
-                    let _ = s.persons(&m, &cmu_mapping(&s));
-                }
+                let _ = s.persons(&m, &cmu_mapping(&s));
             }
         }
     }
@@ -163,9 +161,7 @@ proptest! {
         let Some(r) = real() else { return Ok(()) };
         let text = String::from_utf8_lossy(&mutate(r.bvh.as_bytes(), &e)).into_owned();
         if let Ok(b) = bvh::parse(&text) {
-            if let Ok(m) = export_mapping("A_", 100.0) {
-                let _ = b.persons(&m);
-            }
+            let _ = b.persons(&export_mapping("A_", 100.0).unwrap());
         }
     }
 

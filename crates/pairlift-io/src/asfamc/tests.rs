@@ -307,11 +307,11 @@ proptest! {
         e1 in proptest::collection::vec((any::<usize>(), any::<usize>(), any::<usize>()), 1..6),
         e2 in proptest::collection::vec((any::<usize>(), any::<usize>(), any::<usize>()), 0..6),
     ) {
-        if let Ok(asf) = parse_asf(&mutate(ASF, &e1)) {
-            if let Ok(amc) = parse_amc(&mutate(AMC, &e2), &asf) {
-                let _ = asf.persons(&amc, &mapping());
-                let _ = asf.persons(&amc, &cmu_mapping(&asf));
-            }
+        if let Ok(asf) = parse_asf(&mutate(ASF, &e1))
+            && let Ok(amc) = parse_amc(&mutate(AMC, &e2), &asf)
+        {
+            let _ = asf.persons(&amc, &mapping());
+            let _ = asf.persons(&amc, &cmu_mapping(&asf));
         }
     }
 }
