@@ -14,7 +14,7 @@
 //! Errors name the 1-based line. Input never makes the reader panic or recurse (the hierarchy
 //! is walked breadth first), and memory grows only with the input.
 
-use crate::bvh::JointMapping;
+use crate::bvh::{JointMapping, quote};
 use glam::{DMat3, DVec3};
 use pairlift_core::skeleton::{NAMES, NJ, Person};
 use std::collections::HashMap;
@@ -67,14 +67,6 @@ fn perr(line: usize, msg: impl Into<String>) -> AsfError {
     AsfError::Parse {
         line,
         msg: msg.into(),
-    }
-}
-
-/// Longest piece of input quoted in a message, in characters.
-fn quote(s: &str) -> String {
-    match s.char_indices().nth(40) {
-        Some((i, _)) => format!("`{}...`", &s[..i]),
-        None => format!("`{s}`"),
     }
 }
 

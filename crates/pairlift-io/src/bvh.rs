@@ -123,7 +123,7 @@ fn perr(line: usize, msg: impl Into<String>) -> BvhError {
 }
 
 /// A piece of input for a message, cut to [`QUOTE_MAX`] characters.
-fn quote(s: &str) -> String {
+pub(crate) fn quote(s: &str) -> String {
     match s.char_indices().nth(QUOTE_MAX) {
         Some((i, _)) => format!("`{}...`", &s[..i]),
         None => format!("`{s}`"),

@@ -27,7 +27,8 @@ pub enum FormatError {
     },
 }
 
-fn invalid(path: &Path, at: impl Into<String>, what: impl Into<String>) -> FormatError {
+/// A format error at a place in a file.
+pub(crate) fn invalid(path: &Path, at: impl Into<String>, what: impl Into<String>) -> FormatError {
     FormatError::Invalid {
         path: path.to_path_buf(),
         at: at.into(),
@@ -35,7 +36,8 @@ fn invalid(path: &Path, at: impl Into<String>, what: impl Into<String>) -> Forma
     }
 }
 
-fn read_json(path: &Path) -> Result<Value, FormatError> {
+/// Reads and parses a JSON file; errors name it.
+pub(crate) fn read_json(path: &Path) -> Result<Value, FormatError> {
     let text = std::fs::read_to_string(path).map_err(|e| FormatError::Io {
         path: path.into(),
         source: e,

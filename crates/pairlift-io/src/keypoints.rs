@@ -22,7 +22,7 @@
 //! usable and whose 34 points make a valid annotation (SPEC 2, 3); every other frame is left
 //! out and reported, with the reason, never used.
 
-use crate::json::FormatError;
+use crate::json::{FormatError, invalid as bad, read_json};
 use glam::DVec2;
 use pairlift_core::knowledge::{Frame, KnowledgeBase, Sequence};
 use pairlift_core::skeleton::{NJ, joint};
@@ -429,25 +429,6 @@ fn convert(frames: Vec<RawFrame>, layout: Layout, opts: &KeypointOptions) -> Con
     }
     out.sequences = seqs;
     out
-}
-
-fn bad(path: &Path, at: impl Into<String>, what: impl Into<String>) -> FormatError {
-    FormatError::Invalid {
-        path: path.to_path_buf(),
-        at: at.into(),
-        what: what.into(),
-    }
-}
-
-fn read_json(path: &Path) -> Result<Value, FormatError> {
-    let text = std::fs::read_to_string(path).map_err(|e| FormatError::Io {
-        path: path.into(),
-        source: e,
-    })?;
-    serde_json::from_str(&text).map_err(|e| FormatError::Json {
-        path: path.into(),
-        source: e,
-    })
 }
 
 /// `n` (x, y, c) triples from a flat JSON list at `at`.

@@ -14,7 +14,7 @@
 //! count in a header (array shape, zip sizes) is checked against the bytes actually there first,
 //! and inflation stops at the member's declared size.
 
-use crate::json::{FormatError, write_atomic};
+use crate::json::{FormatError, invalid as bad, write_atomic};
 use pairlift_core::skeleton::{NAMES, NJ, NJ2, PARENT, PosePair};
 use std::io::Read;
 use std::path::Path;
@@ -38,14 +38,6 @@ pub struct NpyArray {
     pub shape: Vec<usize>,
     /// The elements in C order.
     pub data: NpyData,
-}
-
-fn bad(path: &Path, at: impl Into<String>, what: impl Into<String>) -> FormatError {
-    FormatError::Invalid {
-        path: path.to_path_buf(),
-        at: at.into(),
-        what: what.into(),
-    }
 }
 
 /// A `.npy` v1.0 file of `descr` elements of the given shape; `data` is their bytes.
