@@ -99,6 +99,12 @@ pub enum BvhError {
         /// 0-based frame.
         frame: usize,
     },
+    /// Pose-pairs cannot be written as BVH (see [`crate::bvh_write`]).
+    #[error("BVH export: {msg}")]
+    Export {
+        /// What is wrong.
+        msg: String,
+    },
     /// Two takes to be paired have different frame counts.
     #[error("the two takes differ in length: {a} frames and {b} frames")]
     FrameCounts {
@@ -117,7 +123,7 @@ fn perr(line: usize, msg: impl Into<String>) -> BvhError {
 }
 
 /// A piece of input for a message, cut to [`QUOTE_MAX`] characters.
-fn quote(s: &str) -> String {
+pub(crate) fn quote(s: &str) -> String {
     match s.char_indices().nth(QUOTE_MAX) {
         Some((i, _)) => format!("`{}...`", &s[..i]),
         None => format!("`{s}`"),

@@ -1,5 +1,6 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
+mod convert;
 mod demo;
 mod eval;
 mod prepare;
@@ -26,6 +27,7 @@ enum Command {
     Seed(seed::Args),
     Prepare(prepare::Args),
     Sample(sample::Args),
+    Convert(convert::Args),
 }
 
 fn main() -> ExitCode {
@@ -37,6 +39,7 @@ fn main() -> ExitCode {
         Command::Seed(a) => seed::run(a),
         Command::Prepare(a) => prepare::run(a),
         Command::Sample(a) => sample::run_cmd(a),
+        Command::Convert(a) => convert::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
