@@ -346,8 +346,25 @@ pub struct Outcome {
     pub accepted: u64,
 }
 
-/// Runs a job to its end or to an interruption, writing the run folder.
+/// Runs a job to its end or to an interruption (Ctrl-C), writing the run folder.
 pub fn run_job(job: Job) -> Result<Outcome> {
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        ctrlc::set_handler(move || {
+            if stop.swap(true, Ordering::SeqCst) {
+                std::process::exit(130);
+            }
+            eprintln!("\nstopping after this block (press Ctrl-C again to quit at once; --resume continues)");
+        })
+        .context("installing the Ctrl-C handler")?;
+    }
+    run_job_with(job, &stop, std::io::stderr().is_terminal())
+}
+
+/// Runs a job until it ends or `stop` is set (checked after each block), without touching the
+/// process's signal handlers: for runs started inside a long-lived process (`pairlift view`).
+pub fn run_job_with(job: Job, stop: &AtomicBool, progress_bar: bool) -> Result<Outcome> {
     let Job {
         dir,
         meta,
@@ -380,19 +397,8 @@ pub fn run_job(job: Job) -> Result<Outcome> {
         started: Instant::now(),
         elapsed_before,
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        ctrlc::set_handler(move || {
-            if stop.swap(true, Ordering::SeqCst) {
-                std::process::exit(130);
-            }
-            eprintln!("\nstopping after this block (press Ctrl-C again to quit at once; --resume continues)");
-        })
-        .context("installing the Ctrl-C handler")?;
-    }
     let total = settings.steps * settings.chains as u64;
-    let bar = if std::io::stderr().is_terminal() {
+    let bar = if progress_bar {
         ProgressBar::new(total)
     } else {
         ProgressBar::hidden()
@@ -412,7 +418,7 @@ pub fn run_job(job: Job) -> Result<Outcome> {
         &settings,
         resume.as_deref(),
         &mut sink,
-        &stop,
+        stop,
         &mut |p| {
             blocks_done += 1;
             if interrupt_after.is_some_and(|k| blocks_done >= k) {
