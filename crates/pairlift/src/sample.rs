@@ -397,6 +397,9 @@ pub fn run_job_with(job: Job, stop: &AtomicBool, progress_bar: bool) -> Result<O
         started: Instant::now(),
         elapsed_before,
     };
+    // run.json exists from the start, so a folder is never without its settings.
+    let start_meta = sink.meta_with("running", resume.as_deref().unwrap_or(&[]));
+    sink.folder.write_run_json(&start_meta)?;
     let total = settings.steps * settings.chains as u64;
     let bar = if progress_bar {
         ProgressBar::new(total)
