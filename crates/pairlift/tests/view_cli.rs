@@ -480,7 +480,7 @@ fn many_restarts_keep_threads_and_memory_bounded() {
             (Some(row), Some(1), Some(step))
         );
         let seed0 = &m["seed_pairs"][0][0];
-        let (_, s) = v.json("GET", &format!("/api/samples?chain=1&from=50&to=51"));
+        let (_, s) = v.json("GET", "/api/samples?chain=1&from=50&to=51");
         let j0 = &s["samples"][0]["joints"][0];
         assert!((seed0[0].as_f64().unwrap() - j0[0].as_f64().unwrap()).abs() < 1e-3);
     }
