@@ -344,6 +344,11 @@ fn a_missing_or_malformed_run_folder_gives_a_clear_page() {
     assert!(err.contains(missing.to_str().unwrap()), "{err}");
 
     let good = demo("broken");
+    let (_, page, _, err) = broken(good.parent().unwrap());
+    assert!(
+        err.contains("this is a demo folder") && page.contains("demo folder"),
+        "{err}"
+    );
     let empty = tmp("empty");
     std::fs::create_dir_all(&empty).unwrap();
     let (_, page, _, err) = broken(&empty);

@@ -75,6 +75,13 @@ impl Source {
                 dir.display()
             );
         }
+        if !dir.join("run.json").exists() && dir.join("run").join("run.json").is_file() {
+            bail!(
+                "{}: no run.json here, but run/run.json is: this is a demo folder; view {}",
+                dir.display(),
+                dir.join("run").display()
+            );
+        }
         let meta = read_run_json(dir)?;
         if meta["format"] != "pairlift.run" {
             bail!(
