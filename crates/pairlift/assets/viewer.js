@@ -116,9 +116,15 @@
     say('');
   }
 
+  // Joints are kept as one Float32Array a sample (x, y, z of joint k at 3k): a tenth of the
+  // memory of nested arrays, for long chains.
+  const J = (j, k) => [j[3 * k], j[3 * k + 1], j[3 * k + 2]];
+
   function appendSamples(entry, page) {
     for (const s of page.samples) {
-      if (s.i === entry.samples.length) entry.samples.push(s);
+      if (s.i !== entry.samples.length) continue;
+      s.joints = Float32Array.from(s.joints.flat());
+      entry.samples.push(s);
     }
     entry.total = page.total;
     entry.status = page.status || entry.status;
@@ -289,9 +295,9 @@
     if (!s) return;
     const j = s.joints;
     let lo = Infinity;
-    for (const p of j) lo = Math.min(lo, p[1]);
+    for (let k = 0; k < 2 * NJ; k++) lo = Math.min(lo, j[3 * k + 1]);
     state.ground = lo - 0.04;
-    const a = j[0], b = j[NJ];
+    const a = J(j, 0), b = J(j, NJ);
     state.target = [(a[0] + b[0]) / 2, state.ground + 0.95, (a[2] + b[2]) / 2];
     dirty = true;
   }
@@ -369,7 +375,7 @@
     s.lineCap = 'round';
     for (let p = 0; p < 2; p++) {
       for (const [u, v] of state.run.bones) {
-        const a = j[p * NJ + u], b = j[p * NJ + v];
+        const a = J(j, p * NJ + u), b = J(j, p * NJ + v);
         const seg = clipSegment(C.toCam([a[0], state.ground, a[2]]), C.toCam([b[0], state.ground, b[2]]));
         if (!seg) continue;
         const [ax, ay] = C.screen(seg[0]); const [bx, by] = C.screen(seg[1]);
@@ -392,7 +398,7 @@
     for (let p = 0; p < 2; p++) {
       const rgb = p ? RGB.b : RGB.a;
       for (const [u, v] of state.run.bones) {
-        const seg = clipSegment(C.toCam(j[p * NJ + u]), C.toCam(j[p * NJ + v]));
+        const seg = clipSegment(C.toCam(J(j, p * NJ + u)), C.toCam(J(j, p * NJ + v)));
         if (!seg) continue;
         const z = (seg[0][2] + seg[1][2]) / 2;
         segs.push({ a: C.screen(seg[0]), b: C.screen(seg[1]), z, r: RADIUS[v] * C.f / z, rgb });
