@@ -11,8 +11,11 @@ use std::time::{Duration, Instant};
 
 const BIN: &str = env!("CARGO_BIN_EXE_pairlift");
 
+/// A fresh path under this test run's own temporary folder.
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("pairlift-view-{}-{name}", std::process::id()));
+    let d = std::env::temp_dir()
+        .join(format!("pairlift-view-{}", std::process::id()))
+        .join(name);
     let _ = std::fs::remove_dir_all(&d);
     d
 }
@@ -411,6 +414,17 @@ fn a_missing_or_malformed_run_folder_gives_a_clear_page() {
     let d = tmp("<script>");
     let (_, page, _, _) = broken(&d);
     assert!(!page.contains("<script>") && page.contains("&lt;script&gt;"));
+    for name in [
+        "broken",
+        "empty",
+        "garbage-json",
+        "short-npy",
+        "not-npy",
+        "short-csv",
+        "bad-csv",
+    ] {
+        let _ = std::fs::remove_dir_all(tmp(name));
+    }
 }
 
 #[test]
@@ -510,6 +524,8 @@ fn many_restarts_keep_threads_and_memory_bounded() {
     );
     let (_, run) = v.json("GET", "/api/run");
     assert_eq!(run["sources"].as_array().unwrap().len() as u64, 1 + id);
+    drop(v);
+    let _ = std::fs::remove_dir_all(dir.parent().unwrap());
 }
 
 #[test]
@@ -552,4 +568,5 @@ fn sigterm_stops_a_running_restart_so_sample_can_resume_it() {
         (Some("complete"), Some(1000))
     );
     assert_eq!(m["parent"]["row"], 10, "resuming keeps the parent link");
+    let _ = std::fs::remove_dir_all(dir.parent().unwrap());
 }
