@@ -7,6 +7,7 @@ mod prepare;
 mod sample;
 mod score;
 mod seed;
+mod view;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -28,6 +29,7 @@ enum Command {
     Prepare(prepare::Args),
     Sample(sample::Args),
     Convert(convert::Args),
+    View(view::Args),
 }
 
 fn main() -> ExitCode {
@@ -40,6 +42,7 @@ fn main() -> ExitCode {
         Command::Prepare(a) => prepare::run(a),
         Command::Sample(a) => sample::run_cmd(a),
         Command::Convert(a) => convert::run(a),
+        Command::View(a) => view::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
