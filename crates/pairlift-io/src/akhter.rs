@@ -19,12 +19,8 @@ pub enum AkhterLoadError {
     #[error("{}: {what}", path.display())]
     Layout { path: PathBuf, what: String },
     /// The arrays do not make a model.
-    #[error("{}: {source}", path.display())]
-    Model {
-        path: PathBuf,
-        #[source]
-        source: AkhterError,
-    },
+    #[error("{}: {err}", path.display())]
+    Model { path: PathBuf, err: AkhterError },
 }
 
 /// Loads the model from a `jointAngleModel*.mat` file.
@@ -35,9 +31,9 @@ pub fn load_akhter_black(path: impl AsRef<Path>) -> Result<AkhterBlack, AkhterLo
         path: path.to_path_buf(),
         what,
     })?;
-    AkhterBlack::from_parts(parts).map_err(|source| AkhterLoadError::Model {
+    AkhterBlack::from_parts(parts).map_err(|err| AkhterLoadError::Model {
         path: path.to_path_buf(),
-        source,
+        err,
     })
 }
 

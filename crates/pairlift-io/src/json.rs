@@ -9,15 +9,12 @@ use std::path::{Path, PathBuf};
 /// A file that could not be read, with the place in it.
 #[derive(Debug, thiserror::Error)]
 pub enum FormatError {
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
-    #[error("{path}: not valid JSON: {source}")]
+    #[error("{path}: {err}")]
+    Io { path: PathBuf, err: std::io::Error },
+    #[error("{path}: not valid JSON: {err}")]
     Json {
         path: PathBuf,
-        source: serde_json::Error,
+        err: serde_json::Error,
     },
     #[error("{path}: {at}: {what}")]
     Invalid {
@@ -40,11 +37,11 @@ pub(crate) fn invalid(path: &Path, at: impl Into<String>, what: impl Into<String
 pub(crate) fn read_json(path: &Path) -> Result<Value, FormatError> {
     let text = std::fs::read_to_string(path).map_err(|e| FormatError::Io {
         path: path.into(),
-        source: e,
+        err: e,
     })?;
     serde_json::from_str(&text).map_err(|e| FormatError::Json {
         path: path.into(),
-        source: e,
+        err: e,
     })
 }
 
@@ -219,7 +216,7 @@ pub fn read_posepairs(path: &Path) -> Result<Vec<PosePair>, FormatError> {
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FormatError> {
     let io = |e| FormatError::Io {
         path: path.into(),
-        source: e,
+        err: e,
     };
     let tmp = path.with_extension(format!(
         "{}.tmp{}",

@@ -723,7 +723,7 @@ pub fn openpose_from_value(v: &Value, path: &Path) -> Result<Vec<RawPerson>, For
 pub fn read_openpose_dir(dir: &Path, opts: &KeypointOptions) -> Result<Conversion, FormatError> {
     let io = |e| FormatError::Io {
         path: dir.into(),
-        source: e,
+        err: e,
     };
     let mut files: Vec<(i64, PathBuf)> = Vec::new();
     for e in std::fs::read_dir(dir).map_err(io)? {

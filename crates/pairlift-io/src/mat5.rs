@@ -98,19 +98,11 @@ impl fmt::Display for Loc {
 #[derive(Debug, thiserror::Error)]
 pub enum MatError {
     /// The file could not be read from disk.
-    #[error("cannot read {}: {source}", path.display())]
-    Io {
-        path: PathBuf,
-        #[source]
-        source: std::io::Error,
-    },
+    #[error("cannot read {}: {err}", path.display())]
+    Io { path: PathBuf, err: std::io::Error },
     /// A parse error in a named file.
-    #[error("{}: {source}", path.display())]
-    InFile {
-        path: PathBuf,
-        #[source]
-        source: Box<MatError>,
-    },
+    #[error("{}: {err}", path.display())]
+    InFile { path: PathBuf, err: Box<MatError> },
     /// The bytes break the format.
     #[error("{at}: {what}")]
     Malformed { at: Loc, what: String },
@@ -269,13 +261,13 @@ impl MatFile {
 /// Reads and parses a MAT-file with the default [`Limits`].
 pub fn read(path: impl AsRef<Path>) -> Result<MatFile, MatError> {
     let path = path.as_ref();
-    let bytes = std::fs::read(path).map_err(|source| MatError::Io {
+    let bytes = std::fs::read(path).map_err(|err| MatError::Io {
         path: path.to_path_buf(),
-        source,
+        err,
     })?;
     parse(&bytes).map_err(|e| MatError::InFile {
         path: path.to_path_buf(),
-        source: Box::new(e),
+        err: Box::new(e),
     })
 }
 

@@ -460,7 +460,7 @@ pub fn pairs_from_array(arr: &NpyArray, path: &Path) -> Result<Vec<PosePair>, Fo
 fn read_bytes(path: &Path) -> Result<Vec<u8>, FormatError> {
     std::fs::read(path).map_err(|e| FormatError::Io {
         path: path.into(),
-        source: e,
+        err: e,
     })
 }
 

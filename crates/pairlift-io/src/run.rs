@@ -21,11 +21,8 @@ const CSV_HEADER: &str = "chain,step,accepted,log_prior,log_likelihood,log_poste
 /// A run-folder error naming the file.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
-    #[error("{path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    #[error("{path}: {err}")]
+    Io { path: PathBuf, err: std::io::Error },
     #[error("{path}: {what}")]
     Invalid { path: PathBuf, what: String },
 }
@@ -33,7 +30,7 @@ pub enum RunError {
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
     move |e| RunError::Io {
         path: path.to_path_buf(),
-        source: e,
+        err: e,
     }
 }
 

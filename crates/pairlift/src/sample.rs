@@ -340,6 +340,23 @@ pub fn run_cmd(a: Args) -> Result<()> {
     .map(|_| ())
 }
 
+/// Removes the files a new run folder was made with (and the folder, where that empties it).
+fn remove_new_run(dir: &Path) {
+    for f in ["samples.npy", "samples.csv", "run.json"] {
+        let _ = std::fs::remove_file(dir.join(f));
+    }
+    if let Ok(rd) = std::fs::read_dir(dir.join("checkpoint")) {
+        for e in rd.flatten() {
+            let name = e.file_name();
+            if name.to_string_lossy().starts_with("chain-") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    let _ = std::fs::remove_dir(dir.join("checkpoint"));
+    let _ = std::fs::remove_dir(dir);
+}
+
 /// What a finished (or interrupted) run did.
 pub struct Outcome {
     pub steps: u64,
@@ -413,7 +430,7 @@ pub fn run_job_with(job: Job, stop: &AtomicBool, progress_bar: bool) -> Result<O
     let thetas: Vec<Params> = seeds.iter().map(ik).collect();
     let interrupt_after = interrupt_after_blocks;
     let mut blocks_done = 0u64;
-    let summaries = run(
+    let result = run(
         &prior,
         &lik,
         &kde,
@@ -433,7 +450,17 @@ pub fn run_job_with(job: Job, stop: &AtomicBool, progress_bar: bool) -> Result<O
                 p.accepted as f64 / p.steps.max(1) as f64
             ));
         },
-    )?;
+    );
+    let summaries = match result {
+        Ok(s) => s,
+        Err(e) => {
+            // A new run that failed before its first block leaves nothing behind.
+            if resume.is_none() && sink.folder.rows() == 0 {
+                remove_new_run(&dir);
+            }
+            return Err(e.into());
+        }
+    };
     bar.finish_and_clear();
     let steps_done: u64 = summaries.iter().map(|s| s.steps).sum();
     let complete = summaries.iter().all(|s| s.steps >= settings.steps);

@@ -172,3 +172,25 @@ fn resume_equals_uninterrupted_even_after_a_kill() {
     let (ok, err) = sample(&ann, &data, &full, &[]);
     assert!(!ok && err.contains("--resume"), "{err}");
 }
+
+#[test]
+fn a_seed_of_density_zero_is_refused_and_leaves_no_folder() {
+    let dir = tmp("badseed");
+    std::fs::create_dir_all(&dir).unwrap();
+    let ann = dir.join("ann.json");
+    std::fs::write(&ann, pairlift::io::json::annotations_json(&pairlift::demo_annotations(1))).unwrap();
+    // Every joint on one spot: more than 8 invalid joints, and no local frame.
+    let seed = dir.join("seed.json");
+    let zero = pairlift::core::PosePair([glam::DVec3::ZERO; 34]);
+    std::fs::write(&seed, pairlift::io::json::posepairs_json(&[zero])).unwrap();
+    let out = dir.join("run");
+    let o = bin()
+        .args(["sample", "--annotations", ann.to_str().unwrap(), "--seeds", seed.to_str().unwrap()])
+        .args(["--out", out.to_str().unwrap(), "--steps", "10"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("density zero") && err.contains("joints break their limits"), "{err}");
+    assert!(!err.contains("panicked"));
+    assert!(!out.exists(), "no half-made run folder is left");
+}
