@@ -60,15 +60,33 @@ impl Edges {
     pub fn is_empty(&self) -> bool {
         self.len == 0
     }
+}
 
+/// [`Edges`] being built, with an adjacency bit set so that a duplicate costs O(1) (the plain
+/// `contains` scan was half the cost of [`Ic::new`]); insertion order is kept.
+struct EdgeBuilder {
+    edges: Edges,
+    adj: [u64; NJ2],
+}
+
+impl EdgeBuilder {
+    fn new() -> Self {
+        EdgeBuilder {
+            edges: Edges::new(),
+            adj: [0; NJ2],
+        }
+    }
+
+    #[inline]
     fn insert(&mut self, a: usize, b: usize) {
-        if a == b {
+        if a == b || a >= NJ2 || b >= NJ2 {
             return;
         }
-        let e = [a.min(b) as u8, a.max(b) as u8];
-        if !self.as_slice().contains(&e) && self.len < MAX_EDGES {
-            self.ij[self.len] = e;
-            self.len += 1;
+        let (lo, hi) = (a.min(b), a.max(b));
+        if self.adj[lo] & (1 << hi) == 0 && self.edges.len < MAX_EDGES {
+            self.adj[lo] |= 1 << hi;
+            self.edges.ij[self.edges.len] = [lo as u8, hi as u8];
+            self.edges.len += 1;
         }
     }
 }
@@ -88,7 +106,7 @@ impl Default for Edges {
 pub fn delaunay_edges(pts: &[DVec2; NJ2]) -> Edges {
     let points: [delaunator::Point; NJ2] = pts.map(|p| delaunator::Point { x: p.x, y: p.y });
     let t = delaunator::triangulate(&points);
-    let mut e = Edges::new();
+    let mut e = EdgeBuilder::new();
     for tri in t.triangles.chunks_exact(3) {
         e.insert(tri[0], tri[1]);
         e.insert(tri[1], tri[2]);
@@ -100,7 +118,7 @@ pub fn delaunay_edges(pts: &[DVec2; NJ2]) -> Edges {
         }
     }
     let mut covered = [false; NJ2];
-    for [a, b] in e.as_slice() {
+    for [a, b] in e.edges.as_slice() {
         covered[*a as usize] = true;
         covered[*b as usize] = true;
     }
@@ -108,7 +126,7 @@ pub fn delaunay_edges(pts: &[DVec2; NJ2]) -> Edges {
         for i in 1..NJ2 {
             e.insert(i - 1, i);
         }
-        return e;
+        return e.edges;
     }
     for i in 0..NJ2 {
         if covered[i] {
@@ -124,7 +142,7 @@ pub fn delaunay_edges(pts: &[DVec2; NJ2]) -> Edges {
             .unwrap_or(0);
         e.insert(i, nearest);
     }
-    e
+    e.edges
 }
 
 /// A normalised 2D pose-pair with its Delaunay edges and their lengths: what d_I reads.
@@ -193,6 +211,111 @@ pub fn d_i(p: &Ic, q: &Ic) -> f64 {
         den += w;
     }
     first + num / den
+}
+
+/// The annotation side of d_I prepared once: the first term's weights `1 / max(beta, |u_e|)`
+/// and their sum, computed by the same operations in the same order as [`d_i`].
+#[derive(Clone, Debug, PartialEq)]
+pub struct Weights {
+    pub w: [f64; MAX_EDGES],
+    pub den: f64,
+}
+
+impl Weights {
+    /// The weights of an annotation's IC.
+    pub fn of(p: &Ic) -> Self {
+        let mut w = [0.0; MAX_EDGES];
+        let mut den = 0.0;
+        for (wi, l) in w.iter_mut().zip(&p.lens[..p.edges.len()]) {
+            *wi = 1.0 / l.max(BETA);
+            den += *wi;
+        }
+        Weights { w, den }
+    }
+}
+
+/// A projection prepared for many d_I evaluations: its IC and its sum of squares (the
+/// alignment's denominator, the same for every annotation).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Query {
+    pub ic: Ic,
+    pub qq: f64,
+}
+
+impl Query {
+    /// Prepares an IC for matching.
+    pub fn new(ic: Ic) -> Self {
+        let mut qq = 0.0;
+        for qi in &ic.pts {
+            qq += qi.length_squared();
+        }
+        Query { ic, qq }
+    }
+}
+
+/// Relative and absolute slack of the pruning test, far above the rounding it must cover.
+const SLACK: f64 = 1e-12;
+
+/// The partial numerator above which `gap + num / den` provably exceeds `bound` after rounding.
+#[inline]
+fn exit_threshold(gap: f64, bound: f64, den: f64) -> f64 {
+    (gap + bound.abs() * SLACK + 1e-200) * den * (1.0 + SLACK)
+}
+
+/// d_I(p, q) exactly as [`d_i`] computes it (same operations, same order, so the same bits),
+/// or `None` where its partial sums already prove it above `bound` (then it cannot be the best).
+///
+/// Soundness: both weighted sums add non-negative terms, and rounded addition and division are
+/// monotone, so a partial numerator bounds the final one from below. The test
+/// `num > exit_threshold(..)` carries a relative slack of 1e-12 (and an absolute 1e-200), far
+/// above the few ulps that rounding of the threshold and of the last additions can move.
+pub fn d_i_within(p: &Ic, pw: &Weights, q: &Query, bound: f64) -> Option<f64> {
+    let (mut a, mut b) = (0.0, 0.0);
+    for (pi, qi) in p.pts.iter().zip(&q.ic.pts) {
+        a += qi.dot(*pi);
+        b += qi.perp_dot(*pi);
+    }
+    let m = if q.qq <= 0.0 {
+        DVec2::ZERO
+    } else {
+        DVec2::new(a, b) / q.qq
+    };
+    let s = m.length();
+    let qa = q.ic.pts.map(|x| m.rotate(x));
+    let diff = |a: u8, b: u8| {
+        let (a, b) = (a as usize, b as usize);
+        ((p.pts[a] - p.pts[b]) - (qa[a] - qa[b])).length()
+    };
+    let thr = exit_threshold(bound, bound, pw.den);
+    let mut num = 0.0;
+    for ([a, b], w) in p.edges.as_slice().iter().zip(&pw.w) {
+        num += w * diff(*a, *b);
+        if num > thr {
+            return None;
+        }
+    }
+    let first = num / pw.den;
+    if first > bound {
+        return None;
+    }
+    let ne = q.ic.edges.len();
+    let mut w2 = [0.0; MAX_EDGES];
+    for (w, l) in w2[..ne].iter_mut().zip(&q.ic.lens[..ne]) {
+        *w = 1.0 / (s * l).max(BETA);
+    }
+    let mut den = 0.0;
+    for w in &w2[..ne] {
+        den += w;
+    }
+    let thr = exit_threshold(bound - first, bound, den);
+    let mut num = 0.0;
+    for ([a, b], w) in q.ic.edges.as_slice().iter().zip(&w2) {
+        num += w * diff(*a, *b);
+        if num > thr {
+            return None;
+        }
+    }
+    Some(first + num / den)
 }
 
 #[cfg(test)]
@@ -266,7 +389,45 @@ mod tests {
         assert_eq!(e.len(), 3 * NJ2 - 3 - t.hull.len());
     }
 
+    #[test]
+    fn bounded_d_i_is_bit_identical_or_provably_above() {
+        let ps: Vec<Ic> = [(0.4, 1.5), (1.0, 1.4), (-2.0, 1.7), (2.9, 1.1), (0.2, 1.0)]
+            .iter()
+            .map(|&(a, b)| Ic::from_raw(&projected(View::new(a, b))).unwrap())
+            .collect();
+        for p in &ps {
+            let w = Weights::of(p);
+            for q in &ps {
+                let qy = Query::new(q.clone());
+                let d = d_i(p, q);
+                assert_eq!(d_i_within(p, &w, &qy, f64::INFINITY), Some(d));
+                assert_eq!(d_i_within(p, &w, &qy, d), Some(d), "a tie is never pruned");
+                if d > 0.0 {
+                    let below = d * (1.0 - 1e-9);
+                    assert_eq!(d_i_within(p, &w, &qy, below), None);
+                }
+            }
+        }
+    }
+
     proptest! {
+        #[test]
+        fn bounded_d_i_agrees_on_random_points(
+            coords in proptest::collection::vec(-2.0f64..2.0, NJ2 * 4), bound in 0.0f64..2.0,
+        ) {
+            let pts = |o: usize| -> [DVec2; NJ2] {
+                std::array::from_fn(|k| DVec2::new(coords[o + 2 * k], coords[o + 2 * k + 1]))
+            };
+            let p = Ic::new(normalize(&pts(0)).unwrap_or([DVec2::ZERO; NJ2]));
+            let q = Ic::new(normalize(&pts(2 * NJ2)).unwrap_or([DVec2::ZERO; NJ2]));
+            let d = d_i(&p, &q);
+            let got = d_i_within(&p, &Weights::of(&p), &Query::new(q), bound);
+            match got {
+                Some(x) => prop_assert_eq!(x.to_bits(), d.to_bits()),
+                None => prop_assert!(d > bound, "pruned although {d} <= {bound}"),
+            }
+        }
+
         #[test]
         fn d_i_is_similarity_invariant(
             angle in -3.1f64..3.1, scale in 0.01f64..100.0, tx in -50.0f64..50.0, ty in -50.0f64..50.0,

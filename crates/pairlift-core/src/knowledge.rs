@@ -1,7 +1,7 @@
 //! The knowledge base (SPEC 2, 6): 2D annotations normalised, with their Delaunay edges, their
 //! estimated views and their neighbours in time (for the velocity-biased proposal).
 
-use crate::ic::Ic;
+use crate::ic::{Ic, Weights};
 use crate::skeleton::{NJ, NJ2};
 use crate::view::{View, estimate_view};
 use glam::{DVec2, DVec3};
@@ -50,6 +50,8 @@ pub struct Entry {
     pub frame: i64,
     /// Normalised points (camera frame, y up) with edges.
     pub ic: Ic,
+    /// The first term's weights of d_I, prepared once.
+    pub weights: Weights,
     /// Estimated view.
     pub view: View,
     /// Unit direction of the estimated view, local coordinates.
@@ -119,6 +121,7 @@ impl KnowledgeBase {
                 entries.push(Entry {
                     sequence: si,
                     frame: fr.frame,
+                    weights: Weights::of(&ic),
                     ic,
                     view,
                     view_dir: view.local_direction(),

@@ -3,7 +3,7 @@
 
 use crate::frame::{FrameError, LocalFrame};
 use crate::ic::{self, Ic};
-use crate::knowledge::KnowledgeBase;
+use crate::knowledge::{Entry, KnowledgeBase};
 use crate::math::logsumexp;
 use crate::skeleton::{NJ2, PosePair};
 use crate::view::{Camera, View};
@@ -33,6 +33,12 @@ pub trait Dissimilarity: Send + Sync {
     fn name(&self) -> &str;
     /// The dissimilarity of projection `q` to annotation `p` (both prepared as [`Ic`]).
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64;
+    /// The same value as [`Dissimilarity::dissimilarity`], or `None` only where it is provably
+    /// above `bound` (the search then skips the annotation). Default: never prunes.
+    fn dissimilarity_within(&self, p: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
+        let _ = bound;
+        Some(self.dissimilarity(&p.ic, &q.ic))
+    }
 }
 
 /// d_I of eq. 8: interaction coordinates.
@@ -46,6 +52,9 @@ impl Dissimilarity for InteractionCoordinates {
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64 {
         ic::d_i(p, q)
     }
+    fn dissimilarity_within(&self, p: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
+        ic::d_i_within(&p.ic, &p.weights, q, bound)
+    }
 }
 
 /// The best annotation for one view sample.
@@ -58,8 +67,10 @@ pub struct ViewMatch {
     pub d: f64,
     /// l_i = -d / (2 sigma_l^2).
     pub l: f64,
-    /// How many annotations were scored.
+    /// How many annotations competed (the candidate set).
     pub scored: usize,
+    /// How many of them were evaluated to the end (the rest were pruned by a bound).
+    pub evaluated: usize,
 }
 
 /// The likelihood L(theta) of eq. 6 over a knowledge base.
@@ -108,6 +119,70 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
 
     /// The best candidate annotation for a prepared projection seen under `view`.
     pub fn best_match(&self, q: &Ic, view: View) -> ViewMatch {
+        self.best_match_from(&ic::Query::new(q.clone()), view, None)
+    }
+
+    /// Whether annotation `k` competes for a view sample of direction `dir` (`cos` the cosine
+    /// of the restricted set's angle; `all` where none of the knowledge base is that close).
+    fn competes(&self, k: usize, dir: glam::DVec3, cos: f64, all: bool) -> bool {
+        all || self.kb.entries()[k].view_dir.dot(dir) >= cos
+    }
+
+    /// As [`Likelihood::best_match`], trying annotation `hint` first (the best of a nearby
+    /// state). The result does not depend on the hint: the winner is the lowest-indexed
+    /// annotation of least dissimilarity, exactly as scoring every candidate finds it; the hint
+    /// only gives the pruning bound a good start.
+    pub fn best_match_from(&self, q: &ic::Query, view: View, hint: Option<usize>) -> ViewMatch {
+        let entries = self.kb.entries();
+        let n = entries.len();
+        let (dir, cos, all) = match self.candidates {
+            Candidates::Exact => (glam::DVec3::ZERO, 0.0, true),
+            Candidates::SimilarView { max_angle } => {
+                let dir = view.local_direction();
+                let cos = max_angle.cos();
+                let any = entries.iter().any(|e| e.view_dir.dot(dir) >= cos);
+                (dir, cos, !any)
+            }
+        };
+        let mut best = (f64::INFINITY, 0usize);
+        let (mut scored, mut evaluated) = (0, 0);
+        let mut visit = |k: usize| {
+            scored += 1;
+            if let Some(d) = self.dissimilarity_bounded(&entries[k], q, best.0) {
+                evaluated += 1;
+                if d < best.0 || (d == best.0 && k < best.1) {
+                    best = (d, k);
+                }
+            }
+        };
+        let hint = hint.filter(|&h| h < n && self.competes(h, dir, cos, all));
+        if let Some(h) = hint {
+            visit(h);
+        }
+        for k in 0..n {
+            if Some(k) != hint && self.competes(k, dir, cos, all) {
+                visit(k);
+            }
+        }
+        let l = -best.0 / (2.0 * self.sigma_l * self.sigma_l);
+        ViewMatch {
+            view,
+            best: best.1,
+            d: best.0,
+            l,
+            scored,
+            evaluated,
+        }
+    }
+
+    #[inline]
+    fn dissimilarity_bounded(&self, e: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
+        self.dissim.dissimilarity_within(e, q, bound)
+    }
+
+    /// The reference search: every candidate scored in full, in index order, the first of
+    /// least dissimilarity kept. Slow; for tests and benchmarks of [`Likelihood::best_match`].
+    pub fn best_match_brute_force(&self, q: &Ic, view: View) -> ViewMatch {
         let entries = self.kb.entries();
         let mut best = (f64::INFINITY, 0usize);
         let mut scored = 0;
@@ -142,6 +217,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             d: best.0,
             l,
             scored,
+            evaluated: scored,
         }
     }
 
@@ -153,11 +229,23 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         views: &[View],
         matches: &mut Vec<ViewMatch>,
     ) -> Result<f64, FrameError> {
+        self.log_likelihood_from(pair, views, &[], matches)
+    }
+
+    /// As [`Likelihood::log_likelihood`], view `i`'s search starting from annotation
+    /// `hints[i]` where given (see [`Likelihood::best_match_from`]; the result is the same).
+    pub fn log_likelihood_from(
+        &self,
+        pair: &PosePair,
+        views: &[View],
+        hints: &[usize],
+        matches: &mut Vec<ViewMatch>,
+    ) -> Result<f64, FrameError> {
         matches.clear();
         let frame = LocalFrame::of(pair)?;
-        for v in views {
-            let q = Self::project(pair, &frame, *v);
-            matches.push(self.best_match(&q, *v));
+        for (i, v) in views.iter().enumerate() {
+            let q = ic::Query::new(Self::project(pair, &frame, *v));
+            matches.push(self.best_match_from(&q, *v, hints.get(i).copied()));
         }
         Ok(combine(matches))
     }

@@ -81,6 +81,12 @@ pub struct PairPosterior<'a, L: JointLimits, D: Dissimilarity> {
 impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
     /// Evaluates the posterior at parameters `theta`.
     pub fn evaluate(&self, theta: &Params) -> PairEval {
+        self.evaluate_near(theta, &[])
+    }
+
+    /// As [`PairPosterior::evaluate`], each view's search starting from the best annotation of
+    /// a nearby state (`near`, e.g. the chain's current state): faster, the same result.
+    pub fn evaluate_near(&self, theta: &Params, near: &[ViewMatch]) -> PairEval {
         let pair = fk(theta);
         let prior = self.prior.evaluate(&pair, theta);
         let mut matches = Vec::with_capacity(self.views.len());
@@ -89,8 +95,13 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         } else if prior.log_prior == f64::NEG_INFINITY {
             f64::NEG_INFINITY
         } else {
+            let mut hints = [0usize; 64];
+            let nh = near.len().min(hints.len());
+            for (h, m) in hints.iter_mut().zip(&near[..nh]) {
+                *h = m.best;
+            }
             self.likelihood
-                .log_likelihood(&pair, &self.views, &mut matches)
+                .log_likelihood_from(&pair, &self.views, &hints[..nh], &mut matches)
                 .unwrap_or(f64::NEG_INFINITY)
         };
         let log_posterior = log_posterior(prior.log_prior, log_likelihood);

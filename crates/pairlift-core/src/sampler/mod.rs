@@ -15,6 +15,12 @@ pub trait Target {
     type Cache: Clone;
     /// The log target density at `x` (-infinity: density zero) and the evaluation's cache.
     fn evaluate(&self, x: &Self::State) -> (f64, Self::Cache);
+    /// The same as [`Target::evaluate`], given the cache of a nearby state to start from
+    /// (a speed-up only; the result must not depend on it).
+    fn evaluate_near(&self, x: &Self::State, near: &Self::Cache) -> (f64, Self::Cache) {
+        let _ = near;
+        self.evaluate(x)
+    }
 }
 
 /// A proposal Q(x' | x). State-dependent proposals derive per-state data (`Aux`, e.g. the
@@ -88,7 +94,7 @@ where
     let y = proposal.draw(&s.x, &s.aux, rng);
     // The uniform is drawn every step, so the random stream does not depend on the outcome.
     let u: f64 = rng.random();
-    let (lt, cache) = target.evaluate(&y);
+    let (lt, cache) = target.evaluate_near(&y, &s.cache);
     if lt == f64::NEG_INFINITY || lt.is_nan() {
         return false;
     }

@@ -16,6 +16,10 @@ impl<L: JointLimits, D: Dissimilarity> Target for PairPosterior<'_, L, D> {
         let e = PairPosterior::evaluate(self, x);
         (e.log_target, e)
     }
+    fn evaluate_near(&self, x: &Params, near: &PairEval) -> (f64, PairEval) {
+        let e = PairPosterior::evaluate_near(self, x, &near.matches);
+        (e.log_target, e)
+    }
 }
 
 /// The random stream of chain `index` under run seed `seed`: ChaCha8, one stream a chain, so
