@@ -311,6 +311,61 @@ mod tests {
     }
 
     #[test]
+    fn pruned_search_equals_brute_force_with_ties_and_any_hint() {
+        // A ring of views with small pose noise, each annotation twice (exact ties), against
+        // projections of noisy pairs: winner and d bits must equal scoring every candidate.
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let base = facing_pair();
+        let noisy = |rng: &mut rand_chacha::ChaCha8Rng, s: f64| {
+            let mut p = base;
+            for j in &mut p.0 {
+                *j += glam::DVec3::new(
+                    rng.random_range(-s..s),
+                    rng.random_range(-s..s),
+                    rng.random_range(-s..s),
+                );
+            }
+            p
+        };
+        let mut frames = Vec::new();
+        for n in 0..60 {
+            let p = noisy(&mut rng, 0.05);
+            let v = View::new(-3.0 + 0.1 * n as f64, 1.2 + 0.01 * n as f64);
+            frames.push(annotation_of(&p, v, 2 * n));
+            frames.push(annotation_of(&p, v, 2 * n + 1));
+        }
+        let kb = KnowledgeBase::new(&[Sequence {
+            name: "dup".into(),
+            frames,
+        }])
+        .unwrap();
+        for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
+            let lik = Likelihood::new(&kb, cands);
+            for t in 0..40 {
+                let pair = if t % 4 == 0 {
+                    base
+                } else {
+                    noisy(&mut rng, 0.04)
+                };
+                let f = LocalFrame::of(&pair).unwrap();
+                let v = View::new(rng.random_range(-3.1..3.1), rng.random_range(0.9..2.2));
+                let q = Likelihood::<InteractionCoordinates>::project(&pair, &f, v);
+                let brute = lik.best_match_brute_force(&q, v);
+                let qy = ic::Query::new(q);
+                for hint in [None, Some(0), Some(brute.best + 1), Some(119), Some(500)] {
+                    let got = lik.best_match_from(&qy, v, hint);
+                    assert_eq!(got.best, brute.best, "{cands:?}, hint {hint:?}");
+                    assert_eq!(got.d.to_bits(), brute.d.to_bits());
+                    assert_eq!(got.scored, brute.scored);
+                    assert!(got.evaluated <= got.scored);
+                }
+                assert_eq!(brute.best % 2, 0, "of two equal annotations the first wins");
+            }
+        }
+    }
+
+    #[test]
     fn restricted_candidates_score_fewer() {
         let pair = facing_pair();
         let frames = (0..24)

@@ -1,7 +1,7 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
+mod bench;
 mod demo;
-mod model;
 mod prepare;
 mod sample;
 mod score;
@@ -20,6 +20,7 @@ struct Cli {
 #[derive(Subcommand)]
 enum Command {
     Demo(demo::Args),
+    Bench(bench::Args),
     Score(score::Args),
     Prepare(prepare::Args),
     Sample(sample::Args),
@@ -29,6 +30,7 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),
+        Command::Bench(a) => bench::run_cmd(a),
         Command::Score(a) => score::run(a),
         Command::Prepare(a) => prepare::run(a),
         Command::Sample(a) => sample::run_cmd(a),

@@ -1,12 +1,10 @@
 //! `pairlift prepare salsa`: the salsa experiment's data (paper sec. 6, SPEC 9).
 
 use anyhow::{Context, Result, bail};
-use pairlift_core::knowledge::Sequence;
-use pairlift_core::skeleton::{NJ, PosePair};
-use pairlift_core::synth::{Pixels, realistic_view, render_clip};
+use pairlift::reference::{ClipSettings, close, salsa_clips};
+use pairlift_core::skeleton::PosePair;
 use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
 use pairlift_io::salsa::{TAKES, load_takes};
-use rand::{RngExt, SeedableRng};
 use serde_json::json;
 use std::path::PathBuf;
 
@@ -70,10 +68,6 @@ fn takes_or_all(t: &[String]) -> Result<Vec<String>> {
     Ok(t.to_vec())
 }
 
-fn close(p: &PosePair, max: f64) -> bool {
-    (p.0[0] - p.0[NJ]).length() < max
-}
-
 pub fn run(a: Args) -> Result<()> {
     if a.what != "salsa" {
         bail!(
@@ -116,50 +110,14 @@ pub fn run(a: Args) -> Result<()> {
         .collect();
 
     // Knowledge base: clips whose every frame is close, each under one world-fixed random camera.
-    let span = (a.clip_len - 1) * a.stride;
-    let starts: Vec<(usize, usize)> = kb_takes
-        .iter()
-        .enumerate()
-        .flat_map(|(ti, t)| {
-            let pairs = &take(t).pairs;
-            let ok = move |s: usize| {
-                (0..a.clip_len).all(|k| close(&pairs[s + k * a.stride], a.max_pelvis))
-            };
-            (0..pairs.len().saturating_sub(span))
-                .filter(move |&s| ok(s))
-                .map(move |s| (ti, s))
-        })
-        .collect();
-    if starts.is_empty() {
-        bail!(
-            "no clip of {} close frames in takes {}",
-            a.clip_len,
-            kb_takes.join(",")
-        );
-    }
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
-    let mut seqs = Vec::with_capacity(a.clips);
-    let mut views = Vec::with_capacity(a.clips);
-    for c in 0..a.clips {
-        let (ti, s) = starts[rng.random_range(0..starts.len())];
-        let t = &kb_takes[ti];
-        let pairs: Vec<PosePair> = (0..a.clip_len)
-            .map(|k| take(t).pairs[s + k * a.stride])
-            .collect();
-        let view = realistic_view(&mut rng);
-        let clip = render_clip(&pairs, view, Pixels::default(), 0)
-            .with_context(|| format!("take {t}, frame {s}: degenerate pose-pair"))?;
-        let name = format!("take{t}-clip{c:03}");
-        views.push(json!({
-            "sequence": name, "take": t, "first_mocap_frame": s, "stride": a.stride,
-            "camera_view": {"psi": view.psi, "phi": view.phi},
-            "views": clip.views.iter().map(|v| json!({"psi": v.psi, "phi": v.phi})).collect::<Vec<_>>(),
-        }));
-        seqs.push(Sequence {
-            name,
-            frames: clip.frames,
-        });
-    }
+    let settings = ClipSettings {
+        clips: a.clips,
+        clip_len: a.clip_len,
+        stride: a.stride,
+        max_pelvis: a.max_pelvis,
+        seed: a.seed,
+    };
+    let (seqs, views, n_starts) = salsa_clips(&takes, &kb_takes, &settings)?;
 
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     write_atomic(
@@ -176,7 +134,7 @@ pub fn run(a: Args) -> Result<()> {
         "pairlift": env!("CARGO_PKG_VERSION"), "data": a.data, "gt": a.gt, "clips": a.clips,
         "clip_len": a.clip_len, "stride": a.stride, "max_pelvis": a.max_pelvis, "seed": a.seed,
         "kb_takes": kb_takes, "gt_takes": gt_takes, "close_frames": eligible.len(),
-        "clip_starts": starts.len(),
+        "clip_starts": n_starts,
         "view_distribution": "psi uniform in [-pi, pi), phi = pi/2 - U(0, 0.35) (pairlift_core::synth::realistic_view)",
     });
     write_atomic(

@@ -359,7 +359,7 @@ pub fn run_job(job: Job) -> Result<Outcome> {
         settings.sigma_l,
         Candidates::Exact,
     );
-    let prior = crate::model::default_prior();
+    let prior = pairlift::model::default_prior();
     let folder = match &resume {
         None => RunFolder::create(&dir)?,
         Some(cps) => RunFolder::reopen(&dir, cps.iter().map(|c| c.steps / settings.thin).sum())?,

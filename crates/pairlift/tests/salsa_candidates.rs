@@ -67,3 +67,49 @@ fn restricted_candidates_against_exact() {
     );
     assert!(n > 500);
 }
+
+#[test]
+fn pruned_exact_search_equals_brute_force_on_salsa() {
+    // The knowledge base of `pairlift prepare salsa` (first 100 clips' worth: 2,000 annotations),
+    // queries from every take under random views, hints from nowhere, a neighbour and random.
+    use pairlift_core::frame::LocalFrame;
+    use pairlift_core::ic::Query;
+    use pairlift_core::likelihood::InteractionCoordinates;
+    let Some(dir) = pairlift::reference::salsa_dir() else {
+        return;
+    };
+    let takes = pairlift::reference::all_takes(&dir).unwrap();
+    let fx = pairlift::reference::fixture(&takes, 100).unwrap();
+    let kde = ViewKde::new(fx.kb.views(), SIGMA_V).unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let n = fx.kb.len();
+    let (mut checked, mut evaluated) = (0usize, 0usize);
+    for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
+        let lik = Likelihood::new(&fx.kb, cands);
+        for t in &takes {
+            for pair in t.pairs.iter().step_by(401) {
+                let Ok(f) = LocalFrame::of(pair) else {
+                    continue;
+                };
+                for _ in 0..4 {
+                    let v = kde.sample(&mut rng);
+                    let q = Likelihood::<InteractionCoordinates>::project(pair, &f, v);
+                    let brute = lik.best_match_brute_force(&q, v);
+                    let qy = Query::new(q);
+                    let near = (brute.best + 1).min(n - 1);
+                    for hint in [None, Some(near), Some(rng.random_range(0..n))] {
+                        let got = lik.best_match_from(&qy, v, hint);
+                        assert_eq!((got.best, got.d.to_bits()), (brute.best, brute.d.to_bits()));
+                        checked += 1;
+                        evaluated += got.evaluated;
+                    }
+                }
+            }
+        }
+    }
+    eprintln!(
+        "pruned search = brute force on {checked} searches; {:.2} % of candidates evaluated in full",
+        100.0 * evaluated as f64 / (checked * n) as f64
+    );
+    assert!(checked > 500);
+}

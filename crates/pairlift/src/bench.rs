@@ -1,0 +1,384 @@
+//! `pairlift bench`: end-to-end figures at the reference configuration (docs/performance.md).
+
+use anyhow::{Context, Result, bail};
+use pairlift::reference::{Fixture, all_takes, fixture, salsa_dir};
+use pairlift_core::frame::LocalFrame;
+use pairlift_core::ic::{self, Query, Weights};
+use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood, ViewMatch};
+use pairlift_core::pose::{Params, ik};
+use pairlift_core::posterior::{PairPosterior, Truncation};
+use pairlift_core::prior::{Anatomical, PhysicalPrior};
+use pairlift_core::sampler::gaussian::Gaussian;
+use pairlift_core::sampler::pair::{Checkpoint, Record, chain_rng};
+use pairlift_core::sampler::run::{ProposalKind, SampleSettings, Sink, run};
+use pairlift_core::sampler::velocity::VelocityBiased;
+use pairlift_core::sampler::{ChainState, Proposal, step};
+use pairlift_core::view::{SIGMA_V, View, ViewKde};
+use serde_json::{Value, json};
+use std::path::PathBuf;
+use std::sync::atomic::AtomicBool;
+use std::time::Instant;
+
+/// Measure pairlift's speed at the reference configuration: the salsa knowledge base of 6,000
+/// annotations, m = 16 views a likelihood, 2 chains.
+#[derive(clap::Args)]
+#[command(after_help = "Examples:
+  pairlift bench                       # reference configuration, a few minutes
+  pairlift bench --scale 10,100        # also 60,000 and 600,000 annotations (synthetic clips)
+  pairlift bench --quick               # a smoke run for CI: tiny knowledge base, checks only
+
+Each figure is the median of --repeat runs; other processes on the machine disturb them.")]
+pub struct Args {
+    /// The cmu-salsa folder (default: $PAIRLIFT_DATA/cmu-salsa or ../shared/data/cmu-salsa).
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// A smoke run: 200 annotations, a few steps; checks that the pruned search equals brute force.
+    #[arg(long)]
+    quick: bool,
+    /// Steps a chain in the step and run figures.
+    #[arg(long, default_value_t = 100)]
+    steps: u64,
+    /// Repeats of each timing (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    repeat: usize,
+    /// Also measure knowledge bases this many times larger (comma-separated, e.g. 10,100).
+    #[arg(long, value_delimiter = ',')]
+    scale: Vec<usize>,
+    /// Write the figures as JSON here too.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Seconds per call of `f`, the median of `repeat` timings of `n` calls.
+fn time_per_call(repeat: usize, n: usize, mut f: impl FnMut()) -> f64 {
+    median(
+        (0..repeat.max(1))
+            .map(|_| {
+                let t = Instant::now();
+                for _ in 0..n {
+                    f();
+                }
+                t.elapsed().as_secs_f64() / n as f64
+            })
+            .collect(),
+    )
+}
+
+/// Resident and peak memory of this process, bytes (Linux; 0 elsewhere).
+pub fn memory() -> (u64, u64) {
+    let s = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    let kb = |key: &str| {
+        s.lines()
+            .find(|l| l.starts_with(key))
+            .and_then(|l| l.split_whitespace().nth(1))
+            .and_then(|x| x.parse::<u64>().ok())
+            .unwrap_or(0)
+            * 1024
+    };
+    (kb("VmRSS:"), kb("VmHWM:"))
+}
+
+struct Discard;
+impl Sink for Discard {
+    fn block(&mut self, _: &[Record], _: &[Checkpoint]) -> std::result::Result<(), String> {
+        Ok(())
+    }
+}
+
+/// One chain's target at the reference setting: chain 0's views under run seed 1, truncated
+/// about the seed, as `pairlift sample` builds it.
+fn chain_target<'a>(
+    prior: &'a PhysicalPrior<Anatomical>,
+    lik: &'a Likelihood<'a>,
+    kde: &ViewKde,
+    seed: &Params,
+    m: usize,
+) -> PairPosterior<'a, Anatomical, InteractionCoordinates> {
+    let mut rng = chain_rng(1, 0);
+    let views: Vec<View> = (0..m).map(|_| kde.sample(&mut rng)).collect();
+    let mut t = PairPosterior {
+        prior,
+        likelihood: lik,
+        views,
+        use_likelihood: true,
+        truncation: None,
+    };
+    let f0 = t.evaluate(seed).log_posterior;
+    t.truncation = Some(Truncation::new(f0, 100.0));
+    t
+}
+
+/// Seconds a step and the acceptance of one chain of `steps` steps from the seed.
+fn chain_figures<P>(
+    target: &PairPosterior<'_, Anatomical, InteractionCoordinates>,
+    proposal: &P,
+    seed: &Params,
+    steps: u64,
+    repeat: usize,
+) -> (f64, f64)
+where
+    P: for<'t> Proposal<PairPosterior<'t, Anatomical, InteractionCoordinates>>,
+{
+    let mut acc = 0.0;
+    let t = median(
+        (0..repeat.max(1))
+            .map(|_| {
+                let mut rng = chain_rng(1, 0);
+                let mut s = ChainState::start(target, proposal, *seed);
+                let t0 = Instant::now();
+                for _ in 0..steps {
+                    step(target, proposal, &mut s, &mut rng);
+                }
+                acc = s.acceptance();
+                t0.elapsed().as_secs_f64() / steps as f64
+            })
+            .collect(),
+    );
+    (t, acc)
+}
+
+/// The figures of one knowledge base.
+fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
+    let kb = &fx.kb;
+    let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
+    let prior = pairlift::model::default_prior();
+    let lik = Likelihood::new(kb, Candidates::Exact);
+    let seed = ik(&fx.seed);
+    let m = 16;
+    let target = chain_target(&prior, &lik, &kde, &seed, m);
+    let frame = LocalFrame::of(&fx.seed).context("seed frame")?;
+    let queries: Vec<Query> = target
+        .views
+        .iter()
+        .map(|v| {
+            Query::new(Likelihood::<InteractionCoordinates>::project(
+                &fx.seed, &frame, *v,
+            ))
+        })
+        .collect();
+    let n = kb.len();
+    let rep = a.repeat;
+
+    // One pair of annotations: the reference d_I and the bounded one without a bound.
+    let p = &kb.entries()[n / 2];
+    let pw = Weights::of(&p.ic);
+    let q = &queries[0];
+    let calls = if a.quick { 100 } else { 200_000 };
+    let d_ref = time_per_call(rep, calls, || {
+        std::hint::black_box(ic::d_i(std::hint::black_box(&p.ic), &q.ic));
+    });
+    let d_fast = time_per_call(rep, calls, || {
+        std::hint::black_box(ic::d_i_within(
+            std::hint::black_box(&p.ic),
+            &pw,
+            q,
+            f64::INFINITY,
+        ));
+    });
+
+    // One view's best-candidate search: brute force, pruned from nothing, pruned from a hint.
+    let brute: Vec<ViewMatch> = queries
+        .iter()
+        .zip(&target.views)
+        .map(|(q, v)| lik.best_match_brute_force(&q.ic, *v))
+        .collect();
+    for (q, (v, b)) in queries.iter().zip(target.views.iter().zip(&brute)) {
+        for hint in [None, Some(0), Some(b.best), Some(n - 1)] {
+            let got = lik.best_match_from(q, *v, hint);
+            if got.best != b.best || got.d.to_bits() != b.d.to_bits() {
+                bail!("pruned search differs from brute force: {got:?} vs {b:?}");
+            }
+        }
+    }
+    let brute_calls = if a.quick || large { 1 } else { 4 };
+    let search_brute = time_per_call(rep.min(if large { 1 } else { rep }), brute_calls, || {
+        for (q, v) in queries.iter().zip(&target.views) {
+            std::hint::black_box(lik.best_match_brute_force(&q.ic, *v));
+        }
+    }) / m as f64;
+    let mut evaluated = [0usize; 2];
+    let search = [None, Some(())].map(|warm| {
+        time_per_call(rep, if a.quick { 1 } else { 10 }, || {
+            for (i, (q, v)) in queries.iter().zip(&target.views).enumerate() {
+                let hint = warm.map(|_| brute[i].best);
+                let r = lik.best_match_from(q, *v, hint);
+                evaluated[warm.is_some() as usize] = r.evaluated;
+                std::hint::black_box(r);
+            }
+        }) / m as f64
+    });
+
+    // One full likelihood (16 views), cold and warm.
+    let mut matches = Vec::new();
+    let hints: Vec<usize> = brute.iter().map(|b| b.best).collect();
+    let lik_cold = time_per_call(rep, if a.quick { 1 } else { 5 }, || {
+        std::hint::black_box(
+            lik.log_likelihood(&fx.seed, &target.views, &mut matches)
+                .ok(),
+        );
+    });
+    let lik_warm = time_per_call(rep, if a.quick { 1 } else { 5 }, || {
+        std::hint::black_box(
+            lik.log_likelihood_from(&fx.seed, &target.views, &hints, &mut matches)
+                .ok(),
+        );
+    });
+
+    // One MH step, each proposal.
+    let steps = if a.quick { 3 } else { a.steps };
+    let settings = SampleSettings::default();
+    let vel = VelocityBiased::new(settings.velocity);
+    let gau = Gaussian::new(settings.widths);
+    let (step_vel, acc_vel) = chain_figures(&target, &vel, &seed, steps, rep);
+    let (step_gau, acc_gau) = chain_figures(&target, &gau, &seed, steps, rep);
+
+    // Whole runs: 2 chains, on 1 and 2 threads, output discarded.
+    let mut runs = Vec::new();
+    let threads: &[usize] = if large { &[2] } else { &[1, 2] };
+    for proposal in [ProposalKind::Velocity, ProposalKind::Gaussian] {
+        for &t in threads {
+            let s = SampleSettings {
+                chains: 2,
+                steps,
+                block: 100,
+                proposal,
+                ..SampleSettings::default()
+            };
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(t).build()?;
+            let mut fig = Vec::new();
+            for _ in 0..rep.max(1) {
+                let t0 = Instant::now();
+                let sum = pool.install(|| {
+                    run(
+                        &prior,
+                        &lik,
+                        &kde,
+                        &[seed],
+                        &s,
+                        None,
+                        &mut Discard,
+                        &AtomicBool::new(false),
+                        &mut |_| {},
+                    )
+                })?;
+                let el = t0.elapsed().as_secs_f64();
+                let st: u64 = sum.iter().map(|c| c.steps).sum();
+                let ac: u64 = sum.iter().map(|c| c.accepted).sum();
+                fig.push((st as f64 / el, ac as f64 / el));
+            }
+            fig.sort_by(|x, y| x.0.total_cmp(&y.0));
+            let (sps, aps) = fig[fig.len() / 2];
+            runs.push(
+                json!({"proposal": proposal, "threads": t, "chains": 2, "steps_per_chain": steps,
+                "steps_per_s": sps, "accepted_per_s": aps}),
+            );
+        }
+    }
+    Ok(json!({
+        "annotations": n, "views": m,
+        "d_i_s": {"reference": d_ref, "bounded_unpruned": d_fast},
+        "best_candidate_s": {"brute_force": search_brute, "pruned_cold": search[0], "pruned_warm": search[1],
+            "evaluated_cold": evaluated[0], "evaluated_warm": evaluated[1]},
+        "likelihood_s": {"cold": lik_cold, "warm": lik_warm},
+        "step_s": {"velocity": step_vel, "gaussian": step_gau},
+        "acceptance": {"velocity": acc_vel, "gaussian": acc_gau},
+        "runs": runs,
+    }))
+}
+
+fn us(x: &Value) -> String {
+    format!("{:.2}", x.as_f64().unwrap_or(f64::NAN) * 1e6)
+}
+
+fn print_table(r: &Value) {
+    let n = &r["annotations"];
+    println!("annotations {n}, m = {} views", r["views"]);
+    println!(
+        "  d_I one pair:           {} us (reference d_i), {} us (bounded, no bound)",
+        us(&r["d_i_s"]["reference"]),
+        us(&r["d_i_s"]["bounded_unpruned"])
+    );
+    let b = &r["best_candidate_s"];
+    println!(
+        "  best candidate, 1 view: {} us brute force; {} us pruned cold ({} evaluated); {} us warm ({} evaluated)",
+        us(&b["brute_force"]),
+        us(&b["pruned_cold"]),
+        b["evaluated_cold"],
+        us(&b["pruned_warm"]),
+        b["evaluated_warm"]
+    );
+    println!(
+        "  likelihood, 16 views:   {} us cold, {} us warm",
+        us(&r["likelihood_s"]["cold"]),
+        us(&r["likelihood_s"]["warm"])
+    );
+    println!(
+        "  MH step (one chain):    {} us velocity (acceptance {:.3}), {} us gaussian (acceptance {:.3})",
+        us(&r["step_s"]["velocity"]),
+        r["acceptance"]["velocity"].as_f64().unwrap_or(0.0),
+        us(&r["step_s"]["gaussian"]),
+        r["acceptance"]["gaussian"].as_f64().unwrap_or(0.0)
+    );
+    for x in r["runs"].as_array().into_iter().flatten() {
+        println!(
+            "  run {:>8}, 2 chains, {} thread(s): {:.1} steps/s, {:.1} accepted/s",
+            x["proposal"].as_str().unwrap_or(""),
+            x["threads"],
+            x["steps_per_s"].as_f64().unwrap_or(0.0),
+            x["accepted_per_s"].as_f64().unwrap_or(0.0)
+        );
+    }
+    if let Some(m) = r["memory_bytes"].as_array() {
+        println!(
+            "  memory after building the knowledge base: {:.1} MB resident",
+            m[0].as_f64().unwrap_or(0.0) / 1e6
+        );
+    }
+}
+
+pub fn run_cmd(a: Args) -> Result<()> {
+    let data = match &a.data {
+        Some(d) => d.clone(),
+        None => salsa_dir().context(
+            "no cmu-salsa folder: give --data, or set PAIRLIFT_DATA to the folder that holds cmu-salsa",
+        )?,
+    };
+    let takes = all_takes(&data)?;
+    let mut scales = vec![1];
+    scales.extend(a.scale.iter().copied().filter(|&s| s > 1));
+    let mut results = Vec::new();
+    for s in scales {
+        let clips = if a.quick { 10 } else { 300 * s };
+        let t0 = Instant::now();
+        let fx = fixture(&takes, clips)?;
+        let build = t0.elapsed().as_secs_f64();
+        let mem = memory();
+        let mut r = measure(&fx, &a, s > 1)?;
+        r["build_s"] = json!(build);
+        r["memory_bytes"] = json!([mem.0, mem.1]);
+        print_table(&r);
+        results.push(r);
+        if a.quick {
+            break;
+        }
+    }
+    let out = json!({
+        "pairlift": env!("CARGO_PKG_VERSION"),
+        "machine": {"cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)},
+        "quick": a.quick,
+        "results": results,
+    });
+    if let Some(p) = &a.json {
+        std::fs::write(p, serde_json::to_string_pretty(&out)?)
+            .with_context(|| p.display().to_string())?;
+    }
+    if a.quick {
+        println!("bench --quick: pruned search equals brute force; every figure ran");
+    }
+    Ok(())
+}
