@@ -213,24 +213,22 @@ pub fn d_i(p: &Ic, q: &Ic) -> f64 {
     first + num / den
 }
 
-/// The annotation side of d_I prepared once: the first term's weights `1 / max(beta, |u_e|)`
-/// and their sum, computed by the same operations in the same order as [`d_i`].
-#[derive(Clone, Debug, PartialEq)]
+/// The annotation side of d_I prepared once: the sum of the first term's weights
+/// `1 / max(beta, |u_e|)`, computed by the same operations in the same order as [`d_i`]. (The
+/// weights themselves are recomputed where used: storing them cost 776 bytes an annotation.)
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Weights {
-    pub w: [f64; MAX_EDGES],
     pub den: f64,
 }
 
 impl Weights {
-    /// The weights of an annotation's IC.
+    /// The weight sum of an annotation's IC.
     pub fn of(p: &Ic) -> Self {
-        let mut w = [0.0; MAX_EDGES];
         let mut den = 0.0;
-        for (wi, l) in w.iter_mut().zip(&p.lens[..p.edges.len()]) {
-            *wi = 1.0 / l.max(BETA);
-            den += *wi;
+        for l in &p.lens[..p.edges.len()] {
+            den += 1.0 / l.max(BETA);
         }
-        Weights { w, den }
+        Weights { den }
     }
 }
 
@@ -288,7 +286,8 @@ pub fn d_i_within(p: &Ic, pw: &Weights, q: &Query, bound: f64) -> Option<f64> {
     };
     let thr = exit_threshold(bound, bound, pw.den);
     let mut num = 0.0;
-    for ([a, b], w) in p.edges.as_slice().iter().zip(&pw.w) {
+    for ([a, b], l) in p.edges.as_slice().iter().zip(&p.lens) {
+        let w = 1.0 / l.max(BETA);
         num += w * diff(*a, *b);
         if num > thr {
             return None;

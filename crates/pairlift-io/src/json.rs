@@ -87,97 +87,250 @@ fn point<const D: usize>(v: &Value) -> Result<[f64; D], String> {
 }
 
 /// Reads a `pairlift.annotations2d` file; a bad frame is refused naming file, sequence and frame.
+///
+/// The `sequences` list is converted one sequence at a time as it is parsed: a whole file held
+/// as one `serde_json::Value` tree took about eight times the file's size (664 MB peak for the
+/// 80 MB file of 60,000 annotations).
 pub fn read_annotations(path: &Path) -> Result<Vec<Sequence>, FormatError> {
-    let v = read_json(path)?;
-    check_header(path, &v, "pairlift.annotations2d")?;
-    let seqs = v
-        .get("sequences")
-        .and_then(Value::as_array)
-        .ok_or_else(|| invalid(path, "top level", "\"sequences\" must be a list"))?;
-    let mut out = Vec::with_capacity(seqs.len());
-    for (si, s) in seqs.iter().enumerate() {
-        let name = s
-            .get("name")
-            .and_then(Value::as_str)
-            .ok_or_else(|| invalid(path, format!("sequence #{si}"), "\"name\" must be a string"))?
-            .to_string();
-        let frames = s.get("frames").and_then(Value::as_array).ok_or_else(|| {
+    let text = std::fs::read_to_string(path).map_err(|e| FormatError::Io {
+        path: path.into(),
+        source: e,
+    })?;
+    let mut de = serde_json::Deserializer::from_str(&text);
+    let mut top = Top {
+        path,
+        header: serde_json::Map::new(),
+        sequences: None,
+        error: None,
+    };
+    serde::de::DeserializeSeed::deserialize(&mut top, &mut de)
+        .and_then(|_| de.end())
+        .map_err(|e| FormatError::Json {
+            path: path.into(),
+            source: e,
+        })?;
+    check_header(path, &Value::Object(top.header), "pairlift.annotations2d")?;
+    if let Some(e) = top.error {
+        return Err(e);
+    }
+    top.sequences
+        .ok_or_else(|| invalid(path, "top level", "\"sequences\" must be a list"))
+}
+
+/// The top level of an annotations file: small members kept as values, `sequences` streamed.
+struct Top<'p> {
+    path: &'p Path,
+    header: serde_json::Map<String, Value>,
+    /// `None` until a `sequences` list is seen.
+    sequences: Option<Vec<Sequence>>,
+    /// The first bad sequence (the rest of the file is still parsed, so that JSON errors win).
+    error: Option<FormatError>,
+}
+
+impl<'de> serde::de::DeserializeSeed<'de> for &mut Top<'_> {
+    type Value = ();
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for &mut Top<'_> {
+    type Value = ();
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a pairlift.annotations2d object")
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+        while let Some(key) = map.next_key::<String>()? {
+            if key == "sequences" {
+                let mut list = SequenceList {
+                    path: self.path,
+                    out: Vec::new(),
+                    error: None,
+                    is_list: false,
+                };
+                map.next_value_seed(&mut list)?;
+                if list.is_list {
+                    self.sequences = Some(list.out);
+                }
+                if self.error.is_none() {
+                    self.error = list.error;
+                }
+            } else {
+                let v: Value = map.next_value()?;
+                self.header.insert(key, v);
+            }
+        }
+        Ok(())
+    }
+    // Anything but an object has no header: check_header then says what is missing.
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+        while seq.next_element::<serde::de::IgnoredAny>()?.is_some() {}
+        Ok(())
+    }
+    fn visit_str<E: serde::de::Error>(self, _: &str) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_f64<E: serde::de::Error>(self, _: f64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_i64<E: serde::de::Error>(self, _: i64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_u64<E: serde::de::Error>(self, _: u64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_bool<E: serde::de::Error>(self, _: bool) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_unit<E: serde::de::Error>(self) -> Result<(), E> {
+        Ok(())
+    }
+}
+
+/// The `sequences` member, each element parsed as a value, converted and dropped.
+struct SequenceList<'p> {
+    path: &'p Path,
+    out: Vec<Sequence>,
+    error: Option<FormatError>,
+    is_list: bool,
+}
+
+impl<'de> serde::de::DeserializeSeed<'de> for &mut SequenceList<'_> {
+    type Value = ();
+    fn deserialize<D: serde::Deserializer<'de>>(self, d: D) -> Result<(), D::Error> {
+        d.deserialize_any(self)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for &mut SequenceList<'_> {
+    type Value = ();
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("a list of sequences")
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<(), A::Error> {
+        self.is_list = true;
+        let mut si = 0;
+        while let Some(v) = seq.next_element::<Value>()? {
+            if self.error.is_none() {
+                match sequence_from_value(self.path, si, &v) {
+                    Ok(s) => self.out.push(s),
+                    Err(e) => self.error = Some(e),
+                }
+            }
+            si += 1;
+        }
+        Ok(())
+    }
+    // Not a list: read_annotations says so.
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut map: A) -> Result<(), A::Error> {
+        while map
+            .next_entry::<serde::de::IgnoredAny, serde::de::IgnoredAny>()?
+            .is_some()
+        {}
+        Ok(())
+    }
+    fn visit_str<E: serde::de::Error>(self, _: &str) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_f64<E: serde::de::Error>(self, _: f64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_i64<E: serde::de::Error>(self, _: i64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_u64<E: serde::de::Error>(self, _: u64) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_bool<E: serde::de::Error>(self, _: bool) -> Result<(), E> {
+        Ok(())
+    }
+    fn visit_unit<E: serde::de::Error>(self) -> Result<(), E> {
+        Ok(())
+    }
+}
+
+/// One sequence of an annotations file (element `si` of `sequences`), checked.
+fn sequence_from_value(path: &Path, si: usize, s: &Value) -> Result<Sequence, FormatError> {
+    let name = s
+        .get("name")
+        .and_then(Value::as_str)
+        .ok_or_else(|| invalid(path, format!("sequence #{si}"), "\"name\" must be a string"))?
+        .to_string();
+    let frames = s.get("frames").and_then(Value::as_array).ok_or_else(|| {
+        invalid(
+            path,
+            format!("sequence {name:?}"),
+            "\"frames\" must be a list",
+        )
+    })?;
+    let mut fs = Vec::with_capacity(frames.len());
+    let mut prev: Option<i64> = None;
+    for (fi, f) in frames.iter().enumerate() {
+        let n = f.get("frame").and_then(Value::as_i64).ok_or_else(|| {
             invalid(
                 path,
-                format!("sequence {name:?}"),
-                "\"frames\" must be a list",
+                format!("sequence {name:?}, frame entry #{fi}"),
+                "\"frame\" must be an integer",
             )
         })?;
-        let mut fs = Vec::with_capacity(frames.len());
-        let mut prev: Option<i64> = None;
-        for (fi, f) in frames.iter().enumerate() {
-            let n = f.get("frame").and_then(Value::as_i64).ok_or_else(|| {
+        let at = format!("sequence {name:?}, frame {n}");
+        if let Some(p) = prev
+            && n <= p
+        {
+            return Err(invalid(
+                path,
+                at,
+                format!("follows frame {p}; frames must be in time order"),
+            ));
+        }
+        prev = Some(n);
+        let persons = f
+            .get("persons")
+            .and_then(Value::as_array)
+            .ok_or_else(|| invalid(path, &at, "\"persons\" must be a list"))?;
+        if persons.len() != 2 {
+            return Err(invalid(
+                path,
+                &at,
+                format!("exactly two persons are needed, found {}", persons.len()),
+            ));
+        }
+        let mut pp = [[DVec2::ZERO; NJ]; 2];
+        for (pi, person) in persons.iter().enumerate() {
+            let pts = person.as_array().ok_or_else(|| {
                 invalid(
                     path,
-                    format!("sequence {name:?}, frame entry #{fi}"),
-                    "\"frame\" must be an integer",
+                    &at,
+                    format!("person {pi} must be a list of 17 points"),
                 )
             })?;
-            let at = format!("sequence {name:?}, frame {n}");
-            if let Some(p) = prev
-                && n <= p
-            {
-                return Err(invalid(
-                    path,
-                    at,
-                    format!("follows frame {p}; frames must be in time order"),
-                ));
-            }
-            prev = Some(n);
-            let persons = f
-                .get("persons")
-                .and_then(Value::as_array)
-                .ok_or_else(|| invalid(path, &at, "\"persons\" must be a list"))?;
-            if persons.len() != 2 {
+            if pts.len() != NJ {
                 return Err(invalid(
                     path,
                     &at,
-                    format!("exactly two persons are needed, found {}", persons.len()),
+                    format!("person {pi} has {} points, 17 are needed", pts.len()),
                 ));
             }
-            let mut pp = [[DVec2::ZERO; NJ]; 2];
-            for (pi, person) in persons.iter().enumerate() {
-                let pts = person.as_array().ok_or_else(|| {
+            for (j, q) in pts.iter().enumerate() {
+                let [x, y] = point::<2>(q).map_err(|e| {
                     invalid(
                         path,
                         &at,
-                        format!("person {pi} must be a list of 17 points"),
+                        format!(
+                            "person {pi}, joint {j} ({}): {e}",
+                            pairlift_core::skeleton::NAMES[j]
+                        ),
                     )
                 })?;
-                if pts.len() != NJ {
-                    return Err(invalid(
-                        path,
-                        &at,
-                        format!("person {pi} has {} points, 17 are needed", pts.len()),
-                    ));
-                }
-                for (j, q) in pts.iter().enumerate() {
-                    let [x, y] = point::<2>(q).map_err(|e| {
-                        invalid(
-                            path,
-                            &at,
-                            format!(
-                                "person {pi}, joint {j} ({}): {e}",
-                                pairlift_core::skeleton::NAMES[j]
-                            ),
-                        )
-                    })?;
-                    pp[pi][j] = DVec2::new(x, y);
-                }
+                pp[pi][j] = DVec2::new(x, y);
             }
-            fs.push(Frame {
-                frame: n,
-                persons: pp,
-            });
         }
-        out.push(Sequence { name, frames: fs });
+        fs.push(Frame {
+            frame: n,
+            persons: pp,
+        });
     }
-    Ok(out)
+    Ok(Sequence { name, frames: fs })
 }
 
 /// Reads a `pairlift.posepairs3d` file.
