@@ -213,22 +213,26 @@ pub fn d_i(p: &Ic, q: &Ic) -> f64 {
     first + num / den
 }
 
-/// The annotation side of d_I prepared once: the sum of the first term's weights
-/// `1 / max(beta, |u_e|)`, computed by the same operations in the same order as [`d_i`]. (The
-/// weights themselves are recomputed where used: storing them cost 776 bytes an annotation.)
+/// The annotation side of d_I prepared once: the first term's weights `1 / max(beta, |u_e|)` and
+/// their sum, computed by the same operations in the same order as [`d_i`] (776 bytes an
+/// annotation; recomputing them in the search cost 15 % more time: the division shares the
+/// divider with the square root).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Weights {
     pub den: f64,
+    pub w: [f64; MAX_EDGES],
 }
 
 impl Weights {
-    /// The weight sum of an annotation's IC.
+    /// The weights of an annotation's IC.
     pub fn of(p: &Ic) -> Self {
         let mut den = 0.0;
-        for l in &p.lens[..p.edges.len()] {
-            den += 1.0 / l.max(BETA);
+        let mut w = [0.0; MAX_EDGES];
+        for (wi, l) in w.iter_mut().zip(&p.lens[..p.edges.len()]) {
+            *wi = 1.0 / l.max(BETA);
+            den += *wi;
         }
-        Weights { den }
+        Weights { den, w }
     }
 }
 
@@ -249,6 +253,12 @@ impl Query {
         }
         Query { ic, qq }
     }
+}
+
+/// `x.max(BETA)` (the same value for every x, NaN included) in one comparison.
+#[inline(always)]
+fn max_beta(x: f64) -> f64 {
+    if x > BETA { x } else { BETA }
 }
 
 /// Relative and absolute slack of the pruning test, far above the rounding it must cover.
@@ -279,19 +289,44 @@ pub fn d_i_within(p: &Ic, pw: &Weights, q: &Query, bound: f64) -> Option<f64> {
         DVec2::new(a, b) / q.qq
     };
     let s = m.length();
-    let qa = q.ic.pts.map(|x| m.rotate(x));
+    // Points and rotated projection in arrays of 64, so that masked edge indices need no
+    // bounds check; the arithmetic is d_i's.
+    let (mut pp, mut qa) = ([DVec2::ZERO; 64], [DVec2::ZERO; 64]);
+    pp[..NJ2].copy_from_slice(&p.pts);
+    for (o, x) in qa.iter_mut().zip(&q.ic.pts) {
+        *o = m.rotate(*x);
+    }
     let diff = |a: u8, b: u8| {
-        let (a, b) = (a as usize, b as usize);
-        ((p.pts[a] - p.pts[b]) - (qa[a] - qa[b])).length()
+        let (a, b) = (a as usize & 63, b as usize & 63);
+        ((pp[a] - pp[b]) - (qa[a] - qa[b])).length()
     };
     let thr = exit_threshold(bound, bound, pw.den);
     let mut num = 0.0;
-    for ([a, b], l) in p.edges.as_slice().iter().zip(&p.lens) {
-        let w = 1.0 / l.max(BETA);
-        num += w * diff(*a, *b);
+    // Four edges at a time: their square roots and divisions are independent (the compiler
+    // pairs them into packed instructions); the sum still runs edge by edge, as d_i's does.
+    let ne = p.edges.len();
+    let edges = p.edges.as_slice();
+    let mut e = 0;
+    while e + 4 <= ne {
+        let mut t = [0.0; 4];
+        for (k, tk) in t.iter_mut().enumerate() {
+            let [a, b] = edges[e + k];
+            *tk = pw.w[e + k] * diff(a, b);
+        }
+        for tk in t {
+            num += tk;
+        }
         if num > thr {
             return None;
         }
+        e += 4;
+    }
+    for k in e..ne {
+        let [a, b] = edges[k];
+        num += pw.w[k] * diff(a, b);
+    }
+    if num > thr {
+        return None;
     }
     let first = num / pw.den;
     if first > bound {
@@ -300,7 +335,7 @@ pub fn d_i_within(p: &Ic, pw: &Weights, q: &Query, bound: f64) -> Option<f64> {
     let ne = q.ic.edges.len();
     let mut w2 = [0.0; MAX_EDGES];
     for (w, l) in w2[..ne].iter_mut().zip(&q.ic.lens[..ne]) {
-        *w = 1.0 / (s * l).max(BETA);
+        *w = 1.0 / max_beta(s * l);
     }
     let mut den = 0.0;
     for w in &w2[..ne] {

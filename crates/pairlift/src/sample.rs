@@ -352,6 +352,7 @@ pub fn run_job(job: Job) -> Result<Outcome> {
     } = job;
     let seqs = pairlift_io::json::read_annotations(&ann_path)?;
     let kb = KnowledgeBase::new(&seqs).with_context(|| ann_path.display().to_string())?;
+    drop(seqs);
     let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
     let lik = Likelihood::with(
         &kb,
