@@ -162,13 +162,15 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
         })
         .collect();
     let n = kb.len();
-    let rep = a.repeat;
+    // Large knowledge bases: one timing of one call each (a step takes seconds).
+    let rep = if large { 1 } else { a.repeat };
+    let few = |k: usize| if a.quick || large { 1 } else { k };
 
     // One pair of annotations: the reference d_I and the bounded one without a bound.
     let p = &kb.entries()[n / 2];
     let pw = Weights::of(&p.ic);
     let q = &queries[0];
-    let calls = if a.quick { 100 } else { 200_000 };
+    let calls = if a.quick { 100 } else { 100_000 };
     let d_ref = time_per_call(rep, calls, || {
         std::hint::black_box(ic::d_i(std::hint::black_box(&p.ic), &q.ic));
     });
@@ -195,15 +197,14 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
             }
         }
     }
-    let brute_calls = if a.quick || large { 1 } else { 4 };
-    let search_brute = time_per_call(rep.min(if large { 1 } else { rep }), brute_calls, || {
+    let search_brute = time_per_call(rep, few(4), || {
         for (q, v) in queries.iter().zip(&target.views) {
             std::hint::black_box(lik.best_match_brute_force(&q.ic, *v));
         }
     }) / m as f64;
     let mut evaluated = [0usize; 2];
     let search = [None, Some(())].map(|warm| {
-        time_per_call(rep, if a.quick { 1 } else { 10 }, || {
+        time_per_call(rep, few(10), || {
             for (i, (q, v)) in queries.iter().zip(&target.views).enumerate() {
                 let hint = warm.map(|_| brute[i].best);
                 let r = lik.best_match_from(q, *v, hint);
@@ -216,13 +217,13 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     // One full likelihood (16 views), cold and warm.
     let mut matches = Vec::new();
     let hints: Vec<usize> = brute.iter().map(|b| b.best).collect();
-    let lik_cold = time_per_call(rep, if a.quick { 1 } else { 5 }, || {
+    let lik_cold = time_per_call(rep, few(5), || {
         std::hint::black_box(
             lik.log_likelihood(&fx.seed, &target.views, &mut matches)
                 .ok(),
         );
     });
-    let lik_warm = time_per_call(rep, if a.quick { 1 } else { 5 }, || {
+    let lik_warm = time_per_call(rep, few(5), || {
         std::hint::black_box(
             lik.log_likelihood_from(&fx.seed, &target.views, &hints, &mut matches)
                 .ok(),
@@ -230,7 +231,13 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     });
 
     // One MH step, each proposal.
-    let steps = if a.quick { 3 } else { a.steps };
+    let steps = if a.quick {
+        3
+    } else if large {
+        (a.steps / 20).max(4)
+    } else {
+        a.steps
+    };
     let settings = SampleSettings::default();
     let vel = VelocityBiased::new(settings.velocity);
     let gau = Gaussian::new(settings.widths);

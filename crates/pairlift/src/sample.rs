@@ -161,7 +161,11 @@ fn angle_at(j: &[[f32; 3]], a: usize, b: usize, c: usize) -> f64 {
     (v(a) - v(b)).angle_between(v(c) - v(b))
 }
 
-/// R-hat, ESS and distance from the seed over the run folder's samples.
+/// Samples a chain the diagnostics keep at least (at most twice as many, evenly spaced).
+pub const DIAGNOSTIC_CAP: usize = 65_536;
+
+/// R-hat, ESS and distance from the seed over the run folder's samples (evenly thinned past
+/// [`DIAGNOSTIC_CAP`] samples a chain, so that memory does not grow with the run).
 pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) -> Result<Value> {
     let names = [
         "root_distance",
@@ -171,9 +175,36 @@ pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) 
     ];
     let mut series: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); chains]; names.len()];
     let mut travel = vec![(0.0f64, 0.0f64); chains];
+    // Memory flat in the number of samples: past 2 x DIAGNOSTIC_CAP samples a chain the series
+    // keep every other one and the stride doubles (evenly spaced; unchanged below the cap).
+    let mut seen = vec![0u64; chains];
+    let mut stride = vec![1u64; chains];
     for_each_sample(dir, |c, j| {
         if c >= chains {
             return;
+        }
+        let s = &seeds[c % seeds.len()];
+        let mean: f64 = (0..2 * NJ)
+            .map(|k| {
+                (glam::DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64) - s.0[k]).length()
+            })
+            .sum::<f64>()
+            / (2 * NJ) as f64;
+        travel[c] = (mean, travel[c].1.max(mean));
+        let i = seen[c];
+        seen[c] += 1;
+        if i % stride[c] != 0 {
+            return;
+        }
+        if series[0][c].len() >= 2 * DIAGNOSTIC_CAP {
+            for sr in series.iter_mut() {
+                let kept: Vec<f64> = sr[c].iter().copied().step_by(2).collect();
+                sr[c] = kept;
+            }
+            stride[c] *= 2;
+            if i % stride[c] != 0 {
+                return;
+            }
         }
         let d = |a: usize, b: usize| {
             ((j[a][0] - j[b][0]).powi(2)
@@ -190,14 +221,6 @@ pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) 
             NJ + joint::R_WRIST,
         ));
         series[3][c].push(d(joint::HEAD, NJ + joint::HEAD));
-        let s = &seeds[c % seeds.len()];
-        let mean: f64 = (0..2 * NJ)
-            .map(|k| {
-                (glam::DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64) - s.0[k]).length()
-            })
-            .sum::<f64>()
-            / (2 * NJ) as f64;
-        travel[c] = (mean, travel[c].1.max(mean));
     })?;
     let mut out = serde_json::Map::new();
     for (n, s) in names.iter().zip(&series) {
@@ -207,6 +230,7 @@ pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) 
             json!({"split_rhat": split_rhat(s), "bulk_ess": ess, "ess_per_s": ess / elapsed.max(1e-9)}),
         );
     }
+    out.insert("thinned_every".into(), json!(stride));
     out.insert(
         "distance_from_seed_m".into(),
         travel
