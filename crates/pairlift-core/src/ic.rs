@@ -321,9 +321,8 @@ pub fn d_i_within(p: &Ic, pw: &Weights, q: &Query, bound: f64) -> Option<f64> {
         }
         e += 4;
     }
-    for k in e..ne {
-        let [a, b] = edges[k];
-        num += pw.w[k] * diff(a, b);
+    for ([a, b], w) in edges[e..].iter().zip(&pw.w[e..ne]) {
+        num += w * diff(*a, *b);
     }
     if num > thr {
         return None;

@@ -333,7 +333,7 @@ mod tests {
         Record {
             chain,
             step,
-            accepted: step % 2 == 0,
+            accepted: step.is_multiple_of(2),
             log_prior: -1.5,
             log_likelihood: f64::NEG_INFINITY,
             log_posterior: -3.25,

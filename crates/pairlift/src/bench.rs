@@ -189,12 +189,14 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
         .zip(&target.views)
         .map(|(q, v)| lik.best_match_brute_force(&q.ic, *v))
         .collect();
+    let mut checked = 0;
     for (q, (v, b)) in queries.iter().zip(target.views.iter().zip(&brute)) {
         for hint in [None, Some(0), Some(b.best), Some(n - 1)] {
             let got = lik.best_match_from(q, *v, hint);
             if got.best != b.best || got.d.to_bits() != b.d.to_bits() {
                 bail!("pruned search differs from brute force: {got:?} vs {b:?}");
             }
+            checked += 1;
         }
     }
     let search_brute = time_per_call(rep, few(4), || {
@@ -287,7 +289,7 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
         }
     }
     Ok(json!({
-        "annotations": n, "views": m,
+        "annotations": n, "views": m, "checked_against_brute_force": checked,
         "d_i_s": {"reference": d_ref, "bounded_unpruned": d_fast},
         "best_candidate_s": {"brute_force": search_brute, "pruned_cold": search[0], "pruned_warm": search[1],
             "evaluated_cold": evaluated[0], "evaluated_warm": evaluated[1]},
@@ -342,7 +344,7 @@ fn print_table(r: &Value) {
     }
     if let Some(m) = r["memory_bytes"].as_array() {
         println!(
-            "  memory after building the knowledge base: {:.1} MB resident",
+            "  resident memory (with the salsa takes loaded): {:.1} MB",
             m[0].as_f64().unwrap_or(0.0) / 1e6
         );
     }
@@ -374,6 +376,10 @@ pub fn run_cmd(a: Args) -> Result<()> {
             break;
         }
     }
+    let checked: u64 = results
+        .iter()
+        .map(|r| r["checked_against_brute_force"].as_u64().unwrap_or(0))
+        .sum();
     let out = json!({
         "pairlift": env!("CARGO_PKG_VERSION"),
         "machine": {"cpus": std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1)},
@@ -384,8 +390,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
         std::fs::write(p, serde_json::to_string_pretty(&out)?)
             .with_context(|| p.display().to_string())?;
     }
-    if a.quick {
-        println!("bench --quick: pruned search equals brute force; every figure ran");
-    }
+    println!("pruned search = brute force on every check; every figure ran");
+    println!("bench: {checked} passed, 0 failed");
     Ok(())
 }

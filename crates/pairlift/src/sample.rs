@@ -193,7 +193,7 @@ pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) 
         travel[c] = (mean, travel[c].1.max(mean));
         let i = seen[c];
         seen[c] += 1;
-        if i % stride[c] != 0 {
+        if !i.is_multiple_of(stride[c]) {
             return;
         }
         if series[0][c].len() >= 2 * DIAGNOSTIC_CAP {
@@ -202,7 +202,7 @@ pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) 
                 sr[c] = kept;
             }
             stride[c] *= 2;
-            if i % stride[c] != 0 {
+            if !i.is_multiple_of(stride[c]) {
                 return;
             }
         }
