@@ -243,11 +243,93 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     ) -> Result<f64, FrameError> {
         matches.clear();
         let frame = LocalFrame::of(pair)?;
-        for (i, v) in views.iter().enumerate() {
-            let q = ic::Query::new(Self::project(pair, &frame, *v));
-            matches.push(self.best_match_from(&q, *v, hints.get(i).copied()));
-        }
+        let queries: Vec<ic::Query> = views
+            .iter()
+            .map(|v| ic::Query::new(Self::project(pair, &frame, *v)))
+            .collect();
+        self.best_matches_from(&queries, views, hints, matches);
         Ok(combine(matches))
+    }
+
+    /// [`Likelihood::best_match_from`] for several views at once, filling `matches` (one a
+    /// view). Each annotation is tried against every view while it is in cache (the knowledge
+    /// base is read once, not once a view); each view's result is the same as its own search.
+    pub fn best_matches_from(
+        &self,
+        queries: &[ic::Query],
+        views: &[View],
+        hints: &[usize],
+        matches: &mut Vec<ViewMatch>,
+    ) {
+        struct Search {
+            dir: glam::DVec3,
+            cos: f64,
+            all: bool,
+            hint: Option<usize>,
+            best: (f64, usize),
+            scored: usize,
+            evaluated: usize,
+        }
+        let entries = self.kb.entries();
+        let n = entries.len();
+        let mut searches: Vec<Search> = views
+            .iter()
+            .enumerate()
+            .map(|(i, view)| {
+                let (dir, cos, all) = match self.candidates {
+                    Candidates::Exact => (glam::DVec3::ZERO, 0.0, true),
+                    Candidates::SimilarView { max_angle } => {
+                        let dir = view.local_direction();
+                        let cos = max_angle.cos();
+                        let any = entries.iter().any(|e| e.view_dir.dot(dir) >= cos);
+                        (dir, cos, !any)
+                    }
+                };
+                let hint = hints
+                    .get(i)
+                    .copied()
+                    .filter(|&h| h < n && self.competes(h, dir, cos, all));
+                Search {
+                    dir,
+                    cos,
+                    all,
+                    hint,
+                    best: (f64::INFINITY, 0),
+                    scored: 0,
+                    evaluated: 0,
+                }
+            })
+            .collect();
+        let visit = |s: &mut Search, k: usize, q: &ic::Query| {
+            s.scored += 1;
+            if let Some(d) = self.dissim.dissimilarity_within(&entries[k], q, s.best.0) {
+                s.evaluated += 1;
+                if d < s.best.0 || (d == s.best.0 && k < s.best.1) {
+                    s.best = (d, k);
+                }
+            }
+        };
+        for (s, q) in searches.iter_mut().zip(queries) {
+            if let Some(h) = s.hint {
+                visit(s, h, q);
+            }
+        }
+        for k in 0..n {
+            for (s, q) in searches.iter_mut().zip(queries) {
+                if Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all) {
+                    visit(s, k, q);
+                }
+            }
+        }
+        matches.clear();
+        matches.extend(searches.iter().zip(views).map(|(s, view)| ViewMatch {
+            view: *view,
+            best: s.best.1,
+            d: s.best.0,
+            l: -s.best.0 / (2.0 * self.sigma_l * self.sigma_l),
+            scored: s.scored,
+            evaluated: s.evaluated,
+        }));
     }
 }
 
@@ -361,6 +443,45 @@ mod tests {
                     assert!(got.evaluated <= got.scored);
                 }
                 assert_eq!(brute.best % 2, 0, "of two equal annotations the first wins");
+            }
+        }
+    }
+
+    #[test]
+    fn all_views_at_once_equal_one_view_at_a_time() {
+        let pair = facing_pair();
+        let frames = (0..30)
+            .map(|n| annotation_of(&pair, View::new(-3.0 + 0.2 * n as f64, 1.3), n))
+            .collect();
+        let kb = KnowledgeBase::new(&[Sequence {
+            name: "ring".into(),
+            frames,
+        }])
+        .unwrap();
+        let f = LocalFrame::of(&pair).unwrap();
+        let views: Vec<View> = (0..7)
+            .map(|k| View::new(-2.9 + 0.8 * k as f64, 1.5))
+            .collect();
+        for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
+            let lik = Likelihood::new(&kb, cands);
+            let qs: Vec<ic::Query> = views
+                .iter()
+                .map(|v| {
+                    ic::Query::new(Likelihood::<InteractionCoordinates>::project(&pair, &f, *v))
+                })
+                .collect();
+            for hints in [vec![], vec![3, 29, 0, 7, 100, 12, 5]] {
+                let mut all = Vec::new();
+                lik.best_matches_from(&qs, &views, &hints, &mut all);
+                for (i, (q, v)) in qs.iter().zip(&views).enumerate() {
+                    let one = lik.best_match_from(q, *v, hints.get(i).copied());
+                    assert_eq!(all[i], one, "{cands:?}, view {i}");
+                    let brute = lik.best_match_brute_force(&q.ic, *v);
+                    assert_eq!(
+                        (all[i].best, all[i].d.to_bits()),
+                        (brute.best, brute.d.to_bits())
+                    );
+                }
             }
         }
     }
