@@ -3,7 +3,7 @@
 
 use crate::frame::{FrameError, LocalFrame};
 use crate::ic::{self, Ic};
-use crate::knowledge::KnowledgeBase;
+use crate::knowledge::{Entry, KnowledgeBase};
 use crate::math::logsumexp;
 use crate::skeleton::{NJ2, PosePair};
 use crate::view::{Camera, View};
@@ -33,6 +33,12 @@ pub trait Dissimilarity: Send + Sync {
     fn name(&self) -> &str;
     /// The dissimilarity of projection `q` to annotation `p` (both prepared as [`Ic`]).
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64;
+    /// The same value as [`Dissimilarity::dissimilarity`], or `None` only where it is provably
+    /// above `bound` (the search then skips the annotation). Default: never prunes.
+    fn dissimilarity_within(&self, p: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
+        let _ = bound;
+        Some(self.dissimilarity(&p.ic, &q.ic))
+    }
 }
 
 /// d_I of eq. 8: interaction coordinates.
@@ -46,6 +52,9 @@ impl Dissimilarity for InteractionCoordinates {
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64 {
         ic::d_i(p, q)
     }
+    fn dissimilarity_within(&self, p: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
+        ic::d_i_within(&p.ic, &p.weights, q, bound)
+    }
 }
 
 /// The best annotation for one view sample.
@@ -58,8 +67,10 @@ pub struct ViewMatch {
     pub d: f64,
     /// l_i = -d / (2 sigma_l^2).
     pub l: f64,
-    /// How many annotations were scored.
+    /// How many annotations competed (the candidate set).
     pub scored: usize,
+    /// How many of them were evaluated to the end (the rest were pruned by a bound).
+    pub evaluated: usize,
 }
 
 /// The likelihood L(theta) of eq. 6 over a knowledge base.
@@ -108,6 +119,70 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
 
     /// The best candidate annotation for a prepared projection seen under `view`.
     pub fn best_match(&self, q: &Ic, view: View) -> ViewMatch {
+        self.best_match_from(&ic::Query::new(q.clone()), view, None)
+    }
+
+    /// Whether annotation `k` competes for a view sample of direction `dir` (`cos` the cosine
+    /// of the restricted set's angle; `all` where none of the knowledge base is that close).
+    fn competes(&self, k: usize, dir: glam::DVec3, cos: f64, all: bool) -> bool {
+        all || self.kb.entries()[k].view_dir.dot(dir) >= cos
+    }
+
+    /// As [`Likelihood::best_match`], trying annotation `hint` first (the best of a nearby
+    /// state). The result does not depend on the hint: the winner is the lowest-indexed
+    /// annotation of least dissimilarity, exactly as scoring every candidate finds it; the hint
+    /// only gives the pruning bound a good start.
+    pub fn best_match_from(&self, q: &ic::Query, view: View, hint: Option<usize>) -> ViewMatch {
+        let entries = self.kb.entries();
+        let n = entries.len();
+        let (dir, cos, all) = match self.candidates {
+            Candidates::Exact => (glam::DVec3::ZERO, 0.0, true),
+            Candidates::SimilarView { max_angle } => {
+                let dir = view.local_direction();
+                let cos = max_angle.cos();
+                let any = entries.iter().any(|e| e.view_dir.dot(dir) >= cos);
+                (dir, cos, !any)
+            }
+        };
+        let mut best = (f64::INFINITY, 0usize);
+        let (mut scored, mut evaluated) = (0, 0);
+        let mut visit = |k: usize| {
+            scored += 1;
+            if let Some(d) = self.dissimilarity_bounded(&entries[k], q, best.0) {
+                evaluated += 1;
+                if d < best.0 || (d == best.0 && k < best.1) {
+                    best = (d, k);
+                }
+            }
+        };
+        let hint = hint.filter(|&h| h < n && self.competes(h, dir, cos, all));
+        if let Some(h) = hint {
+            visit(h);
+        }
+        for k in 0..n {
+            if Some(k) != hint && self.competes(k, dir, cos, all) {
+                visit(k);
+            }
+        }
+        let l = -best.0 / (2.0 * self.sigma_l * self.sigma_l);
+        ViewMatch {
+            view,
+            best: best.1,
+            d: best.0,
+            l,
+            scored,
+            evaluated,
+        }
+    }
+
+    #[inline]
+    fn dissimilarity_bounded(&self, e: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
+        self.dissim.dissimilarity_within(e, q, bound)
+    }
+
+    /// The reference search: every candidate scored in full, in index order, the first of
+    /// least dissimilarity kept. Slow; for tests and benchmarks of [`Likelihood::best_match`].
+    pub fn best_match_brute_force(&self, q: &Ic, view: View) -> ViewMatch {
         let entries = self.kb.entries();
         let mut best = (f64::INFINITY, 0usize);
         let mut scored = 0;
@@ -142,6 +217,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             d: best.0,
             l,
             scored,
+            evaluated: scored,
         }
     }
 
@@ -153,13 +229,107 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         views: &[View],
         matches: &mut Vec<ViewMatch>,
     ) -> Result<f64, FrameError> {
+        self.log_likelihood_from(pair, views, &[], matches)
+    }
+
+    /// As [`Likelihood::log_likelihood`], view `i`'s search starting from annotation
+    /// `hints[i]` where given (see [`Likelihood::best_match_from`]; the result is the same).
+    pub fn log_likelihood_from(
+        &self,
+        pair: &PosePair,
+        views: &[View],
+        hints: &[usize],
+        matches: &mut Vec<ViewMatch>,
+    ) -> Result<f64, FrameError> {
         matches.clear();
         let frame = LocalFrame::of(pair)?;
-        for v in views {
-            let q = Self::project(pair, &frame, *v);
-            matches.push(self.best_match(&q, *v));
-        }
+        let queries: Vec<ic::Query> = views
+            .iter()
+            .map(|v| ic::Query::new(Self::project(pair, &frame, *v)))
+            .collect();
+        self.best_matches_from(&queries, views, hints, matches);
         Ok(combine(matches))
+    }
+
+    /// [`Likelihood::best_match_from`] for several views at once, filling `matches` (one a
+    /// view). Each annotation is tried against every view while it is in cache (the knowledge
+    /// base is read once, not once a view); each view's result is the same as its own search.
+    pub fn best_matches_from(
+        &self,
+        queries: &[ic::Query],
+        views: &[View],
+        hints: &[usize],
+        matches: &mut Vec<ViewMatch>,
+    ) {
+        struct Search {
+            dir: glam::DVec3,
+            cos: f64,
+            all: bool,
+            hint: Option<usize>,
+            best: (f64, usize),
+            scored: usize,
+            evaluated: usize,
+        }
+        let entries = self.kb.entries();
+        let n = entries.len();
+        let mut searches: Vec<Search> = views
+            .iter()
+            .enumerate()
+            .map(|(i, view)| {
+                let (dir, cos, all) = match self.candidates {
+                    Candidates::Exact => (glam::DVec3::ZERO, 0.0, true),
+                    Candidates::SimilarView { max_angle } => {
+                        let dir = view.local_direction();
+                        let cos = max_angle.cos();
+                        let any = entries.iter().any(|e| e.view_dir.dot(dir) >= cos);
+                        (dir, cos, !any)
+                    }
+                };
+                let hint = hints
+                    .get(i)
+                    .copied()
+                    .filter(|&h| h < n && self.competes(h, dir, cos, all));
+                Search {
+                    dir,
+                    cos,
+                    all,
+                    hint,
+                    best: (f64::INFINITY, 0),
+                    scored: 0,
+                    evaluated: 0,
+                }
+            })
+            .collect();
+        let visit = |s: &mut Search, k: usize, q: &ic::Query| {
+            s.scored += 1;
+            if let Some(d) = self.dissim.dissimilarity_within(&entries[k], q, s.best.0) {
+                s.evaluated += 1;
+                if d < s.best.0 || (d == s.best.0 && k < s.best.1) {
+                    s.best = (d, k);
+                }
+            }
+        };
+        for (s, q) in searches.iter_mut().zip(queries) {
+            if let Some(h) = s.hint {
+                visit(s, h, q);
+            }
+        }
+        for k in 0..n {
+            for (s, q) in searches.iter_mut().zip(queries) {
+                if Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all) {
+                    visit(s, k, q);
+                }
+            }
+        }
+        matches.clear();
+        matches.extend(searches.iter().zip(views).map(|(s, view)| ViewMatch {
+            view: *view,
+            best: s.best.1,
+            d: s.best.0,
+            l: -s.best.0 / (2.0 * self.sigma_l * self.sigma_l),
+            scored: s.scored,
+            evaluated: s.evaluated,
+        }));
     }
 }
 
@@ -220,6 +390,100 @@ mod tests {
         let ll = lik.log_likelihood(&pair, &views, &mut m).unwrap();
         assert!(ll.is_finite() && ll <= 0.0);
         assert!((ll - combine(&m)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn pruned_search_equals_brute_force_with_ties_and_any_hint() {
+        // A ring of views with small pose noise, each annotation twice (exact ties), against
+        // projections of noisy pairs: winner and d bits must equal scoring every candidate.
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let base = facing_pair();
+        let noisy = |rng: &mut rand_chacha::ChaCha8Rng, s: f64| {
+            let mut p = base;
+            for j in &mut p.0 {
+                *j += glam::DVec3::new(
+                    rng.random_range(-s..s),
+                    rng.random_range(-s..s),
+                    rng.random_range(-s..s),
+                );
+            }
+            p
+        };
+        let mut frames = Vec::new();
+        for n in 0..60 {
+            let p = noisy(&mut rng, 0.05);
+            let v = View::new(-3.0 + 0.1 * n as f64, 1.2 + 0.01 * n as f64);
+            frames.push(annotation_of(&p, v, 2 * n));
+            frames.push(annotation_of(&p, v, 2 * n + 1));
+        }
+        let kb = KnowledgeBase::new(&[Sequence {
+            name: "dup".into(),
+            frames,
+        }])
+        .unwrap();
+        for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
+            let lik = Likelihood::new(&kb, cands);
+            for t in 0..40 {
+                let pair = if t % 4 == 0 {
+                    base
+                } else {
+                    noisy(&mut rng, 0.04)
+                };
+                let f = LocalFrame::of(&pair).unwrap();
+                let v = View::new(rng.random_range(-3.1..3.1), rng.random_range(0.9..2.2));
+                let q = Likelihood::<InteractionCoordinates>::project(&pair, &f, v);
+                let brute = lik.best_match_brute_force(&q, v);
+                let qy = ic::Query::new(q);
+                for hint in [None, Some(0), Some(brute.best + 1), Some(119), Some(500)] {
+                    let got = lik.best_match_from(&qy, v, hint);
+                    assert_eq!(got.best, brute.best, "{cands:?}, hint {hint:?}");
+                    assert_eq!(got.d.to_bits(), brute.d.to_bits());
+                    assert_eq!(got.scored, brute.scored);
+                    assert!(got.evaluated <= got.scored);
+                }
+                assert_eq!(brute.best % 2, 0, "of two equal annotations the first wins");
+            }
+        }
+    }
+
+    #[test]
+    fn all_views_at_once_equal_one_view_at_a_time() {
+        let pair = facing_pair();
+        let frames = (0..30)
+            .map(|n| annotation_of(&pair, View::new(-3.0 + 0.2 * n as f64, 1.3), n))
+            .collect();
+        let kb = KnowledgeBase::new(&[Sequence {
+            name: "ring".into(),
+            frames,
+        }])
+        .unwrap();
+        let f = LocalFrame::of(&pair).unwrap();
+        let views: Vec<View> = (0..7)
+            .map(|k| View::new(-2.9 + 0.8 * k as f64, 1.5))
+            .collect();
+        for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
+            let lik = Likelihood::new(&kb, cands);
+            let qs: Vec<ic::Query> = views
+                .iter()
+                .map(|v| {
+                    ic::Query::new(Likelihood::<InteractionCoordinates>::project(&pair, &f, *v))
+                })
+                .collect();
+            for hints in [vec![], vec![3, 29, 0, 7, 100, 12, 5]] {
+                let mut all = Vec::new();
+                lik.best_matches_from(&qs, &views, &hints, &mut all);
+                for (i, (q, v)) in qs.iter().zip(&views).enumerate() {
+                    let one = lik.best_match_from(q, *v, hints.get(i).copied());
+                    assert_eq!(all[i], one, "{cands:?}, view {i}");
+                    let brute = lik.best_match_brute_force(&q.ic, *v);
+                    assert_eq!(
+                        (all[i].best, all[i].d.to_bits()),
+                        (brute.best, brute.d.to_bits())
+                    );
+                }
+            }
+        }
     }
 
     #[test]

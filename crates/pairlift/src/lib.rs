@@ -38,6 +38,8 @@
 //! The crates: [`core`] holds the method (no files), [`io`] every format and the run folder,
 //! [`eval`] reports and pictures. The `pairlift` command line is a thin layer over them.
 
+pub mod reference;
+
 pub use pairlift_core as core;
 pub use pairlift_eval as eval;
 pub use pairlift_io as io;

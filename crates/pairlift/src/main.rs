@@ -1,5 +1,6 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
+mod bench;
 mod convert;
 mod demo;
 mod eval;
@@ -24,6 +25,7 @@ struct Cli {
 enum Command {
     Demo(demo::Args),
     Eval(eval::Args),
+    Bench(bench::Args),
     Score(score::Args),
     Seed(seed::Args),
     Prepare(prepare::Args),
@@ -37,6 +39,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),
         Command::Eval(a) => eval::run(a),
+        Command::Bench(a) => bench::run_cmd(a),
         Command::Score(a) => score::run(a),
         Command::Seed(a) => seed::run(a),
         Command::Prepare(a) => prepare::run(a),
