@@ -4,7 +4,8 @@
 //! crate takes 19 ms a tetrahedralisation on this machine, TetGen (tritet) is AGPL and not
 //! thread-safe, and qhull miscounts tetrahedra; this takes about 0.1 ms, and coverage needs one
 //! per pose for 100,000 poses. Degenerate input (coplanar or coincident joints) is handled by a
-//! deterministic perturbation of 1e-7 of the extent per point, so the result is always a valid
+//! deterministic perturbation of 1e-11 of the extent per point (small, so that a rigid motion,
+//! which moves the perturbation's axes, cannot flip the tetrahedralisation of real poses), so the result is always a valid
 //! tetrahedralisation of the perturbed points; its tests check the empty-sphere property and
 //! the edge count against Euler's formula.
 
@@ -43,7 +44,7 @@ pub fn tetrahedra(points: &[DVec3]) -> Vec<[usize; 4]> {
             x ^= x >> 33;
             (x as f64 / u64::MAX as f64) - 0.5
         };
-        DVec3::new(h(1), h(2), h(3)) * (1e-7 * extent)
+        DVec3::new(h(1), h(2), h(3)) * (1e-11 * extent)
     };
     let mut pts: Vec<DVec3> = points
         .iter()

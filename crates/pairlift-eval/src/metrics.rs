@@ -396,3 +396,30 @@ mod tests {
         }
     }
 }
+#[cfg(test)]
+mod regressions {
+    use super::*;
+
+    /// A case proptest found (CI, seed 837439): with a tie-breaking perturbation of 1e-7 of the
+    /// extent, fixed in world axes, the rotated pose's tetrahedralisation differed.
+    #[test]
+    fn a_rotation_keeps_the_tetrahedralisation() {
+        use rand::{RngExt, SeedableRng};
+        let (angle, t, seed) = (-2.7757128199918446f64, 0.8258837951027974f64, 837439u64);
+        let a = pairlift_core::demo::couple(t);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut b = pairlift_core::demo::couple((t + 1.3) % 8.0);
+        for p in b.0.iter_mut() {
+            *p += DVec3::new(
+                rng.random_range(-0.02..0.02),
+                rng.random_range(-0.02..0.02),
+                rng.random_range(-0.02..0.02),
+            );
+        }
+        let r = glam::DQuat::from_axis_angle(DVec3::new(0.2, 1.0, 0.4).normalize(), angle);
+        let m = PosePair(b.0.map(|x| r * x));
+        let (pa, pb, pm) = (Prepared::new(&a), Prepared::new(&b), Prepared::new(&m));
+        assert_eq!(pb.edges, pm.edges);
+        assert!((d_i3(&pa, &pb) - d_i3(&pa, &pm)).abs() < 1e-9);
+    }
+}
