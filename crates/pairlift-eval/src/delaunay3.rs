@@ -52,7 +52,7 @@ pub fn tetrahedra(points: &[DVec3]) -> Vec<[usize; 4]> {
         .map(|(k, p)| *p + jitter(k))
         .collect();
     // A super-tetrahedron far outside.
-    let s = 1e4 * extent;
+    let s = 1e8 * extent;
     pts.push(mid + DVec3::new(-s, -s, -s));
     pts.push(mid + DVec3::new(s, -s, -s));
     pts.push(mid + DVec3::new(0.0, s, -s));

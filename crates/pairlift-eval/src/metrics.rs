@@ -84,7 +84,13 @@ impl Prepared {
         let c = p.0.iter().copied().sum::<DVec3>() / NJ2 as f64;
         let centred = p.0.map(|x| x - c);
         let radial = centred.map(|x| x.length() as f32);
-        let edges = delaunay3::edges(&centred);
+        // Tetrahedralise in the pair's own frame (SPEC 3): the edge set is then exactly the same
+        // for any rotation of the pose, whatever the floating point does at near-ties.
+        let canonical: Vec<DVec3> = match LocalFrame::of(p) {
+            Ok(f) => centred.iter().map(|x| f.to_local(*x)).collect(),
+            Err(_) => centred.to_vec(),
+        };
+        let edges = delaunay3::edges(&canonical);
         let lens: Vec<f64> = edges
             .iter()
             .map(|&(i, j)| (centred[i as usize] - centred[j as usize]).length())
@@ -400,12 +406,21 @@ mod tests {
 mod regressions {
     use super::*;
 
-    /// A case proptest found (CI, seed 837439): with a tie-breaking perturbation of 1e-7 of the
-    /// extent, fixed in world axes, the rotated pose's tetrahedralisation differed.
     #[test]
     fn a_rotation_keeps_the_tetrahedralisation() {
+        // Two cases CI found (seeds 837439 and 515693): a super-tetrahedron fixed in world axes
+        // lost different hull tetrahedra for a rotated copy; poses are now tetrahedralised in
+        // their own local frame.
+        for (angle, t, seed) in [
+            (-2.7757128199918446f64, 0.8258837951027974f64, 837439u64),
+            (-0.9998700579697917, 2.480455204413617, 515693),
+        ] {
+            one_case(angle, t, seed);
+        }
+    }
+
+    fn one_case(angle: f64, t: f64, seed: u64) {
         use rand::{RngExt, SeedableRng};
-        let (angle, t, seed) = (-2.7757128199918446f64, 0.8258837951027974f64, 837439u64);
         let a = pairlift_core::demo::couple(t);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut b = pairlift_core::demo::couple((t + 1.3) % 8.0);
