@@ -447,17 +447,22 @@ mod tests {
         }
     }
 
-    #[test]
-    fn all_views_at_once_equal_one_view_at_a_time() {
-        let pair = facing_pair();
-        let frames = (0..30)
-            .map(|n| annotation_of(&pair, View::new(-3.0 + 0.2 * n as f64, 1.3), n))
+    /// `n` annotations of `pair` seen from psi = -3 + step k all round, at elevation `phi`.
+    fn ring(pair: &PosePair, n: i64, step: f64, phi: f64) -> KnowledgeBase {
+        let frames = (0..n)
+            .map(|k| annotation_of(pair, View::new(-3.0 + step * k as f64, phi), k))
             .collect();
-        let kb = KnowledgeBase::new(&[Sequence {
+        KnowledgeBase::new(&[Sequence {
             name: "ring".into(),
             frames,
         }])
-        .unwrap();
+        .unwrap()
+    }
+
+    #[test]
+    fn all_views_at_once_equal_one_view_at_a_time() {
+        let pair = facing_pair();
+        let kb = ring(&pair, 30, 0.2, 1.3);
         let f = LocalFrame::of(&pair).unwrap();
         let views: Vec<View> = (0..7)
             .map(|k| View::new(-2.9 + 0.8 * k as f64, 1.5))
@@ -489,14 +494,7 @@ mod tests {
     #[test]
     fn restricted_candidates_score_fewer() {
         let pair = facing_pair();
-        let frames = (0..24)
-            .map(|n| annotation_of(&pair, View::new(-3.0 + 0.25 * n as f64, 1.5), n))
-            .collect();
-        let kb = KnowledgeBase::new(&[Sequence {
-            name: "ring".into(),
-            frames,
-        }])
-        .unwrap();
+        let kb = ring(&pair, 24, 0.25, 1.5);
         let exact = Likelihood::new(&kb, Candidates::Exact);
         let fast = Likelihood::new(&kb, Candidates::DEFAULT_RESTRICTED);
         let mut m = Vec::new();
