@@ -331,6 +331,25 @@ pub fn d_i_within(p: &Ic, pw: &Weights, q: &Query, bound: f64) -> Option<f64> {
     if first > bound {
         return None;
     }
+    second_term(first, s, &pp, &qa, q, bound)
+}
+
+/// The rest of [`d_i_within`] once its first term is known: the projection's edges weighted at
+/// scale `s`, with the same pruning test; `pp` and `qa` are the points and the aligned
+/// projection in arrays of 64.
+#[inline]
+fn second_term(
+    first: f64,
+    s: f64,
+    pp: &[DVec2; 64],
+    qa: &[DVec2; 64],
+    q: &Query,
+    bound: f64,
+) -> Option<f64> {
+    let diff = |a: u8, b: u8| {
+        let (a, b) = (a as usize & 63, b as usize & 63);
+        ((pp[a] - pp[b]) - (qa[a] - qa[b])).length()
+    };
     let ne = q.ic.edges.len();
     let mut w2 = [0.0; MAX_EDGES];
     for (w, l) in w2[..ne].iter_mut().zip(&q.ic.lens[..ne]) {
@@ -349,6 +368,164 @@ pub fn d_i_within(p: &Ic, pw: &Weights, q: &Query, bound: f64) -> Option<f64> {
         }
     }
     Some(first + num / den)
+}
+
+/// Views a [`ViewBlock`] holds: the lanes of [`d_i_within_lanes`].
+pub const LANES: usize = 8;
+
+/// Up to [`LANES`] prepared projections, each point's x and y laid out across the views, for
+/// [`d_i_within_lanes`] (lanes past `len` are padding).
+#[derive(Clone, Debug)]
+pub struct ViewBlock {
+    len: usize,
+    qx: [[f64; LANES]; NJ2],
+    qy: [[f64; LANES]; NJ2],
+    qq: [f64; LANES],
+}
+
+impl ViewBlock {
+    /// The block of `queries` (at most [`LANES`] of them).
+    pub fn new(queries: &[Query]) -> Self {
+        assert!(queries.len() <= LANES, "at most {LANES} views a block");
+        let mut b = ViewBlock {
+            len: queries.len(),
+            qx: [[0.0; LANES]; NJ2],
+            qy: [[0.0; LANES]; NJ2],
+            qq: [0.0; LANES],
+        };
+        for (l, q) in queries.iter().enumerate() {
+            for k in 0..NJ2 {
+                b.qx[k][l] = q.ic.pts[k].x;
+                b.qy[k][l] = q.ic.pts[k].y;
+            }
+            b.qq[l] = q.qq;
+        }
+        b
+    }
+
+    /// The number of views in it.
+    pub fn len(&self) -> usize {
+        self.len
+    }
+
+    /// Whether it holds none.
+    pub fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+}
+
+/// [`d_i_within`] of one annotation against every view of a block at once: `out[l]` is
+/// `d_i_within(p, pw, &queries[l], bounds[l])` for each lane `l` set in `active` (others are
+/// left alone). Each lane runs the same operations in the same order as [`d_i_within`], so
+/// the results are the same bits; the lanes share the annotation's points, edges and weights,
+/// so the views' arithmetic goes in vectors without gathers.
+pub fn d_i_within_lanes(
+    p: &Ic,
+    pw: &Weights,
+    block: &ViewBlock,
+    queries: &[Query],
+    bounds: &[f64; LANES],
+    active: [bool; LANES],
+    out: &mut [Option<f64>; LANES],
+) {
+    let (mut a, mut b) = ([0.0; LANES], [0.0; LANES]);
+    for (k, pk) in p.pts.iter().enumerate() {
+        let (qx, qy) = (&block.qx[k], &block.qy[k]);
+        for l in 0..LANES {
+            a[l] += (qx[l] * pk.x) + (qy[l] * pk.y);
+            b[l] += (qx[l] * pk.y) - (qy[l] * pk.x);
+        }
+    }
+    let (mut mx, mut my) = ([0.0; LANES], [0.0; LANES]);
+    for l in 0..LANES {
+        // As d_i_within: zero only where qq <= 0 (a NaN divides).
+        if !(block.qq[l] <= 0.0) {
+            mx[l] = a[l] / block.qq[l];
+            my[l] = b[l] / block.qq[l];
+        }
+    }
+    let (mut qax, mut qay) = ([[0.0; LANES]; 64], [[0.0; LANES]; 64]);
+    for k in 0..NJ2 {
+        let (qx, qy) = (&block.qx[k], &block.qy[k]);
+        for l in 0..LANES {
+            qax[k][l] = mx[l] * qx[l] - my[l] * qy[l];
+            qay[k][l] = my[l] * qx[l] + mx[l] * qy[l];
+        }
+    }
+    let mut pp = [DVec2::ZERO; 64];
+    pp[..NJ2].copy_from_slice(&p.pts);
+    let mut thr = [-1.0; LANES];
+    let mut live = [false; LANES];
+    for l in 0..block.len.min(LANES) {
+        if active[l] {
+            thr[l] = exit_threshold(bounds[l], bounds[l], pw.den);
+            live[l] = true;
+        }
+    }
+    let mut num = [0.0; LANES];
+    let term = |e: [u8; 2], w: f64, t: &mut [f64; LANES]| {
+        let (i, j) = (e[0] as usize & 63, e[1] as usize & 63);
+        let u = pp[i] - pp[j];
+        let (xi, xj, yi, yj) = (&qax[i], &qax[j], &qay[i], &qay[j]);
+        for l in 0..LANES {
+            let dx = u.x - (xi[l] - xj[l]);
+            let dy = u.y - (yi[l] - yj[l]);
+            t[l] = w * ((dx * dx) + (dy * dy)).sqrt();
+        }
+    };
+    let ne = p.edges.len();
+    let edges = p.edges.as_slice();
+    let mut e = 0;
+    let exit = |num: &[f64; LANES], live: &mut [bool; LANES], out: &mut [Option<f64>; LANES]| {
+        for l in 0..LANES {
+            if live[l] && num[l] > thr[l] {
+                live[l] = false;
+                out[l] = None;
+            }
+        }
+        live.iter().any(|x| *x)
+    };
+    while e + 4 <= ne {
+        let mut t = [[0.0; LANES]; 4];
+        for (k, tk) in t.iter_mut().enumerate() {
+            term(edges[e + k], pw.w[e + k], tk);
+        }
+        for tk in &t {
+            for l in 0..LANES {
+                num[l] += tk[l];
+            }
+        }
+        if !exit(&num, &mut live, out) {
+            return;
+        }
+        e += 4;
+    }
+    for (edge, w) in edges[e..].iter().zip(&pw.w[e..ne]) {
+        let mut t = [0.0; LANES];
+        term(*edge, *w, &mut t);
+        for l in 0..LANES {
+            num[l] += t[l];
+        }
+    }
+    if !exit(&num, &mut live, out) {
+        return;
+    }
+    for l in 0..LANES {
+        if !live[l] {
+            continue;
+        }
+        let first = num[l] / pw.den;
+        if first > bounds[l] {
+            out[l] = None;
+            continue;
+        }
+        let m = DVec2::new(mx[l], my[l]);
+        let mut qa = [DVec2::ZERO; 64];
+        for k in 0..NJ2 {
+            qa[k] = DVec2::new(qax[k][l], qay[k][l]);
+        }
+        out[l] = second_term(first, m.length(), &pp, &qa, &queries[l], bounds[l]);
+    }
 }
 
 #[cfg(test)]
@@ -458,6 +635,49 @@ mod tests {
             match got {
                 Some(x) => prop_assert_eq!(x.to_bits(), d.to_bits()),
                 None => prop_assert!(d > bound, "pruned although {d} <= {bound}"),
+            }
+        }
+
+        #[test]
+        fn lanes_equal_one_view_at_a_time(
+            coords in proptest::collection::vec(-2.0f64..2.0, NJ2 * 2 * 6),
+            bounds in proptest::collection::vec(0.0f64..2.5, LANES),
+            active in proptest::collection::vec(proptest::bool::ANY, LANES),
+            nviews in 1usize..=LANES,
+        ) {
+            let pts = |o: usize| -> Ic {
+                let raw: [DVec2; NJ2] = std::array::from_fn(|k| {
+                    DVec2::new(coords[o + 2 * k], coords[o + 2 * k + 1])
+                });
+                Ic::new(normalize(&raw).unwrap_or([DVec2::ZERO; NJ2]))
+            };
+            // The annotation, and views that are noisy copies of it and of random points.
+            let p = pts(0);
+            let w = Weights::of(&p);
+            let real = Ic::from_raw(&projected(View::new(0.4, 1.5))).unwrap();
+            let queries: Vec<Query> = (0..nviews)
+                .map(|l| match l % 3 {
+                    0 => Query::new(p.clone()),
+                    1 => Query::new(real.clone()),
+                    _ => Query::new(pts((l % 5 + 1) * 2 * NJ2)),
+                })
+                .collect();
+            let mut bs = [0.0; LANES];
+            let mut act = [false; LANES];
+            for l in 0..LANES {
+                bs[l] = if l == 3 { f64::INFINITY } else { bounds[l] };
+                act[l] = active[l];
+            }
+            let block = ViewBlock::new(&queries);
+            let mut out = [Some(-1.0); LANES];
+            d_i_within_lanes(&p, &w, &block, &queries, &bs, act, &mut out);
+            for l in 0..nviews {
+                if act[l] {
+                    let one = d_i_within(&p, &w, &queries[l], bs[l]);
+                    prop_assert_eq!(out[l].map(f64::to_bits), one.map(f64::to_bits), "lane {}", l);
+                } else {
+                    prop_assert_eq!(out[l], Some(-1.0), "inactive lane {} untouched", l);
+                }
             }
         }
 

@@ -39,6 +39,23 @@ pub trait Dissimilarity: Send + Sync {
         let _ = bound;
         Some(self.dissimilarity(&p.ic, &q.ic))
     }
+    /// [`Dissimilarity::dissimilarity_within`] of one annotation against the views of a block
+    /// (`queries` are the block's), for the lanes set in `active`. Default: one at a time.
+    fn dissimilarity_within_lanes(
+        &self,
+        p: &Entry,
+        block: &ic::ViewBlock,
+        queries: &[ic::Query],
+        bounds: &[f64; ic::LANES],
+        active: [bool; ic::LANES],
+        out: &mut [Option<f64>; ic::LANES],
+    ) {
+        for l in 0..block.len() {
+            if active[l] {
+                out[l] = self.dissimilarity_within(p, &queries[l], bounds[l]);
+            }
+        }
+    }
 }
 
 /// d_I of eq. 8: interaction coordinates.
@@ -54,6 +71,17 @@ impl Dissimilarity for InteractionCoordinates {
     }
     fn dissimilarity_within(&self, p: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
         ic::d_i_within(&p.ic, &p.weights, q, bound)
+    }
+    fn dissimilarity_within_lanes(
+        &self,
+        p: &Entry,
+        block: &ic::ViewBlock,
+        queries: &[ic::Query],
+        bounds: &[f64; ic::LANES],
+        active: [bool; ic::LANES],
+        out: &mut [Option<f64>; ic::LANES],
+    ) {
+        ic::d_i_within_lanes(&p.ic, &p.weights, block, queries, bounds, active, out);
     }
 }
 
@@ -300,9 +328,9 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 }
             })
             .collect();
-        let visit = |s: &mut Search, k: usize, q: &ic::Query| {
+        let take = |s: &mut Search, k: usize, d: Option<f64>| {
             s.scored += 1;
-            if let Some(d) = self.dissim.dissimilarity_within(&entries[k], q, s.best.0) {
+            if let Some(d) = d {
                 s.evaluated += 1;
                 if d < s.best.0 || (d == s.best.0 && k < s.best.1) {
                     s.best = (d, k);
@@ -311,13 +339,38 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         };
         for (s, q) in searches.iter_mut().zip(queries) {
             if let Some(h) = s.hint {
-                visit(s, h, q);
+                let d = self.dissim.dissimilarity_within(&entries[h], q, s.best.0);
+                take(s, h, d);
             }
         }
+        // The views in blocks of ic::LANES, each annotation against a whole block at once.
+        let blocks: Vec<ic::ViewBlock> =
+            queries.chunks(ic::LANES).map(ic::ViewBlock::new).collect();
         for k in 0..n {
-            for (s, q) in searches.iter_mut().zip(queries) {
-                if Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all) {
-                    visit(s, k, q);
+            for (bi, (block, qs)) in blocks.iter().zip(queries.chunks(ic::LANES)).enumerate() {
+                let ss = &mut searches[bi * ic::LANES..bi * ic::LANES + qs.len()];
+                let mut active = [false; ic::LANES];
+                let mut bounds = [f64::INFINITY; ic::LANES];
+                for (l, s) in ss.iter().enumerate() {
+                    active[l] = Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all);
+                    bounds[l] = s.best.0;
+                }
+                if !active.iter().any(|a| *a) {
+                    continue;
+                }
+                let mut out = [None; ic::LANES];
+                self.dissim.dissimilarity_within_lanes(
+                    &entries[k],
+                    block,
+                    qs,
+                    &bounds,
+                    active,
+                    &mut out,
+                );
+                for (l, s) in ss.iter_mut().enumerate() {
+                    if active[l] {
+                        take(s, k, out[l]);
+                    }
                 }
             }
         }

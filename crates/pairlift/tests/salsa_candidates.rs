@@ -74,6 +74,19 @@ fn pruned_exact_search_equals_brute_force_on_salsa() {
                 let Ok(f) = LocalFrame::of(pair) else {
                     continue;
                 };
+                // All views at once (as the sampler asks), against brute force view by view.
+                let views: Vec<_> = (0..12).map(|_| kde.sample(&mut rng)).collect();
+                let hints: Vec<usize> = (0..12).map(|_| rng.random_range(0..n)).collect();
+                let mut all = Vec::new();
+                lik.log_likelihood_from(pair, &views, &hints, &mut all)
+                    .unwrap();
+                for (v, got) in views.iter().zip(&all) {
+                    let q = Likelihood::<InteractionCoordinates>::project(pair, &f, *v);
+                    let brute = lik.best_match_brute_force(&q, *v);
+                    assert_eq!((got.best, got.d.to_bits()), (brute.best, brute.d.to_bits()));
+                    checked += 1;
+                    evaluated += got.evaluated;
+                }
                 for _ in 0..4 {
                     let v = kde.sample(&mut rng);
                     let q = Likelihood::<InteractionCoordinates>::project(pair, &f, v);
