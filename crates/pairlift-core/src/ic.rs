@@ -439,7 +439,7 @@ pub fn d_i_within_lanes(
     let (mut mx, mut my) = ([0.0; LANES], [0.0; LANES]);
     for l in 0..LANES {
         // As d_i_within: zero only where qq <= 0 (a NaN divides).
-        if !(block.qq[l] <= 0.0) {
+        if block.qq[l] > 0.0 || block.qq[l].is_nan() {
             mx[l] = a[l] / block.qq[l];
             my[l] = b[l] / block.qq[l];
         }

@@ -346,7 +346,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         // The views in blocks of ic::LANES, each annotation against a whole block at once.
         let blocks: Vec<ic::ViewBlock> =
             queries.chunks(ic::LANES).map(ic::ViewBlock::new).collect();
-        for k in 0..n {
+        for (k, entry) in entries.iter().enumerate() {
             for (bi, (block, qs)) in blocks.iter().zip(queries.chunks(ic::LANES)).enumerate() {
                 let ss = &mut searches[bi * ic::LANES..bi * ic::LANES + qs.len()];
                 let mut active = [false; ic::LANES];
@@ -359,14 +359,8 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                     continue;
                 }
                 let mut out = [None; ic::LANES];
-                self.dissim.dissimilarity_within_lanes(
-                    &entries[k],
-                    block,
-                    qs,
-                    &bounds,
-                    active,
-                    &mut out,
-                );
+                self.dissim
+                    .dissimilarity_within_lanes(entry, block, qs, &bounds, active, &mut out);
                 for (l, s) in ss.iter_mut().enumerate() {
                     if active[l] {
                         take(s, k, out[l]);
