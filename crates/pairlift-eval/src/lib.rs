@@ -2,5 +2,7 @@
 
 pub mod coverage;
 pub mod delaunay3;
+pub mod mds;
 pub mod metrics;
+pub mod plots;
 pub mod sheet;

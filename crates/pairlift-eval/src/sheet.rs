@@ -1,7 +1,12 @@
 //! A sheet of samples beside the 2D annotations that support them (the paper's Fig. 11), PNG.
 
 use glam::DVec2;
-use pairlift_core::skeleton::{NJ, NJ2, bones};
+use pairlift_core::frame::LocalFrame;
+use pairlift_core::ic::d_i;
+use pairlift_core::knowledge::KnowledgeBase;
+use pairlift_core::likelihood::{InteractionCoordinates, Likelihood};
+use pairlift_core::skeleton::{NJ, NJ2, PosePair, bones};
+use pairlift_core::view::View;
 use plotters::prelude::*;
 use std::path::Path;
 
@@ -9,6 +14,36 @@ use std::path::Path;
 pub struct Row {
     pub sample: [DVec2; NJ2],
     pub annotations: Vec<[DVec2; NJ2]>,
+}
+
+/// The row of a sample: its projection under the view (of `views`) where an annotation fits it
+/// best, then its `n` nearest distinct annotations in d_I over all those views (brute force:
+/// for a handful of pictured samples). `None` where the pair has no local frame.
+pub fn nearest_row(kb: &KnowledgeBase, pair: &PosePair, views: &[View], n: usize) -> Option<Row> {
+    let frame = LocalFrame::of(pair).ok()?;
+    let mut scored: Vec<(f64, usize, usize)> = Vec::new();
+    for (vi, v) in views.iter().enumerate() {
+        let q = Likelihood::<InteractionCoordinates>::project(pair, &frame, *v);
+        for (k, e) in kb.entries().iter().enumerate() {
+            scored.push((d_i(&e.ic, &q), k, vi));
+        }
+    }
+    scored.sort_by(|x, y| x.0.total_cmp(&y.0));
+    let mut best: Vec<(f64, usize, usize)> = Vec::new();
+    for s in scored {
+        if best.len() == n {
+            break;
+        }
+        if !best.iter().any(|b| b.1 == s.1) {
+            best.push(s);
+        }
+    }
+    let first = best.first()?;
+    let q = Likelihood::<InteractionCoordinates>::project(pair, &frame, views[first.2]);
+    Some(Row {
+        sample: q.pts,
+        annotations: best.iter().map(|b| kb.entries()[b.1].ic.pts).collect(),
+    })
 }
 
 /// Writing the picture failed.

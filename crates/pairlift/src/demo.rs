@@ -5,13 +5,10 @@ use crate::sample::{Job, new_meta, run_job};
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use pairlift_core::PosePair;
-use pairlift_core::frame::LocalFrame;
-use pairlift_core::ic::d_i;
 use pairlift_core::knowledge::KnowledgeBase;
-use pairlift_core::likelihood::{InteractionCoordinates, Likelihood};
 use pairlift_core::sampler::run::SampleSettings;
 use pairlift_core::skeleton::NJ2;
-use pairlift_eval::sheet::{Row, write_sheet};
+use pairlift_eval::sheet::{nearest_row, write_sheet};
 use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
 use pairlift_io::run::{for_each_sample, read_checkpoints, read_run_json};
 use serde_json::json;
@@ -135,36 +132,10 @@ pub fn run(a: Args) -> Result<()> {
         }
         row += 1;
     })?;
-    let mut rows = Vec::new();
-    for (chain, pair) in &chosen {
-        let Ok(frame) = LocalFrame::of(pair) else {
-            continue;
-        };
-        let mut scored: Vec<(f64, usize, usize)> = Vec::new();
-        for (vi, v) in cps[*chain].views.iter().enumerate() {
-            let q = Likelihood::<InteractionCoordinates>::project(pair, &frame, *v);
-            for (k, e) in kb.entries().iter().enumerate() {
-                scored.push((d_i(&e.ic, &q), k, vi));
-            }
-        }
-        scored.sort_by(|x, y| x.0.total_cmp(&y.0));
-        let mut best: Vec<(f64, usize, usize)> = Vec::new();
-        for s in scored {
-            if best.len() == 3 {
-                break;
-            }
-            if !best.iter().any(|b| b.1 == s.1) {
-                best.push(s);
-            }
-        }
-        let Some(first) = best.first() else { continue };
-        let q =
-            Likelihood::<InteractionCoordinates>::project(pair, &frame, cps[*chain].views[first.2]);
-        rows.push(Row {
-            sample: q.pts,
-            annotations: best.iter().map(|b| kb.entries()[b.1].ic.pts).collect(),
-        });
-    }
+    let rows: Vec<_> = chosen
+        .iter()
+        .filter_map(|(chain, pair)| nearest_row(&kb, pair, &cps[*chain].views, 3))
+        .collect();
     let png = a.out.join("samples.png");
     write_sheet(&png, &rows)?;
 

@@ -4,7 +4,10 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
-use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood};
+use pairlift_core::likelihood::{
+    Candidates, Cartesian, Dissimilarity, DissimilarityKind, InteractionCoordinates, Likelihood,
+    ShapeContext2d,
+};
 use pairlift_core::pose::{Params, ik};
 use pairlift_core::sampler::diagnostics::{bulk_ess, split_rhat};
 use pairlift_core::sampler::pair::{Checkpoint, Record};
@@ -86,6 +89,11 @@ pub struct Args {
     /// Use Akhter & Black's joint-angle limits from this jointAngleModel_v2.mat (your copy).
     #[arg(long, value_name = "MAT")]
     akhter_black: Option<PathBuf>,
+    /// The likelihood's 2D dissimilarity: interaction-coordinates (the paper's d_I), cartesian
+    /// or shape-context (the alternatives of the paper's Fig. 9).
+    #[arg(long, default_value = "interaction-coordinates",
+        value_parser = ["interaction-coordinates", "cartesian", "shape-context"])]
+    dissimilarity: String,
     /// Sample the prior alone (no likelihood; Gaussian proposal), the paper's Fig. 6(a).
     #[arg(long)]
     prior_only: bool,
@@ -269,7 +277,8 @@ pub fn new_meta(
         "command": std::env::args().collect::<Vec<_>>(),
         "inputs": {"annotations": annotations, "seed_source": seed_source},
         "settings": settings,
-        "likelihood": {"dissimilarity": "interaction-coordinates", "candidates": "exact", "sigma_v": SIGMA_V},
+        "likelihood": {"dissimilarity": if settings.prior_only { "none" } else { settings.dissimilarity.name() },
+            "candidates": "exact", "sigma_v": SIGMA_V},
         "prior": {"limits": "anatomical", "capsules": "one-bone-apart", "alpha": 10.0, "sigma_p": 0.05, "max_invalid": 8},
         "seed_pairs": seeds.iter().map(|p| p.to_rows().to_vec()).collect::<Vec<_>>(),
     })
@@ -335,6 +344,8 @@ pub fn run_cmd(a: Args) -> Result<()> {
                 },
                 prior_only: a.prior_only,
                 sigma_l: a.sigma_l,
+                dissimilarity: DissimilarityKind::parse(&a.dissimilarity)
+                    .context("clap checks --dissimilarity")?,
                 ..SampleSettings::default()
             };
             settings.widths = settings.widths.scaled(a.width_scale);
@@ -406,26 +417,45 @@ pub fn run_job(job: Job) -> Result<Outcome> {
 /// Runs a job until it ends or `stop` is set (checked after each block), without touching the
 /// process's signal handlers: for runs started inside a long-lived process (`pairlift view`).
 pub fn run_job_with(job: Job, stop: &AtomicBool, progress_bar: bool) -> Result<Outcome> {
+    let seqs = pairlift_io::json::read_annotations(&job.annotations)?;
+    let kb = KnowledgeBase::new(&seqs).with_context(|| job.annotations.display().to_string())?;
+    drop(seqs);
+    let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
+    let (sigma_l, exact) = (job.settings.sigma_l, Candidates::Exact);
+    match job.settings.dissimilarity {
+        DissimilarityKind::InteractionCoordinates => {
+            let lik = Likelihood::with(&kb, InteractionCoordinates, sigma_l, exact);
+            run_loaded(job, &lik, &kde, stop, progress_bar)
+        }
+        DissimilarityKind::Cartesian => {
+            let lik = Likelihood::with(&kb, Cartesian, sigma_l, exact);
+            run_loaded(job, &lik, &kde, stop, progress_bar)
+        }
+        DissimilarityKind::ShapeContext => {
+            let lik = Likelihood::with(&kb, ShapeContext2d, sigma_l, exact);
+            run_loaded(job, &lik, &kde, stop, progress_bar)
+        }
+    }
+}
+
+/// [`run_job_with`] once the knowledge base is loaded and the likelihood built.
+fn run_loaded<D: Dissimilarity>(
+    job: Job,
+    lik: &Likelihood<'_, D>,
+    kde: &ViewKde,
+    stop: &AtomicBool,
+    progress_bar: bool,
+) -> Result<Outcome> {
     let Job {
         dir,
         meta,
         settings,
         resume,
         seeds,
-        annotations: ann_path,
+        annotations: _,
         interrupt_after_blocks,
         verbose,
     } = job;
-    let seqs = pairlift_io::json::read_annotations(&ann_path)?;
-    let kb = KnowledgeBase::new(&seqs).with_context(|| ann_path.display().to_string())?;
-    drop(seqs);
-    let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
-    let lik = Likelihood::with(
-        &kb,
-        InteractionCoordinates,
-        settings.sigma_l,
-        Candidates::Exact,
-    );
     let akhter = meta["prior"]["akhter_black"].as_str().map(PathBuf::from);
     let prior = pairlift::prior_with(akhter.as_deref()).map_err(anyhow::Error::msg)?;
     let folder = match &resume {
@@ -457,8 +487,8 @@ pub fn run_job_with(job: Job, stop: &AtomicBool, progress_bar: bool) -> Result<O
     let mut blocks_done = 0u64;
     let result = run(
         &prior,
-        &lik,
-        &kde,
+        lik,
+        kde,
         &thetas,
         &settings,
         resume.as_deref(),

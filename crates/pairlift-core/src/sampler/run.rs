@@ -47,6 +47,9 @@ pub struct SampleSettings {
     pub prior_only: bool,
     /// The likelihood bandwidth sigma_l the chains use.
     pub sigma_l: f64,
+    /// The likelihood's 2D dissimilarity (runs from before it was a setting used d_I).
+    #[serde(default)]
+    pub dissimilarity: crate::likelihood::DissimilarityKind,
 }
 
 impl Default for SampleSettings {
@@ -64,6 +67,7 @@ impl Default for SampleSettings {
             velocity: VelocitySettings::default(),
             prior_only: false,
             sigma_l: crate::likelihood::SIGMA_L,
+            dissimilarity: crate::likelihood::DissimilarityKind::InteractionCoordinates,
         }
     }
 }

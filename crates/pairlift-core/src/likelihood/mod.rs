@@ -27,34 +27,95 @@ impl Candidates {
     pub const DEFAULT_RESTRICTED: Candidates = Candidates::SimilarView { max_angle: 0.5 };
 }
 
+mod cartesian;
+mod shape_context;
+
+pub use cartesian::Cartesian;
+pub use shape_context::{ShapeContext2d, ShapeDescriptor};
+
 /// A 2D dissimilarity between a normalised annotation and a projection (d_I by default).
+///
+/// The search prepares each annotation once ([`Dissimilarity::Annotation`], kept by the
+/// [`Likelihood`]) and each view sample's projection once an evaluation
+/// ([`Dissimilarity::Query`]), then compares them many times.
 pub trait Dissimilarity: Send + Sync {
+    /// Per-annotation data prepared when the likelihood is built (`()` for d_I).
+    type Annotation: Send + Sync;
+    /// Per-projection data prepared once an evaluation (`()` for d_I).
+    type Query: Send + Sync;
     /// A short name for run.json.
     fn name(&self) -> &str;
-    /// The dissimilarity of projection `q` to annotation `p` (both prepared as [`Ic`]).
+    /// Prepares one annotation of the knowledge base.
+    fn prepare_annotation(&self, p: &Entry) -> Self::Annotation;
+    /// Prepares one view sample's projection.
+    fn prepare_query(&self, q: &ic::Query) -> Self::Query;
+    /// The dissimilarity of projection `q` to annotation `p` from their ICs alone (the
+    /// reference the prepared search must equal bit for bit).
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64;
     /// The same value as [`Dissimilarity::dissimilarity`], or `None` only where it is provably
-    /// above `bound` (the search then skips the annotation). Default: never prunes.
-    fn dissimilarity_within(&self, p: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
-        let _ = bound;
-        Some(self.dissimilarity(&p.ic, &q.ic))
-    }
+    /// above `bound` (the search then skips the annotation).
+    fn dissimilarity_within(
+        &self,
+        p: &Entry,
+        pa: &Self::Annotation,
+        q: &ic::Query,
+        qa: &Self::Query,
+        bound: f64,
+    ) -> Option<f64>;
     /// [`Dissimilarity::dissimilarity_within`] of one annotation against the views of a block
-    /// (`queries` are the block's), for the lanes set in `active`. Default: one at a time.
+    /// (`queries` and `prepared` are the block's), for the lanes set in `active`. Default: one
+    /// at a time.
+    #[allow(clippy::too_many_arguments)]
     fn dissimilarity_within_lanes(
         &self,
         p: &Entry,
+        pa: &Self::Annotation,
         block: &ic::ViewBlock,
         queries: &[ic::Query],
+        prepared: &[Self::Query],
         bounds: &[f64; ic::LANES],
         active: [bool; ic::LANES],
         out: &mut [Option<f64>; ic::LANES],
     ) {
         for l in 0..block.len() {
             if active[l] {
-                out[l] = self.dissimilarity_within(p, &queries[l], bounds[l]);
+                out[l] = self.dissimilarity_within(p, pa, &queries[l], &prepared[l], bounds[l]);
             }
         }
+    }
+}
+
+/// Which 2D dissimilarity a run's likelihood uses (the paper's Fig. 9 compares them).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DissimilarityKind {
+    /// d_I of eq. 8 (the paper's method).
+    #[default]
+    InteractionCoordinates,
+    /// Mean joint distance after the same similarity alignment.
+    Cartesian,
+    /// 2D shape contexts (log-polar histograms), chi-squared cost.
+    ShapeContext,
+}
+
+impl DissimilarityKind {
+    /// Every kind, in the paper's order.
+    pub const ALL: [DissimilarityKind; 3] = [
+        DissimilarityKind::InteractionCoordinates,
+        DissimilarityKind::Cartesian,
+        DissimilarityKind::ShapeContext,
+    ];
+    /// The name used on the command line and in run.json.
+    pub fn name(self) -> &'static str {
+        match self {
+            DissimilarityKind::InteractionCoordinates => "interaction-coordinates",
+            DissimilarityKind::Cartesian => "cartesian",
+            DissimilarityKind::ShapeContext => "shape-context",
+        }
+    }
+    /// The kind of a command-line name.
+    pub fn parse(s: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == s)
     }
 }
 
@@ -63,20 +124,33 @@ pub trait Dissimilarity: Send + Sync {
 pub struct InteractionCoordinates;
 
 impl Dissimilarity for InteractionCoordinates {
+    type Annotation = ();
+    type Query = ();
     fn name(&self) -> &str {
         "interaction-coordinates"
     }
+    fn prepare_annotation(&self, _: &Entry) {}
+    fn prepare_query(&self, _: &ic::Query) {}
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64 {
         ic::d_i(p, q)
     }
-    fn dissimilarity_within(&self, p: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
+    fn dissimilarity_within(
+        &self,
+        p: &Entry,
+        _: &(),
+        q: &ic::Query,
+        _: &(),
+        bound: f64,
+    ) -> Option<f64> {
         ic::d_i_within(&p.ic, &p.weights, q, bound)
     }
     fn dissimilarity_within_lanes(
         &self,
         p: &Entry,
+        _: &(),
         block: &ic::ViewBlock,
         queries: &[ic::Query],
+        _: &[()],
         bounds: &[f64; ic::LANES],
         active: [bool; ic::LANES],
         out: &mut [Option<f64>; ic::LANES],
@@ -105,6 +179,8 @@ pub struct ViewMatch {
 pub struct Likelihood<'a, D: Dissimilarity = InteractionCoordinates> {
     kb: &'a KnowledgeBase,
     dissim: D,
+    /// Each annotation prepared for `dissim`, in knowledge-base order.
+    prepared: Vec<D::Annotation>,
     sigma_l: f64,
     candidates: Candidates,
 }
@@ -112,21 +188,22 @@ pub struct Likelihood<'a, D: Dissimilarity = InteractionCoordinates> {
 impl<'a> Likelihood<'a, InteractionCoordinates> {
     /// The paper's likelihood: d_I, sigma_l = 0.01.
     pub fn new(kb: &'a KnowledgeBase, candidates: Candidates) -> Self {
-        Likelihood {
-            kb,
-            dissim: InteractionCoordinates,
-            sigma_l: SIGMA_L,
-            candidates,
-        }
+        Self::with(kb, InteractionCoordinates, SIGMA_L, candidates)
     }
 }
 
 impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     /// A likelihood with another dissimilarity or bandwidth.
     pub fn with(kb: &'a KnowledgeBase, dissim: D, sigma_l: f64, candidates: Candidates) -> Self {
+        let prepared = kb
+            .entries()
+            .iter()
+            .map(|e| dissim.prepare_annotation(e))
+            .collect();
         Likelihood {
             kb,
             dissim,
+            prepared,
             sigma_l,
             candidates,
         }
@@ -150,6 +227,20 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         self.best_match_from(&ic::Query::new(q.clone()), view, None)
     }
 
+    /// The candidate set of a view sample as [`Likelihood::competes`] reads it: the view's
+    /// direction, the cosine of the restricted angle, and whether every annotation competes.
+    fn candidate_set(&self, view: View) -> (glam::DVec3, f64, bool) {
+        match self.candidates {
+            Candidates::Exact => (glam::DVec3::ZERO, 0.0, true),
+            Candidates::SimilarView { max_angle } => {
+                let dir = view.local_direction();
+                let cos = max_angle.cos();
+                let any = self.kb.entries().iter().any(|e| e.view_dir.dot(dir) >= cos);
+                (dir, cos, !any)
+            }
+        }
+    }
+
     /// Whether annotation `k` competes for a view sample of direction `dir` (`cos` the cosine
     /// of the restricted set's angle; `all` where none of the knowledge base is that close).
     fn competes(&self, k: usize, dir: glam::DVec3, cos: f64, all: bool) -> bool {
@@ -163,20 +254,16 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     pub fn best_match_from(&self, q: &ic::Query, view: View, hint: Option<usize>) -> ViewMatch {
         let entries = self.kb.entries();
         let n = entries.len();
-        let (dir, cos, all) = match self.candidates {
-            Candidates::Exact => (glam::DVec3::ZERO, 0.0, true),
-            Candidates::SimilarView { max_angle } => {
-                let dir = view.local_direction();
-                let cos = max_angle.cos();
-                let any = entries.iter().any(|e| e.view_dir.dot(dir) >= cos);
-                (dir, cos, !any)
-            }
-        };
+        let (dir, cos, all) = self.candidate_set(view);
         let mut best = (f64::INFINITY, 0usize);
         let (mut scored, mut evaluated) = (0, 0);
+        let qa = self.dissim.prepare_query(q);
         let mut visit = |k: usize| {
             scored += 1;
-            if let Some(d) = self.dissimilarity_bounded(&entries[k], q, best.0) {
+            if let Some(d) =
+                self.dissim
+                    .dissimilarity_within(&entries[k], &self.prepared[k], q, &qa, best.0)
+            {
                 evaluated += 1;
                 if d < best.0 || (d == best.0 && k < best.1) {
                     best = (d, k);
@@ -201,11 +288,6 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             scored,
             evaluated,
         }
-    }
-
-    #[inline]
-    fn dissimilarity_bounded(&self, e: &Entry, q: &ic::Query, bound: f64) -> Option<f64> {
-        self.dissim.dissimilarity_within(e, q, bound)
     }
 
     /// The reference search: every candidate scored in full, in index order, the first of
@@ -304,15 +386,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .iter()
             .enumerate()
             .map(|(i, view)| {
-                let (dir, cos, all) = match self.candidates {
-                    Candidates::Exact => (glam::DVec3::ZERO, 0.0, true),
-                    Candidates::SimilarView { max_angle } => {
-                        let dir = view.local_direction();
-                        let cos = max_angle.cos();
-                        let any = entries.iter().any(|e| e.view_dir.dot(dir) >= cos);
-                        (dir, cos, !any)
-                    }
-                };
+                let (dir, cos, all) = self.candidate_set(*view);
                 let hint = hints
                     .get(i)
                     .copied()
@@ -337,17 +411,31 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 }
             }
         };
-        for (s, q) in searches.iter_mut().zip(queries) {
+        let prepared: Vec<D::Query> = queries
+            .iter()
+            .map(|q| self.dissim.prepare_query(q))
+            .collect();
+        for ((s, q), qa) in searches.iter_mut().zip(queries).zip(&prepared) {
             if let Some(h) = s.hint {
-                let d = self.dissim.dissimilarity_within(&entries[h], q, s.best.0);
+                let d = self.dissim.dissimilarity_within(
+                    &entries[h],
+                    &self.prepared[h],
+                    q,
+                    qa,
+                    s.best.0,
+                );
                 take(s, h, d);
             }
         }
         // The views in blocks of ic::LANES, each annotation against a whole block at once.
         let blocks: Vec<ic::ViewBlock> =
             queries.chunks(ic::LANES).map(ic::ViewBlock::new).collect();
-        for (k, entry) in entries.iter().enumerate() {
-            for (bi, (block, qs)) in blocks.iter().zip(queries.chunks(ic::LANES)).enumerate() {
+        for (k, (entry, pa)) in entries.iter().zip(&self.prepared).enumerate() {
+            for (bi, (block, (qs, qas))) in blocks
+                .iter()
+                .zip(queries.chunks(ic::LANES).zip(prepared.chunks(ic::LANES)))
+                .enumerate()
+            {
                 let ss = &mut searches[bi * ic::LANES..bi * ic::LANES + qs.len()];
                 let mut active = [false; ic::LANES];
                 let mut bounds = [f64::INFINITY; ic::LANES];
@@ -359,8 +447,9 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                     continue;
                 }
                 let mut out = [None; ic::LANES];
-                self.dissim
-                    .dissimilarity_within_lanes(entry, block, qs, &bounds, active, &mut out);
+                self.dissim.dissimilarity_within_lanes(
+                    entry, pa, block, qs, qas, &bounds, active, &mut out,
+                );
                 for (l, s) in ss.iter_mut().enumerate() {
                     if active[l] {
                         take(s, k, out[l]);
@@ -441,6 +530,12 @@ mod tests {
 
     #[test]
     fn pruned_search_equals_brute_force_with_ties_and_any_hint() {
+        pruned_equals_brute_force(InteractionCoordinates);
+        pruned_equals_brute_force(Cartesian);
+        pruned_equals_brute_force(ShapeContext2d);
+    }
+
+    fn pruned_equals_brute_force<D: Dissimilarity + Copy>(dissim: D) {
         // A ring of views with small pose noise, each annotation twice (exact ties), against
         // projections of noisy pairs: winner and d bits must equal scoring every candidate.
         use rand::{RngExt, SeedableRng};
@@ -470,7 +565,7 @@ mod tests {
         }])
         .unwrap();
         for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
-            let lik = Likelihood::new(&kb, cands);
+            let lik = Likelihood::with(&kb, dissim, SIGMA_L, cands);
             for t in 0..40 {
                 let pair = if t % 4 == 0 {
                     base
@@ -484,7 +579,12 @@ mod tests {
                 let qy = ic::Query::new(q);
                 for hint in [None, Some(0), Some(brute.best + 1), Some(119), Some(500)] {
                     let got = lik.best_match_from(&qy, v, hint);
-                    assert_eq!(got.best, brute.best, "{cands:?}, hint {hint:?}");
+                    assert_eq!(
+                        got.best,
+                        brute.best,
+                        "{}, {cands:?}, hint {hint:?}",
+                        dissim.name()
+                    );
                     assert_eq!(got.d.to_bits(), brute.d.to_bits());
                     assert_eq!(got.scored, brute.scored);
                     assert!(got.evaluated <= got.scored);
@@ -508,21 +608,28 @@ mod tests {
 
     #[test]
     fn all_views_at_once_equal_one_view_at_a_time() {
+        all_views_equal_one_at_a_time(InteractionCoordinates);
+        all_views_equal_one_at_a_time(Cartesian);
+        all_views_equal_one_at_a_time(ShapeContext2d);
+    }
+
+    fn all_views_equal_one_at_a_time<D: Dissimilarity + Copy>(dissim: D) {
         let pair = facing_pair();
         let kb = ring(&pair, 30, 0.2, 1.3);
         let f = LocalFrame::of(&pair).unwrap();
-        let views: Vec<View> = (0..7)
-            .map(|k| View::new(-2.9 + 0.8 * k as f64, 1.5))
+        // Eleven views: one full block of lanes and a partial one.
+        let views: Vec<View> = (0..11)
+            .map(|k| View::new(-2.9 + 0.5 * k as f64, 1.5))
             .collect();
         for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
-            let lik = Likelihood::new(&kb, cands);
+            let lik = Likelihood::with(&kb, dissim, SIGMA_L, cands);
             let qs: Vec<ic::Query> = views
                 .iter()
                 .map(|v| {
                     ic::Query::new(Likelihood::<InteractionCoordinates>::project(&pair, &f, *v))
                 })
                 .collect();
-            for hints in [vec![], vec![3, 29, 0, 7, 100, 12, 5]] {
+            for hints in [vec![], vec![3, 29, 0, 7, 100, 12, 5, 1, 2, 3, 4]] {
                 let mut all = Vec::new();
                 lik.best_matches_from(&qs, &views, &hints, &mut all);
                 for (i, (q, v)) in qs.iter().zip(&views).enumerate() {
