@@ -43,11 +43,17 @@ impl Set {
         }
     }
 
-    fn len(&self) -> usize {
+    /// How many poses.
+    pub fn len(&self) -> usize {
         match self {
             Set::Rigid(v) => v.len(),
             Set::Context(v) => v.len(),
         }
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
     }
 }
 

@@ -325,9 +325,10 @@ pub fn write_scatter(path: &Path, panels: &[(String, Vec<Group>)]) -> Result<(),
                     }
                 }
             }
-            for (i, g) in groups.iter().enumerate() {
-                let x = LEFT + 120 * i as i32;
+            let mut x = LEFT;
+            for g in groups {
                 text(area, &g.label, x, H - 18, 1, rgb(g.colour))?;
+                x += text_width(&g.label, 1) + 16;
             }
         }
         Ok(())

@@ -26,37 +26,37 @@ frame's pelvis midpoint at the centre of a 1920 x 1080 image. views.json keeps t
 and each frame's true view in that frame's own local frame (the pair turns, the camera does not).")]
 pub struct Args {
     /// What to prepare (only `salsa`).
-    what: String,
+    pub(crate) what: String,
     /// The cmu-salsa folder.
     #[arg(long)]
-    data: PathBuf,
+    pub(crate) data: PathBuf,
     /// Output folder (created).
     #[arg(long)]
-    out: PathBuf,
+    pub(crate) out: PathBuf,
     /// Ground-truth pose-pairs, uniformly subsampled.
     #[arg(long, default_value_t = 6000)]
-    gt: usize,
+    pub(crate) gt: usize,
     /// Knowledge-base clips.
     #[arg(long, default_value_t = 300)]
-    clips: usize,
+    pub(crate) clips: usize,
     /// Frames a clip.
     #[arg(long, default_value_t = 20)]
-    clip_len: usize,
+    pub(crate) clip_len: usize,
     /// Mocap frames between video frames (120 fps / 4 = 30 fps).
     #[arg(long, default_value_t = 4)]
-    stride: usize,
+    pub(crate) stride: usize,
     /// Close interaction: pelvises closer than this, metres.
     #[arg(long, default_value_t = 1.0)]
-    max_pelvis: f64,
+    pub(crate) max_pelvis: f64,
     /// Takes for the knowledge base (comma-separated; default all).
     #[arg(long, value_delimiter = ',')]
-    kb_takes: Vec<String>,
+    pub(crate) kb_takes: Vec<String>,
     /// Takes for the ground truth (comma-separated; default all).
     #[arg(long, value_delimiter = ',')]
-    gt_takes: Vec<String>,
+    pub(crate) gt_takes: Vec<String>,
     /// Random seed for clip starts and views.
     #[arg(long, default_value_t = 1)]
-    seed: u64,
+    pub(crate) seed: u64,
 }
 
 fn takes_or_all(t: &[String]) -> Result<Vec<String>> {

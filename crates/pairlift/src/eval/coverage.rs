@@ -10,16 +10,14 @@ use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
 
-/// Evaluate runs against ground truth.
+/// Coverage of a ground-truth set by a run's samples (eq. 13).
 #[derive(clap::Args)]
 #[command(after_help = "Example:
   pairlift eval coverage --ground-truth salsa/ground_truth.json --run salsa-run --at 1000,10000 --metrics C,I3,S
 
 Prints, for each metric, C(G, S) over the run's first N samples for each N of --at (exact:
 pruned by lower bounds, never approximated), and writes the same as JSON with --json.")]
-pub struct Args {
-    /// What to evaluate (only `coverage`).
-    what: String,
+pub struct CoverageArgs {
     /// Ground-truth pose-pairs (pairlift.posepairs3d).
     #[arg(long)]
     ground_truth: PathBuf,
@@ -40,13 +38,7 @@ pub struct Args {
     json: Option<PathBuf>,
 }
 
-pub fn run(a: Args) -> Result<()> {
-    if a.what != "coverage" {
-        bail!(
-            "unknown evaluation {:?}: `pairlift eval coverage` is the one there is",
-            a.what
-        );
-    }
+pub fn run(a: CoverageArgs) -> Result<()> {
     let gt: Vec<PosePair> = pairlift_io::json::read_posepairs(&a.ground_truth)?
         .into_iter()
         .step_by(a.gt_stride.max(1))
@@ -54,16 +46,8 @@ pub fn run(a: Args) -> Result<()> {
     if gt.is_empty() {
         bail!("{}: no ground-truth pairs", a.ground_truth.display());
     }
-    let mut samples = Vec::new();
     let max_n = a.at.iter().copied().max().unwrap_or(0);
-    for_each_sample(&a.run, |_, j| {
-        if samples.len() < max_n {
-            samples.push(PosePair(std::array::from_fn::<DVec3, NJ2, _>(|k| {
-                DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64)
-            })));
-        }
-    })
-    .with_context(|| format!("reading samples of {}", a.run.display()))?;
+    let samples = read_samples(&a.run, max_n)?;
     let mut at = a.at.clone();
     at.sort_unstable();
     at.dedup();
@@ -102,4 +86,18 @@ pub fn run(a: Args) -> Result<()> {
         pairlift_io::json::write_atomic(p, serde_json::to_string_pretty(&out)?.as_bytes())?;
     }
     Ok(())
+}
+
+/// The first `max` samples of a run folder, in the order they were written.
+pub(super) fn read_samples(dir: &std::path::Path, max: usize) -> Result<Vec<PosePair>> {
+    let mut samples = Vec::new();
+    for_each_sample(dir, |_, j| {
+        if samples.len() < max {
+            samples.push(PosePair(std::array::from_fn::<DVec3, NJ2, _>(|k| {
+                DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64)
+            })));
+        }
+    })
+    .with_context(|| format!("reading samples of {}", dir.display()))?;
+    Ok(samples)
 }

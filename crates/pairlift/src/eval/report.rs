@@ -1,0 +1,386 @@
+//! The salsa report: the measured results as Markdown tables, with the pictures and the facts
+//! needed to reproduce them (command, machine, revision, time).
+
+use pairlift_core::likelihood::DissimilarityKind;
+use serde::Serialize;
+use std::fmt::Write;
+use std::path::Path;
+
+/// One sampled density.
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Density {
+    /// Its folder name.
+    pub key: &'static str,
+    pub label: &'static str,
+    pub colour: (u8, u8, u8),
+    /// `None`: prior only.
+    pub dissimilarity: Option<DissimilarityKind>,
+    /// The velocity-biased proposal (else the unbiased Gaussian).
+    pub velocity: bool,
+}
+
+/// What was measured of one run.
+#[derive(Clone, Debug, Serialize)]
+pub struct RunResult {
+    pub density: Density,
+    pub prefixes: Vec<usize>,
+    /// Per metric name, coverage at each prefix.
+    pub coverage: Vec<(String, Vec<f64>)>,
+    pub coverage_seconds: f64,
+    /// Mean and median best d_I to the annotations.
+    pub plausibility: (f64, f64),
+    pub acceptance: f64,
+    pub steps_per_s: f64,
+    pub seconds: f64,
+    /// Split R-hat and bulk ESS of the pelvis-pelvis distance.
+    pub rhat: f64,
+    pub ess: f64,
+    /// Largest mean joint distance from the seed a chain reached, metres.
+    pub travel: f64,
+}
+
+impl RunResult {
+    /// Coverage under `metric` at `n` samples.
+    pub fn at(&self, metric: &str, n: usize) -> f64 {
+        let i = self.prefixes.iter().position(|p| *p == n);
+        match (self.coverage.iter().find(|c| c.0 == metric), i) {
+            (Some(c), Some(i)) => c.1[i],
+            _ => f64::NAN,
+        }
+    }
+}
+
+/// One protocol's results.
+#[derive(Clone, Debug, Serialize)]
+pub struct ProtocolResult {
+    pub name: String,
+    pub kb_takes: Vec<String>,
+    pub gt_takes: Vec<String>,
+    pub annotations: usize,
+    pub ground_truth: usize,
+    /// Plausibility of the ground truth itself (mean, median): the reference.
+    pub gt_plausibility: (f64, f64),
+    pub runs: Vec<RunResult>,
+}
+
+/// Everything the report shows.
+#[derive(Clone, Debug, Serialize)]
+pub struct Results {
+    pub command: String,
+    pub quick: bool,
+    pub seed: u64,
+    pub seed_take: String,
+    pub seed_frame: usize,
+    pub chains: usize,
+    pub views: usize,
+    pub samples: usize,
+    pub at: Vec<usize>,
+    pub clips: usize,
+    pub clip_len: usize,
+    pub plausibility_samples: usize,
+    pub plausibility_views: usize,
+    pub mds_explained: f64,
+    pub mds_gt: usize,
+    pub mds_samples: usize,
+    pub protocols: Vec<ProtocolResult>,
+    /// (caption, file beside the report).
+    pub pictures: Vec<(String, String)>,
+    pub seconds: f64,
+}
+
+/// 1000 -> "1k", 100000 -> "100k", 600 -> "600".
+pub fn count(n: usize) -> String {
+    if n >= 1000 && n.is_multiple_of(1000) {
+        format!("{}k", n / 1000)
+    } else {
+        n.to_string()
+    }
+}
+
+/// CPU model, cores and memory, from /proc (Linux); "unknown" elsewhere.
+pub fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|s| s.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown CPU".into());
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let mem = std::fs::read_to_string("/proc/meminfo")
+        .ok()
+        .and_then(|t| {
+            t.lines()
+                .find(|l| l.starts_with("MemTotal"))
+                .and_then(|l| l.split_whitespace().nth(1))
+                .and_then(|k| k.parse::<f64>().ok())
+        })
+        .map(|kb| format!("{:.0} GiB", kb / 1048576.0))
+        .unwrap_or_else(|| "unknown memory".into());
+    format!("{cpu}, {cores} cores, {mem}")
+}
+
+/// The git revision of the working directory, marked `-dirty` with uncommitted changes.
+pub fn revision() -> String {
+    let run = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    match run(&["rev-parse", "--short=12", "HEAD"]) {
+        Some(rev) => {
+            let dirty = run(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            if dirty { format!("{rev}-dirty") } else { rev }
+        }
+        None => "unknown (not a git checkout)".into(),
+    }
+}
+
+const METRICS: [&str; 3] = ["D_I3", "D_C", "D_S"];
+
+fn f(x: f64) -> String {
+    if x.is_finite() {
+        format!("{x:.4}")
+    } else {
+        "-".into()
+    }
+}
+
+/// The main four densities (the ablation's run is shown in its own table).
+fn main_runs(p: &ProtocolResult) -> impl Iterator<Item = &RunResult> {
+    p.runs
+        .iter()
+        .filter(|r| r.density.velocity || r.density.dissimilarity.is_none())
+}
+
+/// Which density covers best under each metric at `n`, and whether that is the paper's.
+fn ordering(p: &ProtocolResult, n: usize) -> String {
+    let mut s = String::new();
+    for m in METRICS {
+        let mut v: Vec<(&str, f64)> = main_runs(p)
+            .map(|r| (r.density.label, r.at(m, n)))
+            .collect();
+        v.sort_by(|a, b| a.1.total_cmp(&b.1));
+        let order: Vec<String> = v.iter().map(|(l, c)| format!("{l} {}", f(*c))).collect();
+        let ic_best = v.first().is_some_and(|x| x.0 == "interaction coord.");
+        let prior_last = v.last().is_some_and(|x| x.0 == "prior only");
+        let _ = writeln!(
+            s,
+            "- {m} at {}: {} -- interaction coordinates {}, prior only {}.",
+            count(n),
+            order.join(" < "),
+            if ic_best {
+                "best (as the paper)"
+            } else {
+                "NOT best (the paper has it best)"
+            },
+            if prior_last { "worst" } else { "not worst" }
+        );
+    }
+    s
+}
+
+/// The report as Markdown; `notes` (hand-written) is included as its discussion where given.
+pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -> String {
+    let mut s = String::new();
+    let w = &mut s;
+    let _ = writeln!(w, "# Salsa evaluation: coverage, plausibility, ablation\n");
+    let _ = writeln!(w, "Regenerate with:\n\n```\n{}\n```\n", r.command);
+    if r.quick {
+        let _ = writeln!(
+            w,
+            "**This is the quick version (`--quick`, for CI): its sizes are too small for its numbers to mean anything.**\n"
+        );
+    }
+    let _ = writeln!(
+        w,
+        "Made by pairlift {} at git revision `{revision}` on {machine}, in {:.0} s of wall time \
+         (all stages; sampling and measuring that were already done in the work folder are reused).\n",
+        env!("CARGO_PKG_VERSION"),
+        r.seconds
+    );
+    let _ = writeln!(
+        w,
+        "Setup (paper sec. 6): every chain starts from salsa take {} frame {}. {} chains a density, \
+         {} samples in all (every step kept), m = {} view samples fixed per chain, sigma_l = 0.01, \
+         c = 100, random seed {}. Each protocol's knowledge base is {} clips of {} frames, each clip \
+         under one random camera; coverage is measured over the protocol's {} ground-truth pose-pairs, \
+         evenly subsampled from the close frames (pelvises within 1 m) of its ground-truth takes.\n",
+        r.seed_take,
+        r.seed_frame,
+        r.chains,
+        r.samples,
+        r.views,
+        r.seed,
+        r.clips,
+        r.clip_len,
+        r.protocols.first().map(|p| p.ground_truth).unwrap_or(0)
+    );
+    for p in &r.protocols {
+        let _ = writeln!(
+            w,
+            "- **{}**: knowledge base ({} annotations) from takes {}; ground truth from takes {}.",
+            p.name,
+            p.annotations,
+            p.kb_takes.join(","),
+            p.gt_takes.join(",")
+        );
+    }
+    let _ = writeln!(w);
+
+    let _ = writeln!(
+        w,
+        "## Coverage (eq. 13: mean distance from each ground-truth pair to its nearest sample; lower is better)\n"
+    );
+    for p in &r.protocols {
+        let _ = writeln!(w, "### {} protocol\n", p.name);
+        let mut head = "| density |".to_string();
+        let mut rule = "|---|".to_string();
+        for m in METRICS {
+            for n in &r.at {
+                let _ = write!(head, " {m} {} |", count(*n));
+                rule.push_str("---:|");
+            }
+        }
+        let _ = writeln!(w, "{head}\n{rule}");
+        for run in &p.runs {
+            let mut row = format!("| {} |", run.density.label);
+            for m in METRICS {
+                for n in &r.at {
+                    let _ = write!(row, " {} |", f(run.at(m, *n)));
+                }
+            }
+            let _ = writeln!(w, "{row}");
+        }
+        let _ = writeln!(w);
+        if let Some(n) = r.at.last() {
+            let _ = writeln!(w, "{}", ordering(p, *n));
+        }
+    }
+    for (caption, file) in r.pictures.iter().filter(|p| p.1.contains("coverage")) {
+        let _ = writeln!(w, "![{caption}]({file})\n\n*{caption}.*\n");
+    }
+
+    let _ = writeln!(
+        w,
+        "## Plausibility (mean and median best d_I of a run's samples to the annotations)\n\n\
+         For {} samples evenly spread over each run: the least d_I between any of their projections \
+         under {} views (drawn once from the knowledge base's view KDE) and any annotation. The \
+         ground truth's own value is the reference.\n",
+        r.plausibility_samples, r.plausibility_views
+    );
+    let _ = writeln!(
+        w,
+        "| protocol | density | mean | median |\n|---|---|---:|---:|"
+    );
+    for p in &r.protocols {
+        let _ = writeln!(
+            w,
+            "| {} | *ground truth* | {} | {} |",
+            p.name,
+            f(p.gt_plausibility.0),
+            f(p.gt_plausibility.1)
+        );
+        for run in &p.runs {
+            let _ = writeln!(
+                w,
+                "| {} | {} | {} | {} |",
+                p.name,
+                run.density.label,
+                f(run.plausibility.0),
+                f(run.plausibility.1)
+            );
+        }
+    }
+    let _ = writeln!(w);
+
+    if let Some(p) = r.protocols.first() {
+        let n = r.at.last().copied().unwrap_or(r.samples);
+        let _ = writeln!(
+            w,
+            "## Velocity-biased vs unbiased proposal (paper Figs. 6-7; {} protocol, interaction coordinates)\n",
+            p.name
+        );
+        let _ = writeln!(
+            w,
+            "| proposal | acceptance | farthest from seed (m) | plausibility mean | D_I3 {n} | D_C {n} | D_S {n} |\n|---|---:|---:|---:|---:|---:|---:|",
+            n = count(n)
+        );
+        for run in p
+            .runs
+            .iter()
+            .filter(|r| r.density.dissimilarity == Some(DissimilarityKind::InteractionCoordinates))
+        {
+            let _ = writeln!(
+                w,
+                "| {} | {:.3} | {:.3} | {} | {} | {} | {} |",
+                if run.density.velocity {
+                    "velocity-biased (eq. 12, scale 0.1)"
+                } else {
+                    "unbiased Gaussian"
+                },
+                run.acceptance,
+                run.travel,
+                f(run.plausibility.0),
+                f(run.at("D_I3", n)),
+                f(run.at("D_C", n)),
+                f(run.at("D_S", n))
+            );
+        }
+        let _ = writeln!(w);
+    }
+
+    let _ = writeln!(w, "## Runs\n");
+    let _ = writeln!(
+        w,
+        "| protocol | density | wall s | steps/s | acceptance | split R-hat (pelvis distance) | bulk ESS | coverage s |\n|---|---|---:|---:|---:|---:|---:|---:|"
+    );
+    for p in &r.protocols {
+        for run in &p.runs {
+            let _ = writeln!(
+                w,
+                "| {} | {} | {:.0} | {:.1} | {:.3} | {:.2} | {:.1} | {:.0} |",
+                p.name,
+                run.density.label,
+                run.seconds,
+                run.steps_per_s,
+                run.acceptance,
+                run.rhat,
+                run.ess,
+                run.coverage_seconds
+            );
+        }
+    }
+    let _ = writeln!(w);
+
+    let _ = writeln!(
+        w,
+        "## Pictures\n\nMDS: classical MDS of the symmetrised D_I3 between {} ground-truth pairs, {} samples \
+         of each density at each sample count (evenly spread over the first N), and the seed; one embedding \
+         for all panels (its two axes carry {:.0} % of the positive spectrum).\n",
+        r.mds_gt,
+        r.mds_samples,
+        100.0 * r.mds_explained
+    );
+    for (caption, file) in r.pictures.iter().filter(|p| !p.1.contains("coverage")) {
+        let _ = writeln!(w, "![{caption}]({file})\n\n*{caption}.*\n");
+    }
+    if let Some(n) = notes {
+        let _ = writeln!(w, "## Discussion\n\n{}", n.trim_end());
+    }
+    s
+}
+
+/// The discussion kept beside the report (`STEM-notes.md`), if there is one.
+pub fn notes_for(report: &Path) -> Option<String> {
+    let stem = report.file_stem()?.to_string_lossy().to_string();
+    std::fs::read_to_string(report.with_file_name(format!("{stem}-notes.md"))).ok()
+}
