@@ -2,7 +2,9 @@
 //! lengths of S in one pass (1k, 10k, 100k samples), pruned by exact lower bounds and early
 //! abandoning, parallel over G.
 
-use crate::metrics::{Prepared, ShapeContext, d_c, d_c_lower, d_i3, d_i3_bounded, d_s_bounded};
+use crate::metrics::{
+    Prepared, ShapeContext, d_c, d_c_lower, d_i3, d_i3_bounded, d_i3_lower_fast, d_s_bounded,
+};
 use pairlift_core::PosePair;
 use rayon::prelude::*;
 
@@ -28,32 +30,72 @@ impl Metric {
     }
 }
 
-/// Poses prepared once for a metric.
-pub enum Set {
+/// Poses prepared once for a metric, each distinct pose once: an MCMC run repeats its state at
+/// every rejection, and a repeat can never be nearer than its first occurrence (which every
+/// prefix holding the repeat also holds), so coverage is exact without the repeats.
+pub struct Set {
+    poses: Poses,
+    /// Each prepared pose's index among the poses given (ascending).
+    index: Vec<usize>,
+    /// How many of the poses given each prepared pose stands for.
+    multiplicity: Vec<usize>,
+    /// How many poses were given, repeats included.
+    given: usize,
+}
+
+enum Poses {
     Rigid(Vec<Prepared>),
     Context(Vec<ShapeContext>),
 }
 
 impl Set {
-    /// Prepares poses for `metric` (in parallel).
+    /// Prepares the distinct poses for `metric` (in parallel).
     pub fn new(metric: Metric, poses: &[PosePair]) -> Self {
-        match metric {
-            Metric::ShapeContext => Set::Context(poses.par_iter().map(ShapeContext::new).collect()),
-            _ => Set::Rigid(poses.par_iter().map(Prepared::new).collect()),
+        let mut seen = std::collections::HashMap::with_capacity(poses.len());
+        let mut index = Vec::new();
+        let mut multiplicity = Vec::new();
+        for (i, p) in poses.iter().enumerate() {
+            let key = p.0.map(|x| x.to_array().map(f64::to_bits));
+            let k = *seen.entry(key).or_insert_with(|| {
+                index.push(i);
+                multiplicity.push(0);
+                index.len() - 1
+            });
+            multiplicity[k] += 1;
+        }
+        let distinct: Vec<&PosePair> = index.iter().map(|&i| &poses[i]).collect();
+        let poses_ = match metric {
+            Metric::ShapeContext => {
+                Poses::Context(distinct.par_iter().map(|p| ShapeContext::new(p)).collect())
+            }
+            _ => Poses::Rigid(distinct.par_iter().map(|p| Prepared::new(p)).collect()),
+        };
+        Set {
+            poses: poses_,
+            index,
+            multiplicity,
+            given: poses.len(),
         }
     }
 
-    /// How many poses.
+    /// How many poses were given (repeats included).
     pub fn len(&self) -> usize {
-        match self {
-            Set::Rigid(v) => v.len(),
-            Set::Context(v) => v.len(),
-        }
+        self.given
     }
 
     /// Whether there are none.
     pub fn is_empty(&self) -> bool {
-        self.len() == 0
+        self.given == 0
+    }
+
+    /// How many distinct poses.
+    pub fn distinct(&self) -> usize {
+        self.index.len()
+    }
+
+    /// The prepared poses among the first `n` given.
+    fn prepared_below(&self, n: usize) -> usize {
+        self.index.partition_point(|&i| i < n)
     }
 }
 
@@ -64,57 +106,111 @@ pub struct Work {
     pub exact: u64,
 }
 
+/// Candidates scored first in each segment: those of least lower bound (a tight best early).
+const SEEDS: usize = 8;
+
+/// The least `exact` over `lo..hi` below `best` (else `best`), scoring first the [`SEEDS`]
+/// candidates of least `lower`, then the rest in order, skipping any whose lower bound is not
+/// below the best so far. Exact: a skipped candidate's value is at least its bound.
+/// `exact(si, bound)` may return any value above `bound` once it knows it is above it.
+fn segment_best(
+    (lo, hi): (usize, usize),
+    mut best: f64,
+    lower: &dyn Fn(usize) -> f64,
+    exact: &dyn Fn(usize, f64) -> f64,
+    bounds: &mut Vec<(f64, usize)>,
+    work: &mut Work,
+) -> f64 {
+    bounds.clear();
+    bounds.extend((lo..hi).map(|si| (lower(si), si)));
+    work.pairs += (hi - lo) as u64;
+    let k = SEEDS.min(bounds.len());
+    if k > 0 && k < bounds.len() {
+        bounds.select_nth_unstable_by(k - 1, |a, b| a.0.total_cmp(&b.0));
+    }
+    let mut seeded = [usize::MAX; SEEDS];
+    for (slot, &(lb, si)) in seeded.iter_mut().zip(&bounds[..k]) {
+        *slot = si;
+        if lb < best {
+            work.exact += 1;
+            best = best.min(exact(si, best));
+        }
+    }
+    for &(lb, si) in bounds[k..].iter() {
+        if lb < best && !seeded.contains(&si) {
+            work.exact += 1;
+            best = best.min(exact(si, best));
+        }
+    }
+    best
+}
+
 /// C(G, S[..n]) for every n in `prefixes` (ascending, clamped to |S|), exact, and the work done.
+///
+/// For each ground-truth pose, S is taken in the segments between prefixes; in each, the
+/// candidates of least lower bound (D_C: radial distances; D_I3: edge lengths) are scored first
+/// and the rest are skipped where their bound is not below the best so far. D_S has no cheap
+/// bound and abandons each comparison early instead.
 pub fn coverage(metric: Metric, g: &Set, s: &Set, prefixes: &[usize]) -> (Vec<f64>, Work) {
-    let per_g: Vec<(Vec<f64>, Work)> = (0..g.len())
+    let ends: Vec<usize> = prefixes
+        .iter()
+        .map(|p| s.prepared_below((*p).min(s.len())))
+        .collect();
+    let per_g: Vec<(Vec<f64>, Work)> = (0..g.distinct())
         .into_par_iter()
-        .map(|gi| {
-            let mut out = Vec::with_capacity(prefixes.len());
+        .map_init(Vec::new, |bounds, gi| {
+            let mut out = Vec::with_capacity(ends.len());
             let mut best = f64::INFINITY;
             let mut work = Work::default();
-            let mut next = 0;
-            for si in 0..s.len() {
-                while next < prefixes.len() && prefixes[next] <= si {
-                    out.push(best);
-                    next += 1;
-                }
-                work.pairs += 1;
-                let d = match (metric, g, s) {
-                    (Metric::Cartesian, Set::Rigid(gv), Set::Rigid(sv)) => {
-                        if d_c_lower(&gv[gi], &sv[si]) >= best {
-                            continue;
+            let mut lo = 0;
+            for &hi in &ends {
+                if hi > lo {
+                    best = match (metric, &g.poses, &s.poses) {
+                        (Metric::Cartesian, Poses::Rigid(gv), Poses::Rigid(sv)) => segment_best(
+                            (lo, hi),
+                            best,
+                            &|si| d_c_lower(&gv[gi], &sv[si]),
+                            &|si, _| d_c(&gv[gi], &sv[si]),
+                            bounds,
+                            &mut work,
+                        ),
+                        (Metric::InteractionCoordinates, Poses::Rigid(gv), Poses::Rigid(sv)) => {
+                            segment_best(
+                                (lo, hi),
+                                best,
+                                &|si| d_i3_lower_fast(&gv[gi], &sv[si]),
+                                &|si, b| d_i3_bounded(&gv[gi], &sv[si], b),
+                                bounds,
+                                &mut work,
+                            )
                         }
-                        work.exact += 1;
-                        d_c(&gv[gi], &sv[si])
-                    }
-                    (Metric::InteractionCoordinates, Set::Rigid(gv), Set::Rigid(sv)) => {
-                        // The edge-length bound costs about what the exact value does here, so
-                        // the exact value is computed with early abandoning instead.
-                        work.exact += 1;
-                        d_i3_bounded(&gv[gi], &sv[si], best)
-                    }
-                    (Metric::ShapeContext, Set::Context(gv), Set::Context(sv)) => {
-                        work.exact += 1;
-                        d_s_bounded(&gv[gi], &sv[si], best)
-                    }
-                    _ => panic!("a Set prepared for another metric"),
-                };
-                if d < best {
-                    best = d;
+                        (Metric::ShapeContext, Poses::Context(gv), Poses::Context(sv)) => {
+                            segment_best(
+                                (lo, hi),
+                                best,
+                                &|_| 0.0,
+                                &|si, b| d_s_bounded(&gv[gi], &sv[si], b),
+                                bounds,
+                                &mut work,
+                            )
+                        }
+                        _ => panic!("a Set prepared for another metric"),
+                    };
+                    lo = hi;
                 }
-            }
-            while out.len() < prefixes.len() {
                 out.push(best);
             }
             (out, work)
         })
         .collect();
-    let n = per_g.len().max(1) as f64;
+    let n = g.len().max(1) as f64;
     let mut c = vec![0.0; prefixes.len()];
     let mut work = Work::default();
-    for (v, w) in &per_g {
+    for ((v, w), m) in per_g.iter().zip(&g.multiplicity) {
         for (a, b) in c.iter_mut().zip(v) {
-            *a += b / n;
+            for _ in 0..*m {
+                *a += b / n;
+            }
         }
         work.pairs += w.pairs;
         work.exact += w.exact;
@@ -175,9 +271,16 @@ mod tests {
 
     #[test]
     fn pruned_coverage_equals_brute_force() {
-        let g = jittered(15, 1, 0.03);
-        let s = jittered(120, 2, 0.05);
-        let prefixes = [10, 60, 120];
+        let mut g = jittered(15, 1, 0.03);
+        g.push(g[3]);
+        // Repeats as an MCMC run makes them (a rejected step repeats the state), and one far
+        // back: each distinct pose is prepared and scored once.
+        let mut s = Vec::new();
+        for (k, p) in jittered(80, 2, 0.05).into_iter().enumerate() {
+            s.extend(std::iter::repeat_n(p, 1 + k % 3));
+        }
+        s.insert(100, s[5]);
+        let prefixes = [10, 61, 100, 101, s.len(), s.len() + 50];
         for m in [
             Metric::Cartesian,
             Metric::InteractionCoordinates,
@@ -189,10 +292,10 @@ mod tests {
                 assert!((x - y).abs() < 1e-12, "{}: {x} vs {y}", m.name());
             }
             assert!(
-                c[0] >= c[1] && c[1] >= c[2],
+                c.windows(2).all(|w| w[0] >= w[1]),
                 "more samples never cover worse"
             );
-            assert_eq!(work.pairs, 15 * 120);
+            assert_eq!(work.pairs, 15 * 80);
             eprintln!(
                 "{}: coverage {c:?}, {} of {} pairs scored exactly",
                 m.name(),

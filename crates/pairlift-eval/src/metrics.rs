@@ -73,6 +73,17 @@ pub struct Prepared {
     pub lens: Vec<f64>,
     pub weights: Vec<f64>,
     pub wsum: f64,
+    /// Every pairwise joint distance (i < j, row-major upper triangle), for the D_I3 bound.
+    pub pairwise: Box<[f32; PAIRS]>,
+}
+
+/// Joint pairs i < j of a pose-pair.
+pub const PAIRS: usize = NJ2 * (NJ2 - 1) / 2;
+
+/// Index of pair (i, j), i < j, in [`Prepared::pairwise`].
+#[inline]
+fn pair_index(i: usize, j: usize) -> usize {
+    i * (2 * NJ2 - i - 1) / 2 + (j - i - 1)
 }
 
 /// beta of D_I3, metres (SPEC 8).
@@ -97,6 +108,12 @@ impl Prepared {
             .collect();
         let weights: Vec<f64> = lens.iter().map(|l| 1.0 / l.max(BETA3)).collect();
         let wsum = weights.iter().sum();
+        let mut pairwise = Box::new([0f32; PAIRS]);
+        for i in 0..NJ2 {
+            for j in i + 1..NJ2 {
+                pairwise[pair_index(i, j)] = (centred[i] - centred[j]).length() as f32;
+            }
+        }
         Prepared {
             centred,
             radial,
@@ -104,6 +121,7 @@ impl Prepared {
             lens,
             weights,
             wsum,
+            pairwise,
         }
     }
 }
@@ -191,6 +209,22 @@ pub fn d_i3_bounded(g: &Prepared, s: &Prepared, bound: f64) -> f64 {
 /// A lower bound on D_I3 from edge lengths alone (no alignment).
 pub fn d_i3_lower(g: &Prepared, s: &Prepared) -> f64 {
     d_i3_terms(g, s, None)
+}
+
+/// [`d_i3_lower`] from the prepared distance tables (about a tenth of D_I3's cost), lowered by
+/// a slack far above the rounding of the f32 tables, so that it stays a lower bound.
+pub fn d_i3_lower_fast(g: &Prepared, s: &Prepared) -> f64 {
+    let term = |edges: &[(u8, u8)], lens: &[f64], weights: &[f64], wsum: f64, other: &[f32]| {
+        let mut t = 0.0;
+        for ((&(i, j), l), w) in edges.iter().zip(lens).zip(weights) {
+            let (i, j) = (i.min(j) as usize, i.max(j) as usize);
+            t += w * (l - other[pair_index(i, j)] as f64).abs();
+        }
+        t / wsum
+    };
+    let lb = term(&g.edges, &g.lens, &g.weights, g.wsum, &s.pairwise[..])
+        + term(&s.edges, &s.lens, &s.weights, s.wsum, &g.pairwise[..]);
+    lb * (1.0 - 1e-5) - 1e-6
 }
 
 /// Shape-context bins: 5 log-radius x 8 azimuth x 4 elevation = 160.
@@ -395,6 +429,9 @@ mod tests {
             prop_assert!((d_i3(&pa, &pb) - d_i3(&pa, &pm)).abs() < 1e-9);
             prop_assert!(d_c_lower(&pa, &pb) <= d_c(&pa, &pb) + 1e-6);
             prop_assert!(d_i3_lower(&pa, &pb) <= d_i3(&pa, &pb) + 1e-9);
+            let fast = d_i3_lower_fast(&pa, &pb);
+            prop_assert!(fast <= d_i3(&pa, &pb) && fast <= d_i3_lower(&pa, &pb));
+            prop_assert!(fast >= d_i3_lower(&pa, &pb) * (1.0 - 1e-4) - 1e-5, "the table bound is the same bound");
             let (sa, sm) = (ShapeContext::new(&b), ShapeContext::new(&moved(&b, angle, DVec3::ZERO)));
             // The contexts live in the pair's own frame: a rotation changes nothing but the odd
             // point that float noise moves across a bin edge.

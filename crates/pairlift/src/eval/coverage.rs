@@ -72,15 +72,16 @@ pub fn run(a: CoverageArgs) -> Result<()> {
             );
         }
         eprintln!(
-            "{}: {} x {} pairs in {secs:.1} s ({prep:.1} s preparing), {:.1} % scored exactly, {:.2} us a pair",
+            "{}: {} x {} pairs ({} distinct samples) in {secs:.1} s ({prep:.1} s preparing), {:.1} % of the distinct pairs scored exactly, {:.2} us a pair",
             metric.name(),
             gt.len(),
             samples.len(),
+            ss.distinct(),
             100.0 * work.exact as f64 / work.pairs.max(1) as f64,
             1e6 * (secs - prep) / work.pairs.max(1) as f64
         );
         out.push(json!({"metric": metric.name(), "at": at, "coverage": c, "seconds": secs,
-            "pairs": work.pairs, "exact": work.exact, "ground_truth": gt.len(), "samples": samples.len()}));
+            "pairs": work.pairs, "exact": work.exact, "ground_truth": gt.len(), "samples": samples.len(), "distinct_samples": ss.distinct()}));
     }
     if let Some(p) = &a.json {
         pairlift_io::json::write_atomic(p, serde_json::to_string_pretty(&out)?.as_bytes())?;

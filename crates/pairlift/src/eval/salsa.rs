@@ -243,7 +243,7 @@ pub fn run(a: SalsaArgs) -> Result<()> {
         bail!("--chains and --views must be at least 1");
     }
     let sizes = Sizes::of(&a);
-    if sizes.samples < a.chains || sizes.samples % a.chains != 0 {
+    if sizes.samples < a.chains || !sizes.samples.is_multiple_of(a.chains) {
         bail!(
             "--samples {} must be a multiple of --chains {}",
             sizes.samples,
@@ -320,7 +320,6 @@ pub fn run(a: SalsaArgs) -> Result<()> {
         let mut runs = Vec::new();
         for d in densities {
             let run_dir = dir.join("runs").join(d.key);
-            eprintln!("eval salsa: {name} / {}: sampling", d.key);
             sample_once(&a, &sizes, d, &run_dir, &ann, &seed, &stop)?;
             let cov = coverage_once(&sizes, &run_dir, &gt_sets, &kb, &plaus_views)?;
             runs.push(run_result(d, &run_dir, &cov)?);
@@ -392,12 +391,7 @@ pub fn run(a: SalsaArgs) -> Result<()> {
         serde_json::to_string_pretty(&res)?.as_bytes(),
     )?;
     let notes = report::notes_for(&report_path);
-    let md = report::render(
-        &res,
-        &report::machine(),
-        &revision,
-        notes.as_deref(),
-    );
+    let md = report::render(&res, &report::machine(), &revision, notes.as_deref());
     write_atomic(&report_path, md.as_bytes())?;
     eprintln!(
         "eval salsa: wrote {} in {:.0} s",
@@ -497,6 +491,7 @@ fn sample_once(
         std::fs::create_dir_all(parent)
             .with_context(|| format!("creating {}", parent.display()))?;
     }
+    eprintln!("eval salsa: {}: sampling", dir.display());
     let ann_abs = std::fs::canonicalize(ann).with_context(|| ann.display().to_string())?;
     let meta = match meta {
         Some(m) => m,
