@@ -209,3 +209,42 @@ fn a_seed_of_density_zero_is_refused_and_leaves_no_folder() {
     assert!(!err.contains("panicked"));
     assert!(!out.exists(), "no half-made run folder is left");
 }
+
+#[test]
+fn each_dissimilarity_samples_deterministically_and_is_recorded() {
+    let Some((ann, data)) = knowledge() else {
+        return;
+    };
+    let mut outputs = Vec::new();
+    for d in ["cartesian", "shape-context"] {
+        let (a, b) = (tmp(&format!("{d}-1")), tmp(&format!("{d}-2")));
+        for (out, threads) in [(&a, "1"), (&b, "2")] {
+            let (ok, err) = sample(
+                &ann,
+                &data,
+                out,
+                &["--dissimilarity", d, "--threads", threads],
+            );
+            assert!(ok, "{d}: {err}");
+        }
+        assert_eq!(
+            files(&a),
+            files(&b),
+            "{d}: bit-identical for 1 and 2 threads"
+        );
+        let run: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(a.join("run.json")).unwrap()).unwrap();
+        assert_eq!(run["settings"]["dissimilarity"], d);
+        assert_eq!(run["likelihood"]["dissimilarity"], d);
+        outputs.push(files(&a).0);
+    }
+    assert_ne!(
+        outputs[0], outputs[1],
+        "the dissimilarity changes the chains"
+    );
+    let (ok, err) = sample(&ann, &data, &tmp("bad-d"), &["--dissimilarity", "euclid"]);
+    assert!(
+        !ok && err.contains("euclid") && err.contains("shape-context"),
+        "{err}"
+    );
+}
