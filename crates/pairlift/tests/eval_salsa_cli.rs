@@ -56,6 +56,8 @@ fn quick_evaluation_reports_reproducibly_and_refuses_bad_input() {
         "## Velocity-biased vs unbiased proposal",
         "salsa-mds.png",
         "salsa-sheet.png",
+        "| *the seed alone* |",
+        "D_C from the seed",
     ] {
         assert!(md.contains(want), "the report lacks {want:?}");
     }

@@ -35,8 +35,8 @@ pub struct RunResult {
     /// Split R-hat and bulk ESS of the pelvis-pelvis distance.
     pub rhat: f64,
     pub ess: f64,
-    /// Largest mean joint distance from the seed a chain reached, metres.
-    pub travel: f64,
+    /// Mean and largest D_C from the seed (metres, aligned) over the plausibility samples.
+    pub spread: (f64, f64),
 }
 
 impl RunResult {
@@ -60,6 +60,8 @@ pub struct ProtocolResult {
     pub ground_truth: usize,
     /// Plausibility of the ground truth itself (mean, median): the reference.
     pub gt_plausibility: (f64, f64),
+    /// Coverage by the seed alone, per metric: where every density starts.
+    pub seed_coverage: Vec<(String, f64)>,
     pub runs: Vec<RunResult>,
 }
 
@@ -251,6 +253,18 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
             }
         }
         let _ = writeln!(w, "{head}\n{rule}");
+        let mut row = "| *the seed alone* |".to_string();
+        for m in METRICS {
+            let c = p
+                .seed_coverage
+                .iter()
+                .find(|c| c.0 == m)
+                .map_or(f64::NAN, |c| c.1);
+            for _ in &r.at {
+                let _ = write!(row, " {} |", f(c));
+            }
+        }
+        let _ = writeln!(w, "{row}");
         for run in &p.runs {
             let mut row = format!("| {} |", run.density.label);
             for m in METRICS {
@@ -311,7 +325,7 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
         );
         let _ = writeln!(
             w,
-            "| proposal | acceptance | farthest from seed (m) | plausibility mean | D_I3 {n} | D_C {n} | D_S {n} |\n|---|---:|---:|---:|---:|---:|---:|",
+            "| proposal | acceptance | D_C from the seed, mean / max (m) | plausibility mean | D_I3 {n} | D_C {n} | D_S {n} |\n|---|---:|---:|---:|---:|---:|---:|",
             n = count(n)
         );
         for run in p
@@ -321,14 +335,15 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
         {
             let _ = writeln!(
                 w,
-                "| {} | {:.3} | {:.3} | {} | {} | {} | {} |",
+                "| {} | {:.3} | {:.3} / {:.3} | {} | {} | {} | {} |",
                 if run.density.velocity {
                     "velocity-biased (eq. 12, scale 0.1)"
                 } else {
                     "unbiased Gaussian"
                 },
                 run.acceptance,
-                run.travel,
+                run.spread.0,
+                run.spread.1,
                 f(run.plausibility.0),
                 f(run.at("D_I3", n)),
                 f(run.at("D_C", n)),
@@ -341,18 +356,19 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
     let _ = writeln!(w, "## Runs\n");
     let _ = writeln!(
         w,
-        "| protocol | density | wall s | steps/s | acceptance | split R-hat (pelvis distance) | bulk ESS | coverage s |\n|---|---|---:|---:|---:|---:|---:|---:|"
+        "| protocol | density | wall s | steps/s | acceptance | D_C from the seed, mean (m) | split R-hat (pelvis distance) | bulk ESS | coverage s |\n|---|---|---:|---:|---:|---:|---:|---:|---:|"
     );
     for p in &r.protocols {
         for run in &p.runs {
             let _ = writeln!(
                 w,
-                "| {} | {} | {:.0} | {:.1} | {:.3} | {:.2} | {:.1} | {:.0} |",
+                "| {} | {} | {:.0} | {:.1} | {:.3} | {:.3} | {:.2} | {:.1} | {:.0} |",
                 p.name,
                 run.density.label,
                 run.seconds,
                 run.steps_per_s,
                 run.acceptance,
+                run.spread.0,
                 run.rhat,
                 run.ess,
                 run.coverage_seconds

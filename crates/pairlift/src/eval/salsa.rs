@@ -17,7 +17,7 @@ use pairlift_core::likelihood::{Candidates, DissimilarityKind, Likelihood};
 use pairlift_core::sampler::run::{ProposalKind, SampleSettings};
 use pairlift_core::view::{SIGMA_V, View, ViewKde};
 use pairlift_eval::coverage::{Metric, Set, coverage};
-use pairlift_eval::metrics::{Prepared, d_i3};
+use pairlift_eval::metrics::{Prepared, d_c, d_i3};
 use pairlift_eval::plots::{Group, Panel, Series, write_coverage, write_scatter};
 use pairlift_eval::sheet::{nearest_row, write_sheet};
 use pairlift_io::json::write_atomic;
@@ -223,6 +223,9 @@ struct CoverageCache {
     /// Per metric, seconds to measure.
     seconds: Vec<(String, f64)>,
     plausibility: (f64, f64),
+    /// Mean and largest D_C (metres, aligned) from the seed over the plausibility samples.
+    #[serde(default)]
+    spread: Option<(f64, f64)>,
 }
 
 pub fn run(a: SalsaArgs) -> Result<()> {
@@ -315,13 +318,22 @@ pub fn run(a: SalsaArgs) -> Result<()> {
         let densities: &[Density] = if pi == 0 { &DENSITIES } else { &DENSITIES[..4] };
         let plaus_views = plausibility_views(&kb, a.plausibility_views, a.seed)?;
         let gt_sets: Vec<Set> = METRICS.iter().map(|m| Set::new(*m, &gt)).collect();
+        // The baseline every density starts from: the seed alone as the sample set.
+        let seed_coverage: Vec<(String, f64)> = METRICS
+            .iter()
+            .zip(&gt_sets)
+            .map(|(m, g)| {
+                let (c, _) = coverage(*m, g, &Set::new(*m, std::slice::from_ref(&seed)), &[1]);
+                (m.name().to_string(), c[0])
+            })
+            .collect();
         let gt_plausibility =
             plausibility(&kb, &evenly(&gt, sizes.plausibility_samples), &plaus_views);
         let mut runs = Vec::new();
         for d in densities {
             let run_dir = dir.join("runs").join(d.key);
             sample_once(&a, &sizes, d, &run_dir, &ann, &seed, &stop)?;
-            let cov = coverage_once(&sizes, &run_dir, &gt_sets, &kb, &plaus_views)?;
+            let cov = coverage_once(&sizes, &run_dir, &gt_sets, &kb, &plaus_views, &seed)?;
             runs.push(run_result(d, &run_dir, &cov)?);
         }
         results.push(ProtocolResult {
@@ -331,6 +343,7 @@ pub fn run(a: SalsaArgs) -> Result<()> {
             annotations: kb.len(),
             ground_truth: gt.len(),
             gt_plausibility,
+            seed_coverage,
             runs,
         });
     }
@@ -568,16 +581,30 @@ fn coverage_once(
     gt_sets: &[Set],
     kb: &KnowledgeBase,
     views: &[View],
+    seed: &PosePair,
 ) -> Result<CoverageCache> {
     let cache = dir.join("coverage.json");
     let prefixes = sizes.curve();
     let gt = gt_sets.first().map(|s| s.len()).unwrap_or(0);
+    let spread_of = |samples: &[PosePair]| {
+        let s0 = Prepared::new(seed);
+        let d: Vec<f64> = evenly(samples, sizes.plausibility_samples)
+            .par_iter()
+            .map(|p| d_c(&s0, &Prepared::new(p)))
+            .collect();
+        let mean = d.iter().sum::<f64>() / d.len().max(1) as f64;
+        (mean, d.iter().copied().fold(0.0, f64::max))
+    };
     if let Ok(text) = std::fs::read_to_string(&cache)
-        && let Ok(c) = serde_json::from_str::<CoverageCache>(&text)
+        && let Ok(mut c) = serde_json::from_str::<CoverageCache>(&text)
         && c.prefixes == prefixes
         && c.samples == sizes.samples
         && c.gt == gt
     {
+        if c.spread.is_none() {
+            c.spread = Some(spread_of(&read_samples(dir, sizes.samples)?));
+            write_atomic(&cache, serde_json::to_string_pretty(&c)?.as_bytes())?;
+        }
         return Ok(c);
     }
     let samples = read_samples(dir, sizes.samples)?;
@@ -596,6 +623,7 @@ fn coverage_once(
         coverage: Vec::new(),
         seconds: Vec::new(),
         plausibility: plausibility(kb, &evenly(&samples, sizes.plausibility_samples), views),
+        spread: Some(spread_of(&samples)),
     };
     for (m, g) in METRICS.iter().zip(gt_sets) {
         let t = Instant::now();
@@ -625,14 +653,6 @@ fn run_result(d: &Density, dir: &Path, cov: &CoverageCache) -> Result<RunResult>
         .filter_map(|c| c["acceptance"].as_f64())
         .sum::<f64>()
         / chains.len().max(1) as f64;
-    let travel = diag["distance_from_seed_m"]
-        .as_array()
-        .map(|v| {
-            v.iter()
-                .filter_map(|x| x["max"].as_f64())
-                .fold(0.0, f64::max)
-        })
-        .unwrap_or(f64::NAN);
     Ok(RunResult {
         density: *d,
         prefixes: cov.prefixes.clone(),
@@ -648,7 +668,7 @@ fn run_result(d: &Density, dir: &Path, cov: &CoverageCache) -> Result<RunResult>
         ess: diag["root_distance"]["bulk_ess"]
             .as_f64()
             .unwrap_or(f64::NAN),
-        travel,
+        spread: cov.spread.unwrap_or((f64::NAN, f64::NAN)),
     })
 }
 
