@@ -187,6 +187,27 @@ pub fn align(p: &[DVec2; NJ2], q: &[DVec2; NJ2]) -> DVec2 {
     DVec2::new(a, b) / qq
 }
 
+/// The first term of d_I (the annotation's edges) with `qa` already aligned onto `p`.
+#[inline]
+fn first_term(p: &Ic, qa: &[DVec2; NJ2]) -> f64 {
+    let mut num = 0.0;
+    let mut den = 0.0;
+    for ([a, b], l) in p.edges.as_slice().iter().zip(&p.lens) {
+        let (a, b) = (*a as usize, *b as usize);
+        let w = 1.0 / l.max(BETA);
+        num += w * ((p.pts[a] - p.pts[b]) - (qa[a] - qa[b])).length();
+        den += w;
+    }
+    num / den
+}
+
+/// A lower bound of `d_i(p, q)` that needs no triangulation of `q` (normalised points): its
+/// first term, the same bits as [`d_i`]'s (the second term is non-negative).
+pub fn d_i_lower(p: &Ic, q: &[DVec2; NJ2]) -> f64 {
+    let m = align(&p.pts, q);
+    first_term(p, &q.map(|x| m.rotate(x)))
+}
+
 /// d_I of eq. 8 between a normalised annotation `p` and a projection `q`, q aligned onto p first.
 pub fn d_i(p: &Ic, q: &Ic) -> f64 {
     let m = align(&p.pts, &q.pts);
@@ -196,14 +217,7 @@ pub fn d_i(p: &Ic, q: &Ic) -> f64 {
         let (a, b) = (a as usize, b as usize);
         ((p.pts[a] - p.pts[b]) - (qa[a] - qa[b])).length()
     };
-    let mut num = 0.0;
-    let mut den = 0.0;
-    for ([a, b], l) in p.edges.as_slice().iter().zip(&p.lens) {
-        let w = 1.0 / l.max(BETA);
-        num += w * diff(*a, *b);
-        den += w;
-    }
-    let first = num / den;
+    let first = first_term(p, &qa);
     let (mut num, mut den) = (0.0, 0.0);
     for ([a, b], l) in q.edges.as_slice().iter().zip(&q.lens) {
         let w = 1.0 / (s * l).max(BETA);

@@ -11,6 +11,7 @@ pub mod math;
 pub mod pose;
 pub mod posterior;
 pub mod prior;
+pub mod retrieval;
 pub mod sampler;
 pub mod skeleton;
 pub mod synth;
