@@ -5,6 +5,7 @@ pub mod asfamc;
 pub mod bvh;
 pub mod bvh_write;
 pub mod data;
+pub mod index;
 pub mod json;
 pub mod keypoints;
 pub mod mat5;
