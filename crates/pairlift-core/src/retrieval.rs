@@ -80,6 +80,12 @@ fn cameras(pair: &PosePair, views: &[View], out: &mut Vec<Camera>) -> Option<()>
     Some(())
 }
 
+/// Whether sample `s` repeats the one before it (a rejected Metropolis-Hastings step): such a
+/// sample gets no entry, it would only crowd shortlists with copies.
+fn repeats(samples: &[Sample], s: usize) -> bool {
+    s > 0 && samples[s - 1] == samples[s]
+}
+
 /// The normalised projection of a pair by a camera, `None` if degenerate (SPEC 5).
 fn projection(pair: &PosePair, cam: &Camera) -> Option<[DVec2; NJ2]> {
     let mut pts = [DVec2::ZERO; NJ2];
@@ -131,6 +137,13 @@ impl Encoder {
     }
 
     /// Fits the reference and the axes to normalised projections (at least one).
+    ///
+    /// The axes are those of largest variance under a metric fitted to d_I: a pair of joints
+    /// (i, j) weighs c_ij, the mean over the training projections of its normalised weight
+    /// `w_e / sum w` in d_I's first term where it is a Delaunay edge (0 where it is not), so that
+    /// `sum c_ij |u_ij(p) - u_ij(q)|^2` (a graph Laplacian's quadratic form) stands in for d_I.
+    /// The descriptor is that form's square root applied to the canonical points, then projected
+    /// on its `DIM` principal axes (one 16 x 68 matrix).
     pub fn fit(train: &[[DVec2; NJ2]]) -> Option<Self> {
         let first = train.first()?;
         let mut sum = [DVec2::ZERO; NJ2];
@@ -145,33 +158,33 @@ impl Encoder {
             mean: [0.0; FULL],
             basis: [[0.0; FULL]; DIM],
         };
-        let flat: Vec<[f64; FULL]> = train
-            .iter()
-            .map(|p| {
-                let c = enc.canonical(p);
-                std::array::from_fn(|k| if k % 2 == 0 { c[k / 2].x } else { c[k / 2].y })
-            })
-            .collect();
-        for x in &flat {
-            for (m, v) in enc.mean.iter_mut().zip(x) {
-                *m += v / flat.len() as f64;
+        let sqrt_l = edge_metric_sqrt(train);
+        let canon: Vec<[DVec2; NJ2]> = train.iter().map(|p| enc.canonical(p)).collect();
+        for c in &canon {
+            for (k, x) in c.iter().enumerate() {
+                enc.mean[2 * k] += x.x / canon.len() as f64;
+                enc.mean[2 * k + 1] += x.y / canon.len() as f64;
             }
         }
+        // Covariance of y = S (x - mean), S = sqrt(L) on each coordinate.
         let mut cov = nalgebra::DMatrix::<f64>::zeros(FULL, FULL);
-        let mut d = [0.0; FULL];
-        for x in &flat {
-            for k in 0..FULL {
-                d[k] = x[k] - enc.mean[k];
+        let mut y = [0.0; FULL];
+        for c in &canon {
+            for (r, yr) in y.iter_mut().enumerate() {
+                let (k, xy) = (r / 2, r % 2);
+                *yr = (0..NJ2)
+                    .map(|j| sqrt_l[(k, j)] * ([c[j].x, c[j].y][xy] - enc.mean[2 * j + xy]))
+                    .sum();
             }
             for r in 0..FULL {
-                for c in r..FULL {
-                    cov[(r, c)] += d[r] * d[c];
+                for col in r..FULL {
+                    cov[(r, col)] += y[r] * y[col];
                 }
             }
         }
         for r in 0..FULL {
-            for c in 0..r {
-                cov[(r, c)] = cov[(c, r)];
+            for col in 0..r {
+                cov[(r, col)] = cov[(col, r)];
             }
         }
         let eig = nalgebra::SymmetricEigen::new(cov);
@@ -181,13 +194,45 @@ impl Encoder {
                 .total_cmp(&eig.eigenvalues[*a])
                 .then(a.cmp(b))
         });
-        for (axis, &k) in enc.basis.iter_mut().zip(&order) {
+        // basis = P S: axis d's weight on x coordinate (j, xy) is sum_k P[d][(k, xy)] S[k][j].
+        for (axis, &e) in enc.basis.iter_mut().zip(&order) {
             for (r, a) in axis.iter_mut().enumerate() {
-                *a = eig.eigenvectors[(r, k)];
+                let (j, xy) = (r / 2, r % 2);
+                *a = (0..NJ2)
+                    .map(|k| eig.eigenvectors[(2 * k + xy, e)] * sqrt_l[(k, j)])
+                    .sum();
             }
         }
         Some(enc)
     }
+}
+
+/// The square root of the Laplacian of d_I's mean normalised edge weights over `train` (see
+/// [`Encoder::fit`]), 34 x 34.
+fn edge_metric_sqrt(train: &[[DVec2; NJ2]]) -> nalgebra::DMatrix<f64> {
+    let mut lap = nalgebra::DMatrix::<f64>::zeros(NJ2, NJ2);
+    let step = (train.len() / 5_000).max(1);
+    let used = train.iter().step_by(step);
+    let n = train.len().div_ceil(step) as f64;
+    for p in used {
+        let ic = Ic::new(*p);
+        let w = ic::Weights::of(&ic);
+        for ([a, b], we) in ic.edges.as_slice().iter().zip(&w.w) {
+            let (a, b) = (*a as usize, *b as usize);
+            let c = we / w.den / n;
+            lap[(a, a)] += c;
+            lap[(b, b)] += c;
+            lap[(a, b)] -= c;
+            lap[(b, a)] -= c;
+        }
+    }
+    let eig = nalgebra::SymmetricEigen::new(lap);
+    let mut root = nalgebra::DMatrix::<f64>::zeros(NJ2, NJ2);
+    for (k, l) in eig.eigenvalues.iter().enumerate() {
+        let v = eig.eigenvectors.column(k);
+        root += v * v.transpose() * l.max(0.0).sqrt();
+    }
+    root
 }
 
 /// Why an index could not be built or read.
@@ -252,15 +297,18 @@ pub struct Index {
 pub struct SearchSettings {
     /// Coarse lists scanned, nearest centre first.
     pub probe: usize,
-    /// Candidates re-ranked by exact d_I.
+    /// Candidates taken by descriptor distance, then bounded and re-ranked by exact d_I.
     pub shortlist: usize,
+    /// Hits wanted: the best `exact` of the shortlist by exact d_I.
+    pub exact: usize,
 }
 
 impl Default for SearchSettings {
     fn default() -> Self {
         SearchSettings {
             probe: 8,
-            shortlist: 64,
+            shortlist: 1024,
+            exact: 1,
         }
     }
 }
@@ -277,6 +325,7 @@ pub struct Hit {
 #[derive(Default, Debug)]
 pub struct Scratch {
     lists: Vec<(f32, u32)>,
+    bounds: Vec<(f64, u32)>,
     heap: std::collections::BinaryHeap<(u32, u32)>,
 }
 
@@ -338,7 +387,7 @@ fn kmeans(train: &[[f32; DIM]], k: usize, seed: u64) -> Vec<[f32; DIM]> {
 
 impl Index {
     /// Builds the index of `samples` under the views of `settings` (samples without a local
-    /// frame, and degenerate projections, get no entry).
+    /// frame, repeats of the sample before, and degenerate projections get no entry).
     pub fn build(samples: &[Sample], settings: &BuildSettings) -> Result<Index, RetrievalError> {
         let views = settings.views.views();
         let nv = views.len();
@@ -374,7 +423,7 @@ impl Index {
                 || (Vec::new(), Vec::with_capacity(nv)),
                 |(mut out, mut cams): (Vec<(u32, [f32; DIM])>, Vec<Camera>), (s, sample)| {
                     let pair = pair_of(sample);
-                    if cameras(&pair, &views, &mut cams).is_some() {
+                    if !repeats(samples, s) && cameras(&pair, &views, &mut cams).is_some() {
                         for (v, cam) in cams.iter().enumerate() {
                             if let Some(p) = projection(&pair, cam) {
                                 out.push(((s * nv + v) as u32, encoder.encode(&p)));
@@ -527,8 +576,11 @@ impl Index {
         }
     }
 
-    /// The shortlist re-ranked by exact d_I, best first, into `out` (cleared first). `query` is
-    /// a normalised annotation; `samples` are the ones the index was built over.
+    /// The `s.exact` best of the shortlist by exact d_I, best first, into `out` (cleared
+    /// first): the same hits as scoring every candidate exactly, but candidates are scored in
+    /// the order of d_I's first-term lower bound ([`ic::d_i_lower`], no triangulation) and
+    /// scoring stops once that bound passes the `exact`-th best. `query` is a normalised
+    /// annotation; `samples` are the ones the index was built over.
     pub fn search(
         &self,
         samples: &[Sample],
@@ -540,26 +592,86 @@ impl Index {
         self.shortlist(query, s, scratch);
         out.clear();
         let nv = self.views.len();
+        scratch.bounds.clear();
         for &(_, id) in scratch.heap.iter() {
             let (sample, view) = (id as usize / nv, id as usize % nv);
-            let Some(q) = samples
+            if let Some(p) = samples
                 .get(sample)
-                .and_then(|x| project(x, self.views[view]))
-            else {
+                .and_then(|x| normalised(x, self.views[view]))
+            {
+                scratch.bounds.push((ic::d_i_lower(query, &p), id));
+            }
+        }
+        scratch
+            .bounds
+            .sort_unstable_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let need = s.exact.max(1);
+        for &(lb, id) in &scratch.bounds {
+            if out.len() >= need && lb > out[need - 1].d_i * (1.0 + 1e-12) {
+                break;
+            }
+            let (sample, view) = (id as usize / nv, id as usize % nv);
+            let Some(q) = project(&samples[sample], self.views[view]) else {
                 continue;
             };
-            out.push(Hit {
+            let h = Hit {
                 sample,
                 view,
                 d_i: ic::d_i(query, &q),
-            });
+            };
+            let at = out.partition_point(|x| hit_order(x, &h).is_lt());
+            out.insert(at, h);
         }
-        out.sort_by(|a, b| {
-            a.d_i
-                .total_cmp(&b.d_i)
-                .then((a.sample, a.view).cmp(&(b.sample, b.view)))
-        });
+        out.truncate(need);
     }
+}
+
+/// Hits by d_I, then sample and view (a total order, for determinism).
+fn hit_order(a: &Hit, b: &Hit) -> std::cmp::Ordering {
+    a.d_i
+        .total_cmp(&b.d_i)
+        .then((a.sample, a.view).cmp(&(b.sample, b.view)))
+}
+
+/// The normalised projection of a stored sample under a view, without triangulation.
+fn normalised(sample: &Sample, view: View) -> Option<[DVec2; NJ2]> {
+    let pair = pair_of(sample);
+    let f = LocalFrame::of(&pair).ok()?;
+    projection(&pair, &Camera::new(&f, view))
+}
+
+/// The view near `view` that lowers d_I of `sample`'s projection to `query` most: a compass
+/// search on (psi, phi) from steps of 0.1 rad down to 0.003 rad (at most 6 x 8 trials a step).
+/// Returns the view and its d_I (the start's if nothing is better).
+pub fn refine_view(sample: &Sample, view: View, query: &Ic) -> (View, f64) {
+    let score = |v: View| project(sample, v).map_or(f64::INFINITY, |q| ic::d_i(query, &q));
+    let mut best = (view, score(view));
+    let mut step = 0.1;
+    while step > 0.003 {
+        let mut moved = false;
+        for _ in 0..8 {
+            let c = best.0;
+            let trials = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)];
+            let found = trials
+                .iter()
+                .map(|(dp, dq)| View::new(c.psi + dp, (c.phi + dq).clamp(1e-3, PI - 1e-3)))
+                .map(|v| (v, score(v)))
+                .filter(|(_, d)| *d < best.1)
+                .min_by(|a, b| a.1.total_cmp(&b.1));
+            match found {
+                Some(b) => {
+                    best = b;
+                    moved = true;
+                }
+                None => break,
+            }
+        }
+        if !moved {
+            step *= 0.5;
+        }
+    }
+    let psi = (best.0.psi + PI).rem_euclid(2.0 * PI) - PI;
+    (View::new(psi, best.0.phi), best.1)
 }
 
 /// The exact nearest (sample, view) in d_I over every sample and view: the first term of d_I
@@ -574,7 +686,7 @@ pub fn brute_force(samples: &[Sample], views: &[View], query: &Ic) -> Option<Hit
             || (Vec::new(), Vec::with_capacity(nv)),
             |(mut out, mut cams): (Vec<(f64, u32)>, Vec<Camera>), (s, sample)| {
                 let pair = pair_of(sample);
-                if cameras(&pair, views, &mut cams).is_some() {
+                if !repeats(samples, s) && cameras(&pair, views, &mut cams).is_some() {
                     for (v, cam) in cams.iter().enumerate() {
                         if let Some(p) = projection(&pair, cam) {
                             out.push((ic::d_i_lower(query, &p), (s * nv + v) as u32));
@@ -688,7 +800,10 @@ mod tests {
         let all = SearchSettings {
             probe: 4,
             shortlist: index.len(),
+            exact: index.len(),
         };
+        let three = SearchSettings { exact: 3, ..all };
+        let mut top3 = Vec::new();
         let (mut scratch, mut hits) = (Scratch::default(), Vec::new());
         let test = demo_samples(7);
         for (k, s) in test.iter().enumerate() {
@@ -699,6 +814,14 @@ mod tests {
             assert_eq!((hits[0].sample, hits[0].view), (bf.sample, bf.view));
             assert_eq!(hits[0].d_i.to_bits(), bf.d_i.to_bits());
             assert!(hits.windows(2).all(|w| w[0].d_i <= w[1].d_i));
+            index.search(&samples, &q, &three, &mut scratch, &mut top3);
+            assert_eq!(
+                top3[..],
+                hits[..3],
+                "pruned re-ranking keeps the best three"
+            );
+            let (v, d) = refine_view(&samples[hits[0].sample], index.views()[hits[0].view], &q);
+            assert!(d <= hits[0].d_i && v.phi > 0.0 && v.phi < PI);
         }
     }
 
@@ -747,6 +870,9 @@ mod tests {
         samples[3] = [[0.0; 3]; NJ2];
         let index = Index::build(&samples, &BuildSettings::default()).unwrap();
         assert_eq!(index.len(), 9 * 64);
+        samples[5] = samples[4];
+        let index = Index::build(&samples, &BuildSettings::default()).unwrap();
+        assert_eq!(index.len(), 8 * 64, "a repeated sample gets no entry");
         assert_eq!(
             Index::build(&[[[0.0; 3]; NJ2]], &BuildSettings::default()),
             Err(RetrievalError::Empty)
