@@ -4,7 +4,9 @@ mod bench;
 mod convert;
 mod demo;
 mod eval;
+mod lift_eval;
 mod prepare;
+mod retrieve;
 mod sample;
 mod score;
 mod seed;
@@ -32,6 +34,7 @@ enum Command {
     Sample(sample::Args),
     Convert(convert::Args),
     View(view::Args),
+    Lift(retrieve::Args),
 }
 
 fn main() -> ExitCode {
@@ -46,6 +49,7 @@ fn main() -> ExitCode {
         Command::Sample(a) => sample::run_cmd(a),
         Command::Convert(a) => convert::run(a),
         Command::View(a) => view::run(a),
+        Command::Lift(a) => retrieve::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,721 @@
+//! `pairlift lift eval`: the held-out salsa evaluation of lifting (issue 6 item 4), and
+//! `pairlift lift bench`: retrieval speed and recall@1 against brute force.
+
+use anyhow::{Context, Result, bail};
+use pairlift::lifting::{ExplainScratch, build_index, explain};
+use pairlift::reference::{ClipSettings, close, salsa_clips};
+use pairlift_core::frame::LocalFrame;
+use pairlift_core::ic::Ic;
+use pairlift_core::knowledge::{KnowledgeBase, pixels_to_camera};
+use pairlift_core::lift::{LiftSettings, lift};
+use pairlift_core::likelihood::{Candidates, Likelihood};
+use pairlift_core::pose::{NP, Params, bone_offset, fk, ik};
+use pairlift_core::retrieval::{
+    BuildSettings, Index, Sample, Scratch, SearchSettings, ViewSetSpec, brute_force, pair_of,
+    refine_view,
+};
+use pairlift_core::sampler::run::{SampleSettings, VecSink, run as sample_run};
+use pairlift_core::skeleton::{NJ, NJ2, PosePair};
+use pairlift_core::synth::realistic_view;
+use pairlift_core::view::{Camera, SIGMA_V, ViewKde};
+use pairlift_eval::metrics::pa_mpjpe;
+use pairlift_io::json::{annotations_json, write_atomic};
+use pairlift_io::run::RunFolder;
+use pairlift_io::salsa::{TAKES, Take, load_takes};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use rayon::prelude::*;
+use serde_json::json;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// Widths of the naive sampling around lifting + IK (method b): per person.
+const NAIVE_SWING: f64 = 0.10;
+const NAIVE_ROOT_ROT: f64 = 0.05;
+const NAIVE_ROOT_T: f64 = 0.02;
+/// Shortlist sizes of the recall/time sweep.
+const SWEEP: [usize; 7] = [16, 32, 64, 128, 256, 512, 1024];
+
+/// The held-out evaluation of lifting on salsa.
+#[derive(clap::Args)]
+pub struct Args {
+    #[command(flatten)]
+    split: Split,
+    /// Working folder (created): the knowledge base, the run and its index, results.json.
+    #[arg(long)]
+    out: PathBuf,
+    /// Write the markdown table here (e.g. docs/results/lifting.md).
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// A small configuration for CI (under two minutes).
+    #[arg(long)]
+    quick: bool,
+    /// Knowledge-base clips of 20 frames (default 75; 15 with --quick).
+    #[arg(long)]
+    clips: Option<usize>,
+    /// Steps a chain (default 3000; 300 with --quick).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Chains.
+    #[arg(long, default_value_t = 2)]
+    chains: usize,
+    /// Test frames (default 200; 20 with --quick).
+    #[arg(long)]
+    test: Option<usize>,
+    /// Views of the retrieval databases (default 64; 16 with --quick).
+    #[arg(long)]
+    views: Option<usize>,
+}
+
+/// The salsa data and its held-out split, shared by `lift eval` and `lift bench`.
+#[derive(clap::Args)]
+struct Split {
+    /// The cmu-salsa folder.
+    #[arg(long)]
+    data: PathBuf,
+    /// Seed of every random choice (clips, views, sampler, perturbations).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Takes of the knowledge base, the sampler and the database.
+    #[arg(long, value_delimiter = ',', default_value = "01,02,03,04,05,06,07")]
+    kb_takes: Vec<String>,
+    /// Held-out takes the test frames come from.
+    #[arg(long, value_delimiter = ',', default_value = "09,10,11,12,13,14,15")]
+    test_takes: Vec<String>,
+}
+
+/// Loads the takes, checking names and that the two sets are disjoint.
+fn takes(data: &Path, kb: &[String], test: &[String]) -> Result<Vec<Take>> {
+    for t in kb.iter().chain(test) {
+        if !TAKES.contains(&t.as_str()) {
+            bail!(
+                "take {t:?} is not in the salsa data; takes are {}",
+                TAKES.join(",")
+            );
+        }
+    }
+    if let Some(t) = kb.iter().find(|t| test.contains(t)) {
+        bail!("held out: take {t} is both a knowledge-base and a test take");
+    }
+    if !data.join("60").is_dir() || !data.join("61").is_dir() {
+        bail!(
+            "{}: not a cmu-salsa folder (it needs 60/ and 61/ with the BVH takes)",
+            data.display()
+        );
+    }
+    let all: Vec<String> = kb.iter().chain(test).cloned().collect();
+    Ok(load_takes(data, &all)?)
+}
+
+/// Close frames of some takes, `n` of them evenly spread (all if fewer).
+fn close_frames(takes: &[Take], names: &[String], n: usize) -> Vec<PosePair> {
+    let all: Vec<PosePair> = takes
+        .iter()
+        .filter(|t| names.contains(&t.name))
+        .flat_map(|t| t.pairs.iter().copied())
+        .filter(|p| close(p, 1.0) && LocalFrame::of(p).is_ok())
+        .collect();
+    let n = n.min(all.len());
+    (0..n).map(|i| all[i * all.len() / n]).collect()
+}
+
+/// Test queries: each pair projected under a realistic view of its own local frame.
+fn queries(pairs: &[PosePair], seed: u64) -> Vec<([glam::DVec2; NJ2], Ic)> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    pairs
+        .iter()
+        .map(|p| {
+            let v = realistic_view(&mut rng);
+            let f = LocalFrame::of(p).expect("close frames have a local frame");
+            let mut pts = [glam::DVec2::ZERO; NJ2];
+            Camera::new(&f, v).project_pair(&p.0, &mut pts);
+            let ic = Ic::from_raw(&pts).expect("a projected pair is not degenerate");
+            (pts, ic)
+        })
+        .collect()
+}
+
+fn to_sample(p: &PosePair) -> Sample {
+    p.0.map(|x| [x.x as f32, x.y as f32, x.z as f32])
+}
+
+/// PA-MPJPE of the pair, and the mean of the two persons' own.
+fn errors(g: &PosePair, s: &PosePair) -> (f64, f64) {
+    let a = pa_mpjpe(&g.0[..NJ], &s.0[..NJ]);
+    let b = pa_mpjpe(&g.0[NJ..], &s.0[NJ..]);
+    (pa_mpjpe(&g.0, &s.0), 0.5 * (a + b))
+}
+
+/// `n` Gaussian perturbations of a pair's parameters (swing angles, root rotation and
+/// translation; bone lengths kept), the pair itself first.
+fn perturb(p: &PosePair, n: usize, rng: &mut ChaCha8Rng) -> Vec<Sample> {
+    let base = ik(p);
+    let mut out = vec![to_sample(p)];
+    while out.len() < n {
+        let mut q: Params = base;
+        for person in 0..2 {
+            let o = person * NP;
+            let mut g =
+                |s: f64| s * <StandardNormal as Distribution<f64>>::sample(&StandardNormal, rng);
+            for k in 0..3 {
+                q.0[o + k] += g(NAIVE_ROOT_ROT);
+                q.0[o + 3 + k] += g(NAIVE_ROOT_T);
+            }
+            for c in 1..NJ {
+                q.0[o + bone_offset(c)] += g(NAIVE_SWING);
+                q.0[o + bone_offset(c) + 1] += g(NAIVE_SWING);
+            }
+        }
+        out.push(to_sample(&fk(&q)));
+    }
+    out
+}
+
+fn mean(x: &[f64]) -> f64 {
+    x.iter().sum::<f64>() / x.len().max(1) as f64
+}
+
+fn median(x: &[f64]) -> f64 {
+    let mut v = x.to_vec();
+    v.sort_by(f64::total_cmp);
+    match v.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => v[n / 2],
+        n => 0.5 * (v[n / 2 - 1] + v[n / 2]),
+    }
+}
+
+/// The machine, the revision and the command, for a report's head.
+fn provenance() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .and_then(|l| l.split(':').nth(1))
+                .map(|m| m.trim().to_string())
+        })
+        .unwrap_or_else(|| "unknown".into());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
+    };
+    let rev = git(&["rev-parse", "--short", "HEAD"]).unwrap_or_else(|| "unknown".into());
+    let dirty =
+        git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    format!(
+        "Command: `pairlift {}`\n\nMachine: {cores} cores (`nproc`), {cpu}; git revision {rev}{}.\n",
+        args.join(" "),
+        if dirty {
+            " with uncommitted changes"
+        } else {
+            ""
+        }
+    )
+}
+
+/// One method's per-frame results.
+#[derive(Default)]
+struct Column {
+    pair: Vec<f64>,
+    person: Vec<f64>,
+    d_i: Vec<f64>,
+}
+
+impl Column {
+    fn push(&mut self, e: (f64, f64), d_i: f64) {
+        self.pair.push(e.0);
+        self.person.push(e.1);
+        self.d_i.push(d_i);
+    }
+
+    fn row(&self, name: &str, frames: usize) -> String {
+        format!(
+            "| {name} | {} of {frames} | {:.3} | {:.3} | {:.3} | {:.3} | {} |\n",
+            self.pair.len(),
+            mean(&self.pair),
+            median(&self.pair),
+            mean(&self.person),
+            median(&self.person),
+            if self.d_i.iter().all(|d| d.is_nan()) {
+                "-".to_string()
+            } else {
+                format!("{:.4}", mean(&self.d_i))
+            }
+        )
+    }
+
+    fn json(&self) -> serde_json::Value {
+        json!({"frames": self.pair.len(), "pair_mean": mean(&self.pair), "pair_median": median(&self.pair),
+               "person_mean": mean(&self.person), "person_median": median(&self.person), "d_I_mean": mean(&self.d_i)})
+    }
+}
+
+/// What one test frame gives each method.
+struct FrameResult {
+    lift: Option<((f64, f64), f64)>,
+    naive: Option<((f64, f64), f64)>,
+    run: ((f64, f64), f64),
+    oracle: (f64, f64),
+    self_gt: ((f64, f64), f64),
+    held_in: ((f64, f64), f64),
+    /// Per shortlist of [`SWEEP`]: whether top-1 is brute force's, and the search time (s).
+    sweep: Vec<(bool, f64)>,
+    brute_secs: f64,
+}
+
+/// d_I of a prepared projection of a pair under the orthographic camera looking along -z.
+fn d_i_front(p: &PosePair, query: &Ic) -> f64 {
+    let pts: [glam::DVec2; NJ2] = p.0.map(|x| x.truncate());
+    Ic::from_raw(&pts).map_or(f64::NAN, |q| pairlift_core::ic::d_i(query, &q))
+}
+
+/// A retrieval database made of pose-pairs (the ground-truth floors).
+fn pairs_index(pairs: &[PosePair], views: ViewSetSpec) -> Result<(Vec<Sample>, Index)> {
+    let samples: Vec<Sample> = pairs.iter().map(to_sample).collect();
+    let index = index_over(&samples, views)?;
+    Ok((samples, index))
+}
+
+/// The index of samples under views, the other settings the defaults.
+fn index_over(samples: &[Sample], views: ViewSetSpec) -> Result<Index> {
+    let settings = BuildSettings {
+        views,
+        ..BuildSettings::default()
+    };
+    Ok(Index::build(samples, &settings)?)
+}
+
+/// Best hits whose view is refined, as `pairlift lift` does by default.
+const REFINE: usize = 4;
+
+/// The top-1 explanation of a query as `pairlift lift` gives it: PA-MPJPE errors and d_I.
+fn top1(
+    g: &PosePair,
+    samples: &[Sample],
+    index: &Index,
+    q: &Ic,
+    buf: &mut ExplainScratch,
+) -> ((f64, f64), f64) {
+    let best = explain(
+        samples,
+        index,
+        q,
+        1,
+        0.0,
+        &SearchSettings::default(),
+        REFINE,
+        buf,
+    );
+    best.first().map_or(((f64::NAN, f64::NAN), f64::NAN), |e| {
+        (errors(g, &pair_of(&samples[e.sample])), e.d_i)
+    })
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let t0 = Instant::now();
+    let q = a.quick;
+    let clips = a.clips.unwrap_or(if q { 15 } else { 75 });
+    let steps = a.steps.unwrap_or(if q { 300 } else { 3000 });
+    let n_test = a.test.unwrap_or(if q { 20 } else { 200 });
+    let views = ViewSetSpec {
+        count: a.views.unwrap_or(if q { 16 } else { 64 }),
+        ..ViewSetSpec::default()
+    };
+    if clips == 0 || steps == 0 || n_test == 0 || a.chains == 0 || views.count == 0 {
+        bail!("--clips, --steps, --chains, --test and --views must be at least 1");
+    }
+    let takes = takes(&a.split.data, &a.split.kb_takes, &a.split.test_takes)?;
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+
+    // Knowledge base and seed from the knowledge-base takes.
+    let cs = ClipSettings {
+        clips,
+        seed: a.split.seed,
+        ..ClipSettings::default()
+    };
+    let (seqs, _, _) = salsa_clips(&takes, &a.split.kb_takes, &cs)?;
+    write_atomic(
+        &a.out.join("annotations.json"),
+        annotations_json(&seqs).as_bytes(),
+    )?;
+    let kb = KnowledgeBase::new(&seqs)?;
+    let prior = pairlift::default_prior();
+    let frames: Vec<_> = seqs.iter().flat_map(|s| &s.frames).collect();
+    let lifted: Vec<_> = (0..20)
+        .map(|k| pixels_to_camera(&frames[k * frames.len() / 20].persons))
+        .filter_map(|pts| lift(&pts, &prior, &LiftSettings::default()).ok())
+        .collect();
+    let seed = lifted
+        .iter()
+        .min_by(|x, y| x.energy.1.total_cmp(&y.energy.1))
+        .context("no knowledge-base annotation lifts to a valid seed")?;
+    eprintln!(
+        "knowledge base: {} annotations; seed lifted ({:.1}s)",
+        kb.len(),
+        t0.elapsed().as_secs_f64()
+    );
+
+    // The sampling run, written as a run folder, and its index.
+    let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
+    let likelihood = Likelihood::new(&kb, Candidates::Exact);
+    let settings = SampleSettings {
+        chains: a.chains,
+        steps,
+        seed: a.split.seed,
+        ..SampleSettings::default()
+    };
+    let mut sink = VecSink::default();
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let t_sample = Instant::now();
+    let chains = sample_run(
+        &prior,
+        &likelihood,
+        &kde,
+        &[ik(&seed.pair)],
+        &settings,
+        None,
+        &mut sink,
+        &stop,
+        &mut |_| {},
+    )?;
+    let sample_secs = t_sample.elapsed().as_secs_f64();
+    let run_dir = a.out.join("run");
+    if run_dir.join("run.json").is_file() {
+        std::fs::remove_dir_all(&run_dir)
+            .with_context(|| format!("removing the old {}", run_dir.display()))?;
+    }
+    let mut folder = RunFolder::create(&run_dir)?;
+    folder.append(&sink.records)?;
+    folder.write_run_json(
+        &json!({"pairlift": env!("CARGO_PKG_VERSION"), "made_by": "pairlift lift eval",
+        "settings": {"chains": a.chains, "steps": steps, "seed": a.split.seed}, "chains": chains}),
+    )?;
+    drop(folder);
+    let (db, build_secs) = build_index(
+        &run_dir,
+        &BuildSettings {
+            views,
+            ..BuildSettings::default()
+        },
+    )?;
+    let n_unique = db.index.len() / views.count;
+    eprintln!(
+        "run: {} samples ({} distinct) in {sample_secs:.1}s; index {} entries in {build_secs:.1}s",
+        db.samples.len(),
+        n_unique,
+        db.index.len()
+    );
+
+    // Held-out test frames and the ground-truth databases.
+    let test_pairs = close_frames(&takes, &a.split.test_takes, n_test);
+    let test = queries(&test_pairs, a.split.seed ^ 0x7e57);
+    let (self_samples, self_index) = pairs_index(&test_pairs, views)?;
+    let held_in_pairs = close_frames(&takes, &a.split.kb_takes, n_unique.max(1));
+    let (held_samples, held_index) = pairs_index(&held_in_pairs, views)?;
+    let unique: Vec<PosePair> = (0..db.samples.len())
+        .filter(|&s| s == 0 || db.samples[s] != db.samples[s - 1])
+        .map(|s| pair_of(&db.samples[s]))
+        .collect();
+
+    let t_eval = Instant::now();
+    let results: Vec<FrameResult> = (0..test.len())
+        .into_par_iter()
+        .map_init(
+            || (ExplainScratch::default(), (Scratch::default(), Vec::new())),
+            |(ex, buf), k| {
+                let g = &test_pairs[k];
+                let (pts, query) = &test[k];
+                let lifted = lift(pts, &prior, &LiftSettings::default()).ok();
+                let lift = lifted
+                    .as_ref()
+                    .map(|l| (errors(g, &l.pair), d_i_front(&l.pair, query)));
+                let naive = lifted.as_ref().and_then(|l| {
+                    let mut rng = ChaCha8Rng::seed_from_u64(a.split.seed.wrapping_add(k as u64));
+                    let cloud = perturb(&l.pair, n_unique.max(1), &mut rng);
+                    brute_force(&cloud, db.index.views(), query).map(|h| {
+                        let (_, d) = refine_view(&cloud[h.sample], db.index.views()[h.view], query);
+                        (errors(g, &pair_of(&cloud[h.sample])), d)
+                    })
+                });
+                let run = top1(g, &db.samples, &db.index, query, ex);
+                let oracle = unique
+                    .iter()
+                    .map(|s| errors(g, s))
+                    .min_by(|x, y| x.0.total_cmp(&y.0))
+                    .unwrap_or((f64::NAN, f64::NAN));
+                let self_gt = top1(g, &self_samples, &self_index, query, ex);
+                let held_in = top1(g, &held_samples, &held_index, query, ex);
+                let tb = Instant::now();
+                let bf = brute_force(&db.samples, db.index.views(), query);
+                let brute_secs = tb.elapsed().as_secs_f64();
+                let sweep = SWEEP
+                    .iter()
+                    .map(|&c| {
+                        let s = SearchSettings {
+                            shortlist: c,
+                            ..SearchSettings::default()
+                        };
+                        let t = Instant::now();
+                        db.index
+                            .search(&db.samples, query, &s, &mut buf.0, &mut buf.1);
+                        let secs = t.elapsed().as_secs_f64();
+                        let hit = match (buf.1.first(), &bf) {
+                            (Some(h), Some(b)) => h.d_i <= b.d_i * (1.0 + 1e-12),
+                            _ => false,
+                        };
+                        (hit, secs)
+                    })
+                    .collect();
+                FrameResult {
+                    lift,
+                    naive,
+                    run,
+                    oracle,
+                    self_gt,
+                    held_in,
+                    sweep,
+                    brute_secs,
+                }
+            },
+        )
+        .collect();
+    let eval_secs = t_eval.elapsed().as_secs_f64();
+
+    let mut cols: [Column; 6] = Default::default();
+    for r in &results {
+        if let Some((e, d)) = r.lift {
+            cols[0].push(e, d);
+        }
+        if let Some((e, d)) = r.naive {
+            cols[1].push(e, d);
+        }
+        cols[2].push(r.run.0, r.run.1);
+        cols[3].push(r.oracle, f64::NAN);
+        cols[4].push(r.self_gt.0, r.self_gt.1);
+        cols[5].push(r.held_in.0, r.held_in.1);
+    }
+    let names = [
+        "(a) lifting + IK (`pairlift_core::lift`)",
+        "(b) naive sampling around (a), then exact retrieval",
+        "(c) retrieval from the pairlift run (index, top 1)",
+        "(c*) best sample of the run by PA-MPJPE (oracle, no 2D)",
+        "(d) retrieval from the test pairs themselves (floor)",
+        "(d') retrieval from held-in mocap, as many pairs as (c)",
+    ];
+    let total = t0.elapsed().as_secs_f64();
+    let mut md = String::from("# Lifting on salsa, held out (issue 6)\n\n");
+    md.push_str(&provenance());
+    let _ = writeln!(
+        md,
+        "\nTime: {total:.0} s in all (sampling {sample_secs:.0} s, index {build_secs:.1} s, \
+         the {} test frames {eval_secs:.0} s); seed {}.\n",
+        test.len(),
+        a.split.seed
+    );
+    let _ = writeln!(
+        md,
+        "Knowledge base and sampler: takes {} ({} clips of 20 frames = {} annotations, \
+         `pairlift prepare salsa`'s clips and views); the seed is lifting + IK of the best of 20 of \
+         them. Sampling: {} chains x {steps} steps, exact candidates, default proposal: {} samples, \
+         {n_unique} distinct. Test: {} close frames (pelvises under 1 m) spread evenly over the \
+         held-out takes {}, each projected under a random realistic view of its own local frame \
+         (`synth::realistic_view`). Retrieval databases: every distinct sample under {} views \
+         (phi {:.2} to {:.2} rad); top 1 by exact d_I after the index's shortlist of {}.\n",
+        a.split.kb_takes.join(","),
+        clips,
+        kb.len(),
+        a.chains,
+        db.samples.len(),
+        test.len(),
+        a.split.test_takes.join(","),
+        views.count,
+        views.phi_min,
+        views.phi_max,
+        SearchSettings::default().shortlist
+    );
+    md.push_str("PA-MPJPE in metres (similarity-aligned: over all 34 joints for the pair, each person's 17 for per person, then the mean of the two).\n\n");
+    md.push_str("| method | frames | pair mean | pair median | per person mean | per person median | mean d_I |\n|---|---|---|---|---|---|---|\n");
+    for (c, n) in cols.iter().zip(names) {
+        md.push_str(&c.row(n, test.len()));
+    }
+    let _ = writeln!(
+        md,
+        "\n(b) perturbs (a)'s parameters by Gaussians of {NAIVE_SWING} rad (swing angles), \
+         {NAIVE_ROOT_ROT} rad (root rotation) and {NAIVE_ROOT_T} m (root translation), per person, \
+         bone lengths kept: {n_unique} pose-pairs including (a) itself (as many as (c) has distinct \
+         samples), then takes the exact d_I minimum over them x the same views. (a)'s d_I is that of \
+         its own orthographic camera. (d) finds the test frame itself, under the nearest of the \
+         database's views: what the retrieval loses by the view grid alone. (d') is the realistic \
+         floor of retrieval from a motion database of the knowledge-base takes.\n"
+    );
+    md.push_str("\nRecall@1 of the index against brute force (the exact d_I minimum over all samples x views) on the test frames, and the time a query (one thread):\n\n| shortlist | probe | recall@1 | ms a query |\n|---|---|---|---|\n");
+    let mut sweep_json = Vec::new();
+    for (i, c) in SWEEP.iter().enumerate() {
+        let hits = results.iter().filter(|r| r.sweep[i].0).count();
+        let ms = 1e3 * mean(&results.iter().map(|r| r.sweep[i].1).collect::<Vec<_>>());
+        let recall = hits as f64 / results.len() as f64;
+        let _ = writeln!(
+            md,
+            "| {c} | {} | {recall:.3} | {ms:.2} |",
+            SearchSettings::default().probe
+        );
+        sweep_json.push(json!({"shortlist": c, "recall_at_1": recall, "ms": ms}));
+    }
+    let brute_ms = 1e3 * mean(&results.iter().map(|r| r.brute_secs).collect::<Vec<_>>());
+    let _ = writeln!(
+        md,
+        "\nBrute force: {brute_ms:.1} ms a query ({} entries, both cores).",
+        db.index.len()
+    );
+    if let Some(p) = &a.report {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        write_atomic(p, md.as_bytes())?;
+    }
+    let res = json!({"methods": names.iter().zip(&cols).map(|(n, c)| json!({"method": n, "result": c.json()})).collect::<Vec<_>>(),
+        "recall": sweep_json, "brute_force_ms": brute_ms, "entries": db.index.len(), "samples": db.samples.len(),
+        "distinct_samples": n_unique, "seconds": total});
+    write_atomic(
+        &a.out.join("results.json"),
+        serde_json::to_string_pretty(&res)?.as_bytes(),
+    )?;
+    print!("{md}");
+    Ok(())
+}
+
+/// Retrieval speed and recall@1 against brute force on a database made from salsa mocap.
+#[derive(clap::Args)]
+pub struct BenchArgs {
+    #[command(flatten)]
+    split: Split,
+    /// Samples in the database: close frames of the knowledge-base takes, then Gaussian
+    /// perturbations of them (as `lift eval`'s (b)) while more are asked for.
+    #[arg(long, default_value_t = 100_000)]
+    samples: usize,
+    /// Views a sample.
+    #[arg(long, default_value_t = 64)]
+    views: usize,
+    /// Queries: close frames of the test takes under random realistic views.
+    #[arg(long, default_value_t = 40)]
+    queries: usize,
+    /// Probes (coarse lists scanned) to try.
+    #[arg(long, value_delimiter = ',', default_value = "4,8,16")]
+    probes: Vec<usize>,
+    /// Shortlists to try.
+    #[arg(long, value_delimiter = ',', default_value = "64,256,1024")]
+    shortlists: Vec<usize>,
+    /// Write the markdown table here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+}
+
+pub fn run_bench(a: BenchArgs) -> Result<()> {
+    if a.samples == 0
+        || a.views == 0
+        || a.queries == 0
+        || a.probes.contains(&0)
+        || a.shortlists.contains(&0)
+    {
+        bail!("--samples, --views, --queries, --probes and --shortlists must be at least 1");
+    }
+    let takes = takes(&a.split.data, &a.split.kb_takes, &a.split.test_takes)?;
+    let base = close_frames(&takes, &a.split.kb_takes, a.samples);
+    let mut rng = ChaCha8Rng::seed_from_u64(a.split.seed);
+    let mut samples: Vec<Sample> = base.iter().map(to_sample).collect();
+    let mut k = 0;
+    while samples.len() < a.samples {
+        let extra = perturb(&base[k % base.len()], 2, &mut rng);
+        samples.push(extra[1]);
+        k += 1;
+    }
+    let views = ViewSetSpec {
+        count: a.views,
+        ..ViewSetSpec::default()
+    };
+    let t = Instant::now();
+    let index = index_over(&samples, views)?;
+    let build = t.elapsed().as_secs_f64();
+    let test = queries(
+        &close_frames(&takes, &a.split.test_takes, a.queries),
+        a.split.seed ^ 0x7e57,
+    );
+    let t = Instant::now();
+    let truth: Vec<_> = test
+        .iter()
+        .map(|(_, q)| brute_force(&samples, index.views(), q))
+        .collect();
+    let brute_ms = 1e3 * t.elapsed().as_secs_f64() / test.len() as f64;
+    let mut md = String::from("# Retrieval: speed and recall@1 against brute force\n\n");
+    md.push_str(&provenance());
+    let _ = writeln!(
+        md,
+        "\nDatabase: {} samples ({} close salsa frames of takes {}, the rest Gaussian perturbations \
+         of them) x {} views = {} entries, {} coarse lists, {:.0} MB in memory; built in {build:.1} s \
+         (both cores). Queries: {} close frames of takes {} under random realistic views. Brute \
+         force (exact d_I minimum over every entry, both cores): {brute_ms:.0} ms a query.\n",
+        samples.len(),
+        base.len(),
+        a.split.kb_takes.join(","),
+        views.count,
+        index.len(),
+        index.parts().centroids.len(),
+        index.memory_bytes() as f64 / 1e6,
+        test.len(),
+        a.split.test_takes.join(",")
+    );
+    md.push_str("| probe | shortlist | recall@1 | ms a query (one thread) |\n|---|---|---|---|\n");
+    let (mut scratch, mut hits) = (Scratch::default(), Vec::new());
+    for &probe in &a.probes {
+        for &shortlist in &a.shortlists {
+            let s = SearchSettings {
+                probe,
+                shortlist,
+                exact: 1,
+            };
+            let t = Instant::now();
+            let mut found = 0;
+            for ((_, q), bf) in test.iter().zip(&truth) {
+                index.search(&samples, q, &s, &mut scratch, &mut hits);
+                if let (Some(h), Some(b)) = (hits.first(), bf)
+                    && h.d_i <= b.d_i * (1.0 + 1e-12)
+                {
+                    found += 1;
+                }
+            }
+            let ms = 1e3 * t.elapsed().as_secs_f64() / test.len() as f64;
+            let _ = writeln!(
+                md,
+                "| {probe} | {shortlist} | {:.3} | {ms:.2} |",
+                found as f64 / test.len() as f64
+            );
+        }
+    }
+    if let Some(p) = &a.report {
+        write_atomic(p, md.as_bytes())?;
+    }
+    print!("{md}");
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn median_and_mean() {
+        assert_eq!(median(&[3.0, 1.0, 2.0]), 2.0);
+        assert_eq!(median(&[4.0, 1.0, 2.0, 3.0]), 2.5);
+        assert!(median(&[]).is_nan());
+        assert_eq!(mean(&[1.0, 2.0]), 1.5);
+    }
+}

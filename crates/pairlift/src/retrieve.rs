@@ -1,0 +1,287 @@
+//! `pairlift lift`: every frame of an annotation file explained by the nearest samples of a run
+//! (retrieval in d_I over samples x views); `pairlift lift index` builds the run's index.
+
+use anyhow::{Context, Result, bail};
+use pairlift::lifting::{ExplainScratch, Opened, build_index, explain, open};
+use pairlift_core::ic::Ic;
+use pairlift_core::knowledge::pixels_to_camera;
+use pairlift_core::retrieval::{BuildSettings, SearchSettings, ViewSetSpec};
+use pairlift_io::bvh_write::{BvhExport, pairs_bvh};
+use pairlift_io::json::{posepairs_json, read_annotations, write_atomic};
+use rayon::prelude::*;
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+
+/// Lift 2D annotations by retrieval from a run's samples (or build the run's index).
+#[derive(clap::Args)]
+#[command(
+    args_conflicts_with_subcommands = true,
+    subcommand_negates_reqs = true,
+    after_help = "Examples:
+  pairlift lift --run run1 --annotations test.json --out lifted.json
+  pairlift lift --run run1 --annotations test.json --out lifted.json --top 3 --bvh-out bvh/
+  pairlift lift index run1 --views 64          # build RUN/index/index.bin explicitly
+  pairlift lift eval --data ../shared/data/cmu-salsa --out eval --report docs/results/lifting.md
+  pairlift lift bench --data ../shared/data/cmu-salsa --samples 100000
+
+The index is built on the first `lift` over a run and saved as RUN/index/index.bin; an index
+whose run has since changed (more samples, other data, other views) is refused with a message.
+OUT is pairlift.posepairs3d (every frame's explanations, frame by frame, best first) with a
+\"lift\" section naming each one's frame, sample, view and d_I (docs/formats.md)."
+)]
+pub struct Args {
+    #[command(subcommand)]
+    action: Option<Action>,
+    #[command(flatten)]
+    lift: LiftArgs,
+}
+
+#[derive(clap::Subcommand)]
+enum Action {
+    /// Build (or rebuild) a run's retrieval index, RUN/index/index.bin.
+    Index(IndexArgs),
+    /// The held-out salsa evaluation of lifting (docs/results/lifting.md).
+    Eval(crate::lift_eval::Args),
+    /// Retrieval speed and recall@1 against brute force, on salsa-made databases.
+    Bench(crate::lift_eval::BenchArgs),
+}
+
+/// The database's views (the index is built over these).
+#[derive(clap::Args, Clone, Copy)]
+pub struct ViewArgs {
+    /// Views a sample is projected under.
+    #[arg(long)]
+    views: Option<usize>,
+    /// Their smallest phi, radians (0 is straight above the pair).
+    #[arg(long, allow_hyphen_values = true)]
+    phi_min: Option<f64>,
+    /// Their largest phi, radians.
+    #[arg(long, allow_hyphen_values = true)]
+    phi_max: Option<f64>,
+}
+
+impl ViewArgs {
+    /// The view set asked for, `None` if no option was given.
+    fn spec(&self) -> Result<Option<ViewSetSpec>> {
+        if self.views.is_none() && self.phi_min.is_none() && self.phi_max.is_none() {
+            return Ok(None);
+        }
+        let d = ViewSetSpec::default();
+        let s = ViewSetSpec {
+            count: self.views.unwrap_or(d.count),
+            phi_min: self.phi_min.unwrap_or(d.phi_min),
+            phi_max: self.phi_max.unwrap_or(d.phi_max),
+        };
+        let pi = std::f64::consts::PI;
+        if s.count == 0
+            || !(0.0..=pi).contains(&s.phi_min)
+            || !(s.phi_min..=pi).contains(&s.phi_max)
+        {
+            bail!("views: need --views >= 1 and 0 <= --phi-min <= --phi-max <= pi");
+        }
+        Ok(Some(s))
+    }
+}
+
+#[derive(clap::Args)]
+struct LiftArgs {
+    /// The run folder whose samples explain the annotations.
+    #[arg(long, required = true)]
+    run: Option<PathBuf>,
+    /// The 2D annotations (pairlift.annotations2d).
+    #[arg(long, required = true)]
+    annotations: Option<PathBuf>,
+    /// Where to write the explanations (pairlift.posepairs3d with a "lift" section).
+    #[arg(long, required = true)]
+    out: Option<PathBuf>,
+    /// Explanations a frame, each differing from every better one by at least --distinct.
+    #[arg(long, default_value_t = 1)]
+    top: usize,
+    /// How far apart in 3D two explanations must be: D_C (SPEC 8), metres.
+    #[arg(long, default_value_t = 0.10)]
+    distinct: f64,
+    /// Also write each sequence's best explanations as DIR/<sequence>.bvh (both persons).
+    #[arg(long)]
+    bvh_out: Option<PathBuf>,
+    /// Candidates re-ranked by exact d_I.
+    #[arg(long, default_value_t = SearchSettings::default().shortlist)]
+    shortlist: usize,
+    /// Coarse lists scanned.
+    #[arg(long, default_value_t = SearchSettings::default().probe)]
+    probe: usize,
+    /// Best hits whose view is refined off the grid (a compass search on d_I) before choosing.
+    #[arg(long, default_value_t = 4)]
+    refine: usize,
+    #[command(flatten)]
+    views: ViewArgs,
+}
+
+#[derive(clap::Args)]
+struct IndexArgs {
+    /// The run folder.
+    run: PathBuf,
+    #[command(flatten)]
+    views: ViewArgs,
+    /// Coarse lists (default: sqrt(entries / 100), 1 to 1024).
+    #[arg(long)]
+    lists: Option<usize>,
+}
+
+pub fn run(a: Args) -> Result<()> {
+    match a.action {
+        Some(Action::Index(i)) => run_index(i),
+        Some(Action::Eval(e)) => crate::lift_eval::run(e),
+        Some(Action::Bench(b)) => crate::lift_eval::run_bench(b),
+        None => run_lift(a.lift),
+    }
+}
+
+fn run_index(a: IndexArgs) -> Result<()> {
+    let settings = BuildSettings {
+        views: a.views.spec()?.unwrap_or_default(),
+        lists: a.lists,
+        ..BuildSettings::default()
+    };
+    let (db, secs) = build_index(&a.run, &settings)?;
+    let report = json!({"index": pairlift_io::index::index_path(&a.run), "samples": db.samples.len(),
+        "views": settings.views, "entries": db.index.len(), "lists": db.index.parts().centroids.len(),
+        "memory_bytes": db.index.memory_bytes(), "build_seconds": secs});
+    println!("{report}");
+    Ok(())
+}
+
+fn file_name(sequence: &str) -> String {
+    sequence
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+fn run_lift(a: LiftArgs) -> Result<()> {
+    let (run, ann, out) = (
+        a.run.expect("clap requires --run"),
+        a.annotations.expect("clap requires --annotations"),
+        a.out.expect("clap requires --out"),
+    );
+    if a.top == 0 {
+        bail!("--top must be at least 1");
+    }
+    if !(a.distinct >= 0.0 && a.distinct.is_finite()) {
+        bail!("--distinct must be a distance in metres, at least 0");
+    }
+    let search = SearchSettings {
+        probe: a.probe.max(1),
+        shortlist: a.shortlist.max(1),
+        exact: 1,
+    };
+    let seqs = read_annotations(&ann)?;
+    let frames: Vec<(&str, i64, Ic)> = seqs
+        .iter()
+        .flat_map(|s| s.frames.iter().map(move |f| (s, f)))
+        .map(|(s, f)| {
+            let ic = Ic::from_raw(&pixels_to_camera(&f.persons)).with_context(|| {
+                format!(
+                    "{}: sequence {:?}, frame {}: the 34 points coincide (nothing to match)",
+                    ann.display(),
+                    s.name,
+                    f.frame
+                )
+            })?;
+            Ok((s.name.as_str(), f.frame, ic))
+        })
+        .collect::<Result<_>>()?;
+    if frames.is_empty() {
+        bail!("{}: no annotated frames", ann.display());
+    }
+    let (db, opened) = open(&run, a.views.spec()?)?;
+    if let Opened::Built(s) = opened {
+        eprintln!(
+            "built {} ({} entries) in {s:.1} s",
+            pairlift_io::index::index_path(&run).display(),
+            db.index.len()
+        );
+    }
+    let t = std::time::Instant::now();
+    let explained: Vec<_> = frames
+        .par_iter()
+        .map_init(ExplainScratch::default, |buf, (_, _, q)| {
+            explain(
+                &db.samples,
+                &db.index,
+                q,
+                a.top,
+                a.distinct,
+                &search,
+                a.refine,
+                buf,
+            )
+        })
+        .collect();
+    let secs = t.elapsed().as_secs_f64();
+    let mut pairs = Vec::new();
+    let mut records = Vec::with_capacity(frames.len());
+    for ((seq, frame, _), ex) in frames.iter().zip(&explained) {
+        let list: Vec<Value> = ex
+            .iter()
+            .map(|e| {
+                pairs.push(e.pair);
+                json!({"pair": pairs.len() - 1, "sample": e.sample, "psi": e.view.psi,
+                       "phi": e.view.phi, "d_I": e.d_i})
+            })
+            .collect();
+        records.push(json!({"sequence": seq, "frame": frame, "explanations": list}));
+    }
+    let mut doc: Value = serde_json::from_str(&posepairs_json(&pairs))?;
+    doc["lift"] = json!({"format": "pairlift.lift", "version": 1, "run": run,
+        "views": db.index.parts().views, "top": a.top, "distinct_m": a.distinct,
+        "search": search, "refine": a.refine, "frames": records});
+    write_atomic(&out, doc.to_string().as_bytes())?;
+    if let Some(dir) = &a.bvh_out {
+        write_bvh(dir, &frames, &explained)?;
+    }
+    let d: Vec<f64> = explained
+        .iter()
+        .filter_map(|e| e.first().map(|x| x.d_i))
+        .collect();
+    let mean = d.iter().sum::<f64>() / d.len().max(1) as f64;
+    eprintln!(
+        "{}: {} frames, {} explanations, mean best d_I {mean:.4}, {:.2} ms a frame",
+        out.display(),
+        frames.len(),
+        pairs.len(),
+        1e3 * secs / frames.len() as f64
+    );
+    Ok(())
+}
+
+/// Each sequence's best explanations, frame by frame, as DIR/<sequence>.bvh.
+fn write_bvh(
+    dir: &Path,
+    frames: &[(&str, i64, Ic)],
+    explained: &[Vec<pairlift::lifting::Explanation>],
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let mut k = 0;
+    while k < frames.len() {
+        let name = frames[k].0;
+        let end = k + frames[k..].iter().take_while(|f| f.0 == name).count();
+        let pairs: Vec<_> = explained[k..end]
+            .iter()
+            .filter_map(|e| e.first().map(|x| x.pair))
+            .collect();
+        if !pairs.is_empty() {
+            let path = dir.join(format!("{}.bvh", file_name(name)));
+            let text = pairs_bvh(&pairs, &BvhExport::default())
+                .with_context(|| format!("{}: writing BVH", path.display()))?;
+            write_atomic(&path, text.as_bytes())?;
+        }
+        k = end;
+    }
+    Ok(())
+}
