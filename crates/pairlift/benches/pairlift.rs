@@ -1,6 +1,7 @@
 //! Micro-benchmarks at the reference configuration (docs/performance.md): d_I for one pair,
 //! one view's best-candidate search against 6,000 and 60,000 annotations, one likelihood, one
-//! MH step. `cargo bench --bench pairlift -- --test` runs each once (CI's short mode).
+//! MH step, and retrieval (a query against the index of up to 20,000 salsa frames x 64 views,
+//! its brute force, an index build). `cargo bench --bench pairlift -- --test` runs each once (CI's short mode).
 //! Needs the salsa data (`$PAIRLIFT_DATA/cmu-salsa`); without it the benchmarks are skipped.
 
 use divan::Bencher;
@@ -166,5 +167,91 @@ mod mh_step {
     #[divan::bench]
     fn gaussian(b: Bencher) {
         bench_steps(b, &Gaussian::new(SampleSettings::default().widths));
+    }
+}
+
+/// The retrieval index over close salsa frames of takes 01-07 (at most 20,000) x 64 views, and
+/// queries: close frames of take 09 under realistic views.
+fn retrieval_db() -> &'static (
+    Vec<pairlift_core::retrieval::Sample>,
+    pairlift_core::retrieval::Index,
+    Vec<pairlift_core::ic::Ic>,
+) {
+    use pairlift_core::retrieval::{BuildSettings, Index};
+    static DB: OnceLock<(
+        Vec<pairlift_core::retrieval::Sample>,
+        Index,
+        Vec<pairlift_core::ic::Ic>,
+    )> = OnceLock::new();
+    DB.get_or_init(|| {
+        let takes = all_takes(&salsa_dir().expect("data checked in main")).expect("salsa loads");
+        let close = |p: &&pairlift_core::PosePair| pairlift::reference::close(p, 1.0);
+        let pick = |names: &[&str]| -> Vec<pairlift_core::PosePair> {
+            takes
+                .iter()
+                .filter(|t| names.contains(&t.name.as_str()))
+                .flat_map(|t| t.pairs.iter().filter(close).copied())
+                .collect()
+        };
+        let kb = pick(&["01", "02", "03", "04", "05", "06", "07"]);
+        let n = kb.len().min(20_000);
+        let samples: Vec<_> = (0..n)
+            .map(|i| {
+                kb[i * kb.len() / n]
+                    .0
+                    .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            })
+            .collect();
+        let index = Index::build(&samples, &BuildSettings::default()).expect("index");
+        let test = pick(&["09"]);
+        let views = pairlift_core::retrieval::ViewSetSpec::default().views();
+        let queries = (0..16)
+            .map(|k| {
+                let s = test[k * test.len() / 16]
+                    .0
+                    .map(|p| [p.x as f32, p.y as f32, p.z as f32]);
+                let v = views[(7 * k + 3) % views.len()];
+                let v = View::new(v.psi + 0.05, v.phi + 0.03);
+                pairlift_core::retrieval::project(&s, v).expect("a close frame projects")
+            })
+            .collect();
+        (samples, index, queries)
+    })
+}
+
+#[divan::bench_group(sample_count = 20)]
+mod retrieval {
+    use super::*;
+    use pairlift_core::retrieval::{BuildSettings, Index, Scratch, SearchSettings, brute_force};
+
+    /// One query against the index, by shortlist size (the 16 queries in turn).
+    #[divan::bench(args = [64, 256, 1024])]
+    fn query(b: Bencher, shortlist: usize) {
+        let (samples, index, queries) = retrieval_db();
+        let s = SearchSettings {
+            shortlist,
+            ..SearchSettings::default()
+        };
+        let (mut scratch, mut hits, mut k) = (Scratch::default(), Vec::new(), 0);
+        b.bench_local(|| {
+            k = (k + 1) % queries.len();
+            index.search(samples, &queries[k], &s, &mut scratch, &mut hits);
+            hits.first().map(|h| h.d_i)
+        });
+    }
+
+    /// The exact minimum over every sample x view (both cores).
+    #[divan::bench(sample_count = 3)]
+    fn brute_force_query(b: Bencher) {
+        let (samples, index, queries) = retrieval_db();
+        b.bench(|| brute_force(samples, index.views(), &queries[0]));
+    }
+
+    /// Building the index of 2,000 of the samples x 64 views (both cores).
+    #[divan::bench(sample_count = 3)]
+    fn build_2000(b: Bencher) {
+        let (samples, _, _) = retrieval_db();
+        let part = &samples[..2000.min(samples.len())];
+        b.bench(|| Index::build(part, &BuildSettings::default()));
     }
 }

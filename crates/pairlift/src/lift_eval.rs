@@ -55,12 +55,12 @@ pub struct Args {
     /// Knowledge-base clips of 20 frames (default 75; 15 with --quick).
     #[arg(long)]
     clips: Option<usize>,
-    /// Steps a chain (default 3000; 300 with --quick).
+    /// Steps a chain (default 750; 150 with --quick).
     #[arg(long)]
     steps: Option<u64>,
-    /// Chains.
-    #[arg(long, default_value_t = 2)]
-    chains: usize,
+    /// Chains, each from its own seed (default 8; 4 with --quick).
+    #[arg(long)]
+    chains: Option<usize>,
     /// Test frames (default 200; 20 with --quick).
     #[arg(long)]
     test: Option<usize>,
@@ -187,6 +187,20 @@ fn median(x: &[f64]) -> f64 {
     }
 }
 
+/// Whether an index's top hit is brute force's best (same d_I), and its d_I excess over it.
+fn compare(
+    got: Option<&pairlift_core::retrieval::Hit>,
+    best: Option<&pairlift_core::retrieval::Hit>,
+) -> (bool, f64) {
+    match (got, best) {
+        (Some(h), Some(b)) => (
+            h.d_i <= b.d_i * (1.0 + 1e-12),
+            (h.d_i / b.d_i.max(1e-300) - 1.0).max(0.0),
+        ),
+        _ => (false, f64::NAN),
+    }
+}
+
 /// The machine, the revision and the command, for a report's head.
 fn provenance() -> String {
     let cpu = std::fs::read_to_string("/proc/cpuinfo")
@@ -267,8 +281,9 @@ struct FrameResult {
     oracle: (f64, f64),
     self_gt: ((f64, f64), f64),
     held_in: ((f64, f64), f64),
-    /// Per shortlist of [`SWEEP`]: whether top-1 is brute force's, and the search time (s).
-    sweep: Vec<(bool, f64)>,
+    /// Per shortlist of [`SWEEP`]: whether top-1 is brute force's, the search time (s) and
+    /// top-1's d_I over brute force's, less 1.
+    sweep: Vec<(bool, f64, f64)>,
     brute_secs: f64,
 }
 
@@ -324,13 +339,14 @@ pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
     let q = a.quick;
     let clips = a.clips.unwrap_or(if q { 15 } else { 75 });
-    let steps = a.steps.unwrap_or(if q { 300 } else { 3000 });
+    let steps = a.steps.unwrap_or(if q { 150 } else { 750 });
+    let n_chains = a.chains.unwrap_or(if q { 4 } else { 8 });
     let n_test = a.test.unwrap_or(if q { 20 } else { 200 });
     let views = ViewSetSpec {
         count: a.views.unwrap_or(if q { 16 } else { 64 }),
         ..ViewSetSpec::default()
     };
-    if clips == 0 || steps == 0 || n_test == 0 || a.chains == 0 || views.count == 0 {
+    if clips == 0 || steps == 0 || n_test == 0 || n_chains == 0 || views.count == 0 {
         bail!("--clips, --steps, --chains, --test and --views must be at least 1");
     }
     let takes = takes(&a.split.data, &a.split.kb_takes, &a.split.test_takes)?;
@@ -350,17 +366,22 @@ pub fn run(a: Args) -> Result<()> {
     let kb = KnowledgeBase::new(&seqs)?;
     let prior = pairlift::default_prior();
     let frames: Vec<_> = seqs.iter().flat_map(|s| &s.frames).collect();
-    let lifted: Vec<_> = (0..20)
-        .map(|k| pixels_to_camera(&frames[k * frames.len() / 20].persons))
+    // Seeds: the `n_chains` best valid lifts (lowest energy) of annotations spread over the
+    // knowledge base, one a chain.
+    let tried = (4 * n_chains).max(20).min(frames.len());
+    let mut lifted: Vec<_> = (0..tried)
+        .map(|k| pixels_to_camera(&frames[k * frames.len() / tried].persons))
         .filter_map(|pts| lift(&pts, &prior, &LiftSettings::default()).ok())
         .collect();
-    let seed = lifted
-        .iter()
-        .min_by(|x, y| x.energy.1.total_cmp(&y.energy.1))
-        .context("no knowledge-base annotation lifts to a valid seed")?;
+    lifted.sort_by(|x, y| x.energy.1.total_cmp(&y.energy.1));
+    let seeds: Vec<Params> = lifted.iter().take(n_chains).map(|l| ik(&l.pair)).collect();
+    if seeds.is_empty() {
+        bail!("no knowledge-base annotation lifts to a valid seed");
+    }
     eprintln!(
-        "knowledge base: {} annotations; seed lifted ({:.1}s)",
+        "knowledge base: {} annotations; {} seeds lifted ({:.1}s)",
         kb.len(),
+        seeds.len(),
         t0.elapsed().as_secs_f64()
     );
 
@@ -368,7 +389,7 @@ pub fn run(a: Args) -> Result<()> {
     let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
     let likelihood = Likelihood::new(&kb, Candidates::Exact);
     let settings = SampleSettings {
-        chains: a.chains,
+        chains: n_chains,
         steps,
         seed: a.split.seed,
         ..SampleSettings::default()
@@ -380,7 +401,7 @@ pub fn run(a: Args) -> Result<()> {
         &prior,
         &likelihood,
         &kde,
-        &[ik(&seed.pair)],
+        &seeds,
         &settings,
         None,
         &mut sink,
@@ -397,7 +418,7 @@ pub fn run(a: Args) -> Result<()> {
     folder.append(&sink.records)?;
     folder.write_run_json(
         &json!({"pairlift": env!("CARGO_PKG_VERSION"), "made_by": "pairlift lift eval",
-        "settings": {"chains": a.chains, "steps": steps, "seed": a.split.seed}, "chains": chains}),
+        "settings": {"chains": n_chains, "steps": steps, "seed": a.split.seed}, "chains": chains}),
     )?;
     drop(folder);
     let (db, build_secs) = build_index(
@@ -468,11 +489,8 @@ pub fn run(a: Args) -> Result<()> {
                         db.index
                             .search(&db.samples, query, &s, &mut buf.0, &mut buf.1);
                         let secs = t.elapsed().as_secs_f64();
-                        let hit = match (buf.1.first(), &bf) {
-                            (Some(h), Some(b)) => h.d_i <= b.d_i * (1.0 + 1e-12),
-                            _ => false,
-                        };
-                        (hit, secs)
+                        let (hit, excess) = compare(buf.1.first(), bf.as_ref());
+                        (hit, secs, excess)
                     })
                     .collect();
                 FrameResult {
@@ -524,8 +542,9 @@ pub fn run(a: Args) -> Result<()> {
     let _ = writeln!(
         md,
         "Knowledge base and sampler: takes {} ({} clips of 20 frames = {} annotations, \
-         `pairlift prepare salsa`'s clips and views); the seed is lifting + IK of the best of 20 of \
-         them. Sampling: {} chains x {steps} steps, exact candidates, default proposal: {} samples, \
+         `pairlift prepare salsa`'s clips and views); the seeds are lifting + IK of the {} \
+         lowest-energy valid lifts of {tried} annotations spread over them, one a chain. Sampling: \
+         {} chains x {steps} steps, exact candidates, default proposal: {} samples, \
          {n_unique} distinct. Test: {} close frames (pelvises under 1 m) spread evenly over the \
          held-out takes {}, each projected under a random realistic view of its own local frame \
          (`synth::realistic_view`). Retrieval databases: every distinct sample under {} views \
@@ -533,7 +552,8 @@ pub fn run(a: Args) -> Result<()> {
         a.split.kb_takes.join(","),
         clips,
         kb.len(),
-        a.chains,
+        seeds.len(),
+        n_chains,
         db.samples.len(),
         test.len(),
         a.split.test_takes.join(","),
@@ -557,18 +577,21 @@ pub fn run(a: Args) -> Result<()> {
          database's views: what the retrieval loses by the view grid alone. (d') is the realistic \
          floor of retrieval from a motion database of the knowledge-base takes.\n"
     );
-    md.push_str("\nRecall@1 of the index against brute force (the exact d_I minimum over all samples x views) on the test frames, and the time a query (one thread):\n\n| shortlist | probe | recall@1 | ms a query |\n|---|---|---|---|\n");
+    md.push_str("\nRecall@1 of the index against brute force (the exact d_I minimum over all samples x views) on the test frames, the mean excess of top 1's d_I over brute force's, and the time a query (one thread, the other busy with brute force):\n\n| shortlist | probe | recall@1 | d_I excess | ms a query |\n|---|---|---|---|---|\n");
     let mut sweep_json = Vec::new();
     for (i, c) in SWEEP.iter().enumerate() {
         let hits = results.iter().filter(|r| r.sweep[i].0).count();
         let ms = 1e3 * mean(&results.iter().map(|r| r.sweep[i].1).collect::<Vec<_>>());
         let recall = hits as f64 / results.len() as f64;
+        let excess = mean(&results.iter().map(|r| r.sweep[i].2).collect::<Vec<_>>());
         let _ = writeln!(
             md,
-            "| {c} | {} | {recall:.3} | {ms:.2} |",
-            SearchSettings::default().probe
+            "| {c} | {} | {recall:.3} | {:.1} % | {ms:.2} |",
+            SearchSettings::default().probe,
+            100.0 * excess
         );
-        sweep_json.push(json!({"shortlist": c, "recall_at_1": recall, "ms": ms}));
+        sweep_json
+            .push(json!({"shortlist": c, "recall_at_1": recall, "d_I_excess": excess, "ms": ms}));
     }
     let brute_ms = 1e3 * mean(&results.iter().map(|r| r.brute_secs).collect::<Vec<_>>());
     let _ = writeln!(
@@ -673,7 +696,7 @@ pub fn run_bench(a: BenchArgs) -> Result<()> {
         test.len(),
         a.split.test_takes.join(",")
     );
-    md.push_str("| probe | shortlist | recall@1 | ms a query (one thread) |\n|---|---|---|---|\n");
+    md.push_str("| probe | shortlist | recall@1 | d_I excess of top 1 | ms a query (one thread) |\n|---|---|---|---|---|\n");
     let (mut scratch, mut hits) = (Scratch::default(), Vec::new());
     for &probe in &a.probes {
         for &shortlist in &a.shortlists {
@@ -683,20 +706,18 @@ pub fn run_bench(a: BenchArgs) -> Result<()> {
                 exact: 1,
             };
             let t = Instant::now();
-            let mut found = 0;
+            let mut found = Vec::with_capacity(test.len());
             for ((_, q), bf) in test.iter().zip(&truth) {
                 index.search(&samples, q, &s, &mut scratch, &mut hits);
-                if let (Some(h), Some(b)) = (hits.first(), bf)
-                    && h.d_i <= b.d_i * (1.0 + 1e-12)
-                {
-                    found += 1;
-                }
+                found.push(compare(hits.first(), bf.as_ref()));
             }
             let ms = 1e3 * t.elapsed().as_secs_f64() / test.len() as f64;
+            let recall = found.iter().filter(|f| f.0).count() as f64 / test.len() as f64;
+            let excess = mean(&found.iter().map(|f| f.1).collect::<Vec<_>>());
             let _ = writeln!(
                 md,
-                "| {probe} | {shortlist} | {:.3} | {ms:.2} |",
-                found as f64 / test.len() as f64
+                "| {probe} | {shortlist} | {recall:.3} | {:.1} % | {ms:.2} |",
+                100.0 * excess
             );
         }
     }
