@@ -14,27 +14,32 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-/// A 200-annotation salsa knowledge base, or None (data absent).
+/// A 200-annotation salsa knowledge base, or None (data absent). Built once for all tests of
+/// this binary: they run in parallel, and each building its own under one name raced.
 fn knowledge() -> Option<(PathBuf, PathBuf)> {
-    let data = pairlift_io::data::test_data("cmu-salsa")?;
-    let out = tmp("kb");
-    let st = bin()
-        .args([
-            "prepare",
-            "salsa",
-            "--data",
-            data.to_str()?,
-            "--out",
-            out.to_str()?,
-            "--clips",
-            "10",
-            "--gt",
-            "20",
-        ])
-        .status()
-        .unwrap();
-    assert!(st.success());
-    Some((out.join("annotations.json"), data))
+    static KB: std::sync::OnceLock<Option<(PathBuf, PathBuf)>> = std::sync::OnceLock::new();
+    KB.get_or_init(|| {
+        let data = pairlift_io::data::test_data("cmu-salsa")?;
+        let out = tmp("kb");
+        let st = bin()
+            .args([
+                "prepare",
+                "salsa",
+                "--data",
+                data.to_str()?,
+                "--out",
+                out.to_str()?,
+                "--clips",
+                "10",
+                "--gt",
+                "20",
+            ])
+            .status()
+            .unwrap();
+        assert!(st.success());
+        Some((out.join("annotations.json"), data))
+    })
+    .clone()
 }
 
 fn sample(ann: &Path, data: &Path, out: &Path, extra: &[&str]) -> (bool, String) {
