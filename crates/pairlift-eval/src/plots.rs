@@ -79,6 +79,8 @@ fn text_width(s: &str, scale: i32) -> i32 {
 
 /// A short label for an axis value: 1k, 10k, 0.152, ...
 fn tick_label(v: f64) -> String {
+    // A tick at zero computed as lo + k * step can land at -1e-17: print it as 0, not -0.000.
+    let v = if v.abs() < 1e-9 { 0.0 } else { v };
     if v >= 1000.0 && (v / 1000.0).fract() == 0.0 {
         format!("{}k", v / 1000.0)
     } else if v.abs() >= 100.0 {
@@ -411,5 +413,6 @@ mod tests {
         );
         assert_eq!(tick_label(10000.0), "10k");
         assert_eq!(tick_label(0.1523), "0.152");
+        assert_eq!(tick_label(-1e-17), "0.000");
     }
 }

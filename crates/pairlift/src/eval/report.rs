@@ -202,10 +202,15 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
             "**This is the quick version (`--quick`, for CI): its sizes are too small for its numbers to mean anything.**\n"
         );
     }
+    let runs = r.protocols.iter().flat_map(|p| &p.runs);
+    let sampling: f64 = runs.clone().map(|run| run.seconds).sum();
+    let measuring: f64 = runs.map(|run| run.coverage_seconds).sum();
     let _ = writeln!(
         w,
-        "Made by pairlift {} at git revision `{revision}` on {machine}, in {:.0} s of wall time \
-         (all stages; sampling and measuring that were already done in the work folder are reused).\n",
+        "Made by pairlift {} at git revision `{revision}` on {machine}. Sampling took {sampling:.0} s \
+         and measuring coverage {measuring:.0} s of wall time in all (the Runs table, as recorded \
+         when each was done); the command that wrote this report took {:.0} s, reusing what the \
+         work folder already held.\n",
         env!("CARGO_PKG_VERSION"),
         r.seconds
     );
