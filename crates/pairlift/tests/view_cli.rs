@@ -436,7 +436,7 @@ fn many_restarts_keep_threads_and_memory_bounded() {
         run["samples"][0]["row"].as_u64().unwrap(),
         run["samples"][0]["step"].as_u64().unwrap(),
     );
-    const N: u64 = 20;
+    const N: u64 = 40;
     const STEPS: u64 = 60;
     let mut seen = Vec::new();
     for k in 1..=N {
@@ -473,11 +473,13 @@ fn many_restarts_keep_threads_and_memory_bounded() {
         threads_max <= threads_base + 2,
         "threads grow with restarts: {seen:?}"
     );
-    // Memory settles once the viewer's cache of read restarts is full (8): over the last 10
-    // restarts it may grow by allocator noise, not by a restart's worth (about 35 kB) each.
+    // Memory settles once the viewer's cache of read restarts is full (8). Over the last 30
+    // restarts it may grow by allocator noise (measured: about 5 kB a restart on average, with
+    // one-off jumps of up to 250 kB as the heap extends), not by a restart's worth (about 35 kB,
+    // 1 MB over 30) each. Over 10 restarts with a 256 kB bound a single jump failed it in CI.
     let (rss10, rss_end) = (seen[9].1, seen[N as usize - 1].1);
     assert!(
-        rss_end < rss10 + 256,
+        rss_end < rss10 + 600,
         "resident memory grows with restarts: {rss10} kB after 10, {rss_end} kB after {N}"
     );
 
