@@ -193,6 +193,25 @@ impl<'a> Likelihood<'a, InteractionCoordinates> {
 }
 
 impl<'a, D: Dissimilarity> Likelihood<'a, D> {
+    /// A view's match from its best (dissimilarity, annotation): l_i of eq. 7 is
+    /// -d / (2 sigma_l^2).
+    fn view_match(
+        &self,
+        view: View,
+        best: (f64, usize),
+        scored: usize,
+        evaluated: usize,
+    ) -> ViewMatch {
+        ViewMatch {
+            view,
+            best: best.1,
+            d: best.0,
+            l: -best.0 / (2.0 * self.sigma_l * self.sigma_l),
+            scored,
+            evaluated,
+        }
+    }
+
     /// A likelihood with another dissimilarity or bandwidth.
     pub fn with(kb: &'a KnowledgeBase, dissim: D, sigma_l: f64, candidates: Candidates) -> Self {
         let prepared = kb
@@ -279,15 +298,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 visit(k);
             }
         }
-        let l = -best.0 / (2.0 * self.sigma_l * self.sigma_l);
-        ViewMatch {
-            view,
-            best: best.1,
-            d: best.0,
-            l,
-            scored,
-            evaluated,
-        }
+        self.view_match(view, best, scored, evaluated)
     }
 
     /// The reference search: every candidate scored in full, in index order, the first of
@@ -320,15 +331,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 }
             }
         }
-        let l = -best.0 / (2.0 * self.sigma_l * self.sigma_l);
-        ViewMatch {
-            view,
-            best: best.1,
-            d: best.0,
-            l,
-            scored,
-            evaluated: scored,
-        }
+        self.view_match(view, best, scored, scored)
     }
 
     /// log L(theta) over the view samples, filling `matches` (one per view); the pair's frame
@@ -458,14 +461,12 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             }
         }
         matches.clear();
-        matches.extend(searches.iter().zip(views).map(|(s, view)| ViewMatch {
-            view: *view,
-            best: s.best.1,
-            d: s.best.0,
-            l: -s.best.0 / (2.0 * self.sigma_l * self.sigma_l),
-            scored: s.scored,
-            evaluated: s.evaluated,
-        }));
+        matches.extend(
+            searches
+                .iter()
+                .zip(views)
+                .map(|(s, view)| self.view_match(*view, s.best, s.scored, s.evaluated)),
+        );
     }
 }
 
