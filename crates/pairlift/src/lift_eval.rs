@@ -201,38 +201,15 @@ fn compare(
     }
 }
 
-/// The machine, the revision and the command, for a report's head.
+/// The machine, the revision and the command, for a report's head (read as `eval salsa` reads
+/// them).
 fn provenance() -> String {
-    let cpu = std::fs::read_to_string("/proc/cpuinfo")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("model name"))
-                .and_then(|l| l.split(':').nth(1))
-                .map(|m| m.trim().to_string())
-        })
-        .unwrap_or_else(|| "unknown".into());
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let git = |args: &[&str]| {
-        std::process::Command::new("git")
-            .args(args)
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
-    let rev = git(&["rev-parse", "--short", "HEAD"]).unwrap_or_else(|| "unknown".into());
-    let dirty =
-        git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
     let args: Vec<String> = std::env::args().skip(1).collect();
     format!(
-        "Command: `pairlift {}`\n\nMachine: {cores} cores (`nproc`), {cpu}; git revision {rev}{}.\n",
+        "Command: `pairlift {}`\n\nMachine: {}; git revision {}.\n",
         args.join(" "),
-        if dirty {
-            " with uncommitted changes"
-        } else {
-            ""
-        }
+        crate::eval::report::machine(),
+        crate::eval::report::revision()
     )
 }
 

@@ -1,7 +1,7 @@
 //! `pairlift eval`: coverage of one run, or the whole salsa evaluation of the paper's sec. 6.
 
 mod coverage;
-mod report;
+pub(crate) mod report;
 mod salsa;
 
 use anyhow::Result;
