@@ -400,18 +400,25 @@ pub struct Outcome {
 
 /// Runs a job to its end or to an interruption (Ctrl-C), writing the run folder.
 pub fn run_job(job: Job) -> Result<Outcome> {
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        ctrlc::set_handler(move || {
-            if stop.swap(true, Ordering::SeqCst) {
-                std::process::exit(130);
-            }
-            eprintln!("\nstopping after this block (press Ctrl-C again to quit at once; --resume continues)");
-        })
-        .context("installing the Ctrl-C handler")?;
-    }
+    let stop = stop_on_ctrl_c(
+        "stopping after this block (press Ctrl-C again to quit at once; --resume continues)",
+    )?;
     run_job_with(job, &stop, std::io::stderr().is_terminal())
+}
+
+/// A stop flag for Ctrl-C: the first press sets it (the job stops after its block) and prints
+/// `hint`; a second press quits at once. Once per process (the handler is global).
+pub fn stop_on_ctrl_c(hint: &'static str) -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\n{hint}");
+    })
+    .context("installing the Ctrl-C handler")?;
+    Ok(stop)
 }
 
 /// Runs a job until it ends or `stop` is set (checked after each block), without touching the

@@ -28,7 +28,6 @@ use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
@@ -265,17 +264,9 @@ pub fn run(a: SalsaArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let report_path = a.report.clone().unwrap_or_else(|| a.out.join("salsa.md"));
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        ctrlc::set_handler(move || {
-            if stop.swap(true, Ordering::SeqCst) {
-                std::process::exit(130);
-            }
-            eprintln!("\nstopping after this block; run the same command again to continue");
-        })
-        .context("installing the Ctrl-C handler")?;
-    }
+    let stop = crate::sample::stop_on_ctrl_c(
+        "stopping after this block; run the same command again to continue",
+    )?;
 
     // The one seed of every chain: a real frame of the salsa couple.
     let (lead, follow) = pairlift_io::salsa::take_paths(&data, &a.seed_take);
