@@ -39,6 +39,8 @@ pub struct Set {
     index: Vec<usize>,
     /// How many of the poses given each prepared pose stands for.
     multiplicity: Vec<usize>,
+    /// Each given pose's prepared pose (its index into `index`).
+    slot: Vec<usize>,
     /// How many poses were given, repeats included.
     given: usize,
 }
@@ -54,6 +56,7 @@ impl Set {
         let mut seen = std::collections::HashMap::with_capacity(poses.len());
         let mut index = Vec::new();
         let mut multiplicity = Vec::new();
+        let mut slot = Vec::with_capacity(poses.len());
         for (i, p) in poses.iter().enumerate() {
             let key = p.0.map(|x| x.to_array().map(f64::to_bits));
             let k = *seen.entry(key).or_insert_with(|| {
@@ -62,6 +65,7 @@ impl Set {
                 index.len() - 1
             });
             multiplicity[k] += 1;
+            slot.push(k);
         }
         let distinct: Vec<&PosePair> = index.iter().map(|&i| &poses[i]).collect();
         let poses_ = match metric {
@@ -74,6 +78,7 @@ impl Set {
             poses: poses_,
             index,
             multiplicity,
+            slot,
             given: poses.len(),
         }
     }
@@ -145,13 +150,56 @@ fn segment_best(
     best
 }
 
+/// The nearest-sample distances of one pass over G and S: for each ground-truth pose and
+/// prefix, min over the first n samples of D(g, s).
+pub struct Minima {
+    /// Per distinct ground-truth pose, its minimum at each prefix.
+    per_distinct: Vec<Vec<f64>>,
+    /// How many given ground-truth poses each distinct one stands for.
+    multiplicity: Vec<usize>,
+    /// Each given ground-truth pose's distinct pose.
+    slot: Vec<usize>,
+    /// How many prefixes.
+    prefixes: usize,
+    /// The prunes counted.
+    pub work: Work,
+}
+
+impl Minima {
+    /// C(G, S[..n]) at each prefix: the mean of the minima over the given ground truth.
+    pub fn coverage(&self) -> Vec<f64> {
+        let n = self.slot.len().max(1) as f64;
+        let mut c = vec![0.0; self.prefixes];
+        for (v, m) in self.per_distinct.iter().zip(&self.multiplicity) {
+            for (a, b) in c.iter_mut().zip(v) {
+                for _ in 0..*m {
+                    *a += b / n;
+                }
+            }
+        }
+        c
+    }
+
+    /// The minima at prefix number `k`, one for each ground-truth pose in the order given.
+    pub fn per_g(&self, k: usize) -> Vec<f64> {
+        self.slot.iter().map(|&d| self.per_distinct[d][k]).collect()
+    }
+}
+
 /// C(G, S[..n]) for every n in `prefixes` (ascending, clamped to |S|), exact, and the work done.
+pub fn coverage(metric: Metric, g: &Set, s: &Set, prefixes: &[usize]) -> (Vec<f64>, Work) {
+    let m = minima(metric, g, s, prefixes);
+    (m.coverage(), m.work)
+}
+
+/// min over S[..n] of D(g, s) for every ground-truth pose g and every n in `prefixes`
+/// (ascending, clamped to |S|), exact.
 ///
 /// For each ground-truth pose, S is taken in the segments between prefixes; in each, the
 /// candidates of least lower bound (D_C: radial distances; D_I3: edge lengths) are scored first
 /// and the rest are skipped where their bound is not below the best so far. D_S has no cheap
 /// bound and abandons each comparison early instead.
-pub fn coverage(metric: Metric, g: &Set, s: &Set, prefixes: &[usize]) -> (Vec<f64>, Work) {
+pub fn minima(metric: Metric, g: &Set, s: &Set, prefixes: &[usize]) -> Minima {
     let ends: Vec<usize> = prefixes
         .iter()
         .map(|p| s.prepared_below((*p).min(s.len())))
@@ -203,19 +251,20 @@ pub fn coverage(metric: Metric, g: &Set, s: &Set, prefixes: &[usize]) -> (Vec<f6
             (out, work)
         })
         .collect();
-    let n = g.len().max(1) as f64;
-    let mut c = vec![0.0; prefixes.len()];
     let mut work = Work::default();
-    for ((v, w), m) in per_g.iter().zip(&g.multiplicity) {
-        for (a, b) in c.iter_mut().zip(v) {
-            for _ in 0..*m {
-                *a += b / n;
-            }
-        }
+    let mut per_distinct = Vec::with_capacity(per_g.len());
+    for (v, w) in per_g {
+        per_distinct.push(v);
         work.pairs += w.pairs;
         work.exact += w.exact;
     }
-    (c, work)
+    Minima {
+        per_distinct,
+        multiplicity: g.multiplicity.clone(),
+        slot: g.slot.clone(),
+        prefixes: prefixes.len(),
+        work,
+    }
 }
 
 /// The same by brute force, every pair scored in full (the oracle of the tests).
@@ -296,6 +345,19 @@ mod tests {
                 "more samples never cover worse"
             );
             assert_eq!(work.pairs, 15 * 80);
+            // The per-g minima behind it, in the order of G (the repeat of g[3] included).
+            let m_ = minima(m, &Set::new(m, &g), &Set::new(m, &s), &prefixes);
+            assert_eq!(m_.coverage(), c, "the same arithmetic as coverage");
+            for (k, &n) in prefixes.iter().enumerate() {
+                let per_g = m_.per_g(k);
+                assert_eq!(per_g.len(), g.len());
+                for (gi, v) in per_g.iter().enumerate() {
+                    let b = coverage_brute(m, &g[gi..=gi], &s, &[n])[0];
+                    assert!((v - b).abs() < 1e-12, "{}: g {gi} at {n}", m.name());
+                }
+                let mean = per_g.iter().sum::<f64>() / g.len() as f64;
+                assert!((mean - c[k]).abs() < 1e-12);
+            }
             eprintln!(
                 "{}: coverage {c:?}, {} of {} pairs scored exactly",
                 m.name(),
