@@ -4,8 +4,8 @@ use anyhow::{Context, Result, bail};
 use pairlift::reference::{ClipSettings, close, salsa_clips};
 use pairlift_core::skeleton::PosePair;
 use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
-use pairlift_io::salsa::{TAKES, load_takes};
-use serde_json::json;
+use pairlift_io::salsa::{TAKES, Take, load_takes};
+use serde_json::{Value, json};
 use std::path::PathBuf;
 
 /// Build the salsa experiment's data: ground truth and a 2D "video" knowledge base.
@@ -17,7 +17,10 @@ use std::path::PathBuf;
       --kb-takes 01,02,03,04,05,06,07 --gt-takes 09,10,11,12,13,14,15
 
 Writes ground_truth.json (pairlift.posepairs3d), annotations.json (pairlift.annotations2d),
-views.json (each clip's take, mocap frames and true view of every frame) and prepare.json.
+views.json (each clip's take, mocap frames and true view of every frame), oracle.json
+(pairlift.posepairs3d: the mocap pose-pair behind every annotation, in the annotations' order;
+the oracle set O of the gap closed, SPEC 8, for evaluation only: never give it to the sampler)
+and prepare.json.
 
 Views: each clip has one camera, fixed in the world, set in its first frame's local frame
 (SPEC 3-4) by psi uniform in [-pi, pi) and phi = pi/2 - U(0, 0.35) rad: all round the pair, at
@@ -124,6 +127,7 @@ pub fn run(a: Args) -> Result<()> {
         seed: a.seed,
     };
     let (seqs, views, n_starts) = salsa_clips(&takes, &kb_takes, &settings)?;
+    let oracle = oracle_pairs(&takes, &views)?;
 
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     write_atomic(
@@ -134,13 +138,17 @@ pub fn run(a: Args) -> Result<()> {
         &a.out.join("annotations.json"),
         annotations_json(&seqs).as_bytes(),
     )?;
+    write_atomic(
+        &a.out.join("oracle.json"),
+        posepairs_json(&oracle).as_bytes(),
+    )?;
     let views = json!({"format": "pairlift.salsa-views", "version": 1, "clips": views});
     write_atomic(&a.out.join("views.json"), views.to_string().as_bytes())?;
     let manifest = json!({
         "pairlift": env!("CARGO_PKG_VERSION"), "data": a.data, "gt": a.gt, "clips": a.clips,
         "clip_len": a.clip_len, "stride": a.stride, "max_pelvis": a.max_pelvis, "seed": a.seed,
         "kb_takes": kb_takes, "gt_takes": gt_takes, "close_frames": eligible.len(),
-        "clip_starts": n_starts,
+        "clip_starts": n_starts, "oracle_pairs": oracle.len(),
         "view_distribution": "psi uniform in [-pi, pi), phi = pi/2 - U(0, 0.35) (pairlift_core::synth::realistic_view)",
     });
     write_atomic(
@@ -157,4 +165,37 @@ pub fn run(a: Args) -> Result<()> {
         seqs.len() * a.clip_len
     );
     Ok(())
+}
+
+/// The oracle set: the mocap pose-pair behind every annotation, clip after clip, from each
+/// clip's record in views.json (its take, first mocap frame, stride, and one view a frame).
+fn oracle_pairs(takes: &[Take], clips: &[Value]) -> Result<Vec<PosePair>> {
+    let mut out = Vec::new();
+    for (c, clip) in clips.iter().enumerate() {
+        let take = clip["take"].as_str();
+        let first = clip["first_mocap_frame"].as_u64();
+        let stride = clip["stride"].as_u64();
+        let frames = clip["views"].as_array().map(Vec::len);
+        let (Some(take), Some(first), Some(stride), Some(frames)) = (take, first, stride, frames)
+        else {
+            bail!(
+                "views.json: clip #{c} lacks take, first_mocap_frame, stride or views; prepare the data again"
+            );
+        };
+        let pairs = &takes
+            .iter()
+            .find(|t| t.name == take)
+            .with_context(|| format!("views.json: clip #{c} is from take {take}, not loaded"))?
+            .pairs;
+        for k in 0..frames {
+            let f = first as usize + k * stride as usize;
+            out.push(*pairs.get(f).with_context(|| {
+                format!(
+                    "views.json: clip #{c} needs frame {f} of take {take}, which has {}; prepare the data again",
+                    pairs.len()
+                )
+            })?);
+        }
+    }
+    Ok(out)
 }

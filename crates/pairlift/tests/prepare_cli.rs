@@ -1,5 +1,6 @@
-//! `pairlift prepare salsa` (paper sec. 6, SPEC 9): the ground truth, the clip knowledge base and
-//! its stored true views, checked against the takes themselves; held-out takes; bad inputs.
+//! `pairlift prepare salsa` (paper sec. 6, SPEC 9): the ground truth, the clip knowledge base,
+//! its stored true views and its oracle set, checked against the takes themselves; held-out
+//! takes; bad inputs.
 
 mod common;
 
@@ -75,6 +76,7 @@ fn held_out_data_match_their_takes_and_views() {
     KnowledgeBase::new(&ann).unwrap();
     let views: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("views.json")).unwrap()).unwrap();
+    let mut behind = Vec::new();
     for (seq, clip) in ann.iter().zip(views["clips"].as_array().unwrap()) {
         assert_eq!(clip["sequence"], seq.name.as_str());
         assert_eq!(clip["take"], "01");
@@ -92,13 +94,20 @@ fn held_out_data_match_their_takes_and_views() {
         );
         let r = render_clip(&pairs, v, Pixels::default(), 0).unwrap();
         assert_eq!(r.frames, seq.frames);
+        behind.extend(pairs);
         for (t, w) in r.views.iter().zip(clip["views"].as_array().unwrap()) {
             assert!((t.psi - w["psi"].as_f64().unwrap()).abs() < 1e-12);
             assert!((t.phi - w["phi"].as_f64().unwrap()).abs() < 1e-12);
         }
     }
+    // The oracle set (SPEC 8): exactly the mocap pose-pairs just seen to render the annotations,
+    // one an annotation, in their order.
+    let oracle = read_posepairs(&out.join("oracle.json")).unwrap();
+    assert_eq!(oracle.len(), 6 * 8);
+    assert_eq!(oracle, behind);
     let manifest: Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("prepare.json")).unwrap()).unwrap();
+    assert_eq!(manifest["oracle_pairs"], 48);
     assert!(
         manifest["view_distribution"]
             .as_str()
