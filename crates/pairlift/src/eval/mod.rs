@@ -1,6 +1,8 @@
-//! `pairlift eval`: coverage of one run, or the whole salsa evaluation of the paper's sec. 6.
+//! `pairlift eval`: coverage or gap closed of one run, or the whole salsa evaluation of the
+//! paper's sec. 6.
 
 mod coverage;
+mod gap;
 pub(crate) mod report;
 mod salsa;
 
@@ -16,12 +18,14 @@ pub struct Args {
 #[derive(clap::Subcommand)]
 enum What {
     Coverage(coverage::CoverageArgs),
+    Gap(gap::GapArgs),
     Salsa(salsa::SalsaArgs),
 }
 
 pub fn run(a: Args) -> Result<()> {
     match a.what {
         What::Coverage(c) => coverage::run(c),
+        What::Gap(g) => gap::run(g),
         What::Salsa(s) => salsa::run(s),
     }
 }
