@@ -6,7 +6,7 @@ use pairlift_core::skeleton::PosePair;
 use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
 use pairlift_io::salsa::{TAKES, Take, load_takes};
 use serde_json::{Value, json};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Build the salsa experiment's data: ground truth and a 2D "video" knowledge base.
 #[derive(clap::Args)]
@@ -198,4 +198,38 @@ fn oracle_pairs(takes: &[Take], clips: &[Value]) -> Result<Vec<PosePair>> {
         }
     }
     Ok(out)
+}
+
+/// Writes `DIR/oracle.json` for a folder prepared before `prepare salsa` wrote it, from its
+/// views.json and the takes in `data`; checks it has one pair an annotation (`annotations`).
+pub(crate) fn backfill_oracle(data: &Path, dir: &Path, annotations: usize) -> Result<()> {
+    let path = dir.join("views.json");
+    let text =
+        std::fs::read_to_string(&path).with_context(|| format!("reading {}", path.display()))?;
+    let v: Value = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not JSON; prepare the data again", path.display()))?;
+    let clips = v["clips"].as_array().with_context(|| {
+        format!(
+            "{}: no \"clips\" list; prepare the data again",
+            path.display()
+        )
+    })?;
+    let mut names: Vec<String> = clips
+        .iter()
+        .filter_map(|c| c["take"].as_str().map(str::to_string))
+        .collect();
+    names.sort();
+    names.dedup();
+    let takes = load_takes(data, &names)?;
+    let oracle = oracle_pairs(&takes, clips).with_context(|| path.display().to_string())?;
+    if oracle.len() != annotations {
+        bail!(
+            "{}: {} frames in its clips but {} annotations beside it; prepare the data again",
+            path.display(),
+            oracle.len(),
+            annotations
+        );
+    }
+    write_atomic(&dir.join("oracle.json"), posepairs_json(&oracle).as_bytes())?;
+    Ok(())
 }

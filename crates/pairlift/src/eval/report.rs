@@ -2,6 +2,7 @@
 //! needed to reproduce them (command, machine, revision, time).
 
 use pairlift_core::likelihood::DissimilarityKind;
+use pairlift_eval::gap::Gap;
 use serde::Serialize;
 use std::fmt::Write;
 use std::path::Path;
@@ -37,6 +38,10 @@ pub struct RunResult {
     pub ess: f64,
     /// Mean and largest D_C from the seed (metres, aligned) over the plausibility samples.
     pub spread: (f64, f64),
+    /// The sample counts of `gap` (the tables').
+    pub gap_at: Vec<usize>,
+    /// Per metric name, the gap closed at each of `gap_at`.
+    pub gap: Vec<(String, Vec<Gap>)>,
 }
 
 impl RunResult {
@@ -47,6 +52,12 @@ impl RunResult {
             (Some(c), Some(i)) => c.1[i],
             _ => f64::NAN,
         }
+    }
+
+    /// The gap closed under `metric` at `n` samples.
+    pub fn gap_at(&self, metric: &str, n: usize) -> Option<Gap> {
+        let i = self.gap_at.iter().position(|p| *p == n)?;
+        self.gap.iter().find(|g| g.0 == metric)?.1.get(i).copied()
     }
 }
 
@@ -62,6 +73,15 @@ pub struct ProtocolResult {
     pub gt_plausibility: (f64, f64),
     /// Coverage by the seed alone, per metric: where every density starts.
     pub seed_coverage: Vec<(String, f64)>,
+    /// The oracle set's size: the true 3D pose-pair behind each annotation.
+    pub oracle_pairs: usize,
+    /// Coverage by the oracle set, per metric: perfect lifting of every annotation.
+    pub oracle_coverage: Vec<(String, f64)>,
+    /// Gap closed by the seed alone, per metric (0: the reference rows go through the same
+    /// function as the runs).
+    pub seed_gap: Vec<(String, Gap)>,
+    /// Gap closed by the oracle set itself, per metric (1).
+    pub oracle_gap: Vec<(String, Gap)>,
     pub runs: Vec<RunResult>,
 }
 
@@ -81,6 +101,8 @@ pub struct Results {
     pub clip_len: usize,
     pub plausibility_samples: usize,
     pub plausibility_views: usize,
+    /// Bootstrap replicates of the gap closed's intervals.
+    pub bootstrap: usize,
     pub mds_explained: f64,
     pub mds_gt: usize,
     pub mds_samples: usize,
@@ -154,6 +176,29 @@ fn f(x: f64) -> String {
     } else {
         "-".into()
     }
+}
+
+/// A gap closed and its interval, "0.123 [0.045, 0.210]"; "-" where undefined.
+fn fg(g: Option<Gap>) -> String {
+    let three = |x: f64| {
+        if x.is_finite() {
+            // No "-0.000" for a gap of zero.
+            format!("{:.3}", if x == 0.0 { 0.0 } else { x })
+        } else {
+            "-".into()
+        }
+    };
+    match g {
+        Some(g) if g.gap.is_finite() => {
+            format!("{} [{}, {}]", three(g.gap), three(g.lo), three(g.hi))
+        }
+        _ => "-".into(),
+    }
+}
+
+/// The value of `metric` in a per-metric list.
+fn of<T: Copy>(v: &[(String, T)], metric: &str) -> Option<T> {
+    v.iter().find(|c| c.0 == metric).map(|c| c.1)
 }
 
 /// The main four densities (the ablation's run is shown in its own table).
@@ -258,18 +303,19 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
             }
         }
         let _ = writeln!(w, "{head}\n{rule}");
-        let mut row = "| *the seed alone* |".to_string();
-        for m in METRICS {
-            let c = p
-                .seed_coverage
-                .iter()
-                .find(|c| c.0 == m)
-                .map_or(f64::NAN, |c| c.1);
-            for _ in &r.at {
-                let _ = write!(row, " {} |", f(c));
+        for (label, refs) in [
+            ("*the seed alone*", &p.seed_coverage),
+            ("*oracle set (perfect lifting)*", &p.oracle_coverage),
+        ] {
+            let mut row = format!("| {label} |");
+            for m in METRICS {
+                let c = of(refs, m).unwrap_or(f64::NAN);
+                for _ in &r.at {
+                    let _ = write!(row, " {} |", f(c));
+                }
             }
+            let _ = writeln!(w, "{row}");
         }
-        let _ = writeln!(w, "{row}");
         for run in &p.runs {
             let mut row = format!("| {} |", run.density.label);
             for m in METRICS {
@@ -287,6 +333,7 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
     for (caption, file) in r.pictures.iter().filter(|p| p.1.contains("coverage")) {
         let _ = writeln!(w, "![{caption}]({file})\n\n*{caption}.*\n");
     }
+    gap_section(w, r);
 
     let _ = writeln!(
         w,
@@ -398,6 +445,67 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
         let _ = writeln!(w, "## Discussion\n\n{}", n.trim_end());
     }
     s
+}
+
+/// The gap closed (SPEC 8) of every run, with how its interval is made.
+fn gap_section(w: &mut String, r: &Results) {
+    let _ = writeln!(
+        w,
+        "## Gap closed (SPEC 8: how far from the seed towards perfect lifting of every annotation; higher is better)\n\n\
+         gap(S) = (C(G, {{s0}}) - C(G, S)) / (C(G, {{s0}}) - C(G, O)), with C the coverage above, s0 the \
+         seed and O the oracle set: the true 3D pose-pairs behind the protocol's annotations ({}), which \
+         the sampler never sees. 0: no better than the seed alone; 1: as good as perfect lifting of every \
+         annotation (a reference, not a ceiling). Both reference rows are computed by the same function \
+         as the densities.\n\n\
+         In brackets, a 95 % percentile bootstrap interval over G: each of {} replicates draws the \
+         protocol's {} ground-truth pairs with replacement and re-averages the three per-pair nearest \
+         distances (to the samples, to the seed and to the oracle set, each measured once) at the same \
+         draws; the interval runs from the 2.5th to the 97.5th percentile of the replicates' gaps. The \
+         draws come from a fixed random seed, the same for every density and metric of a protocol. The \
+         interval shows how much the figure depends on which ground-truth pairs were chosen, not how \
+         much it varies between sampler seeds; and as every density is measured on the same pairs, two \
+         densities' intervals overlapping is not by itself a test of their difference.\n",
+        r.protocols
+            .iter()
+            .map(|p| format!("{}: {}", p.name, p.oracle_pairs))
+            .collect::<Vec<_>>()
+            .join(", "),
+        r.bootstrap,
+        r.protocols.first().map(|p| p.ground_truth).unwrap_or(0)
+    );
+    let mut head = "| protocol | density |".to_string();
+    let mut rule = "|---|---|".to_string();
+    for m in METRICS {
+        for n in &r.at {
+            let _ = write!(head, " {m} {} |", count(*n));
+            rule.push_str("---:|");
+        }
+    }
+    let _ = writeln!(w, "{head}\n{rule}");
+    for p in &r.protocols {
+        for (label, refs) in [
+            ("*the seed alone*", &p.seed_gap),
+            ("*oracle set (perfect lifting)*", &p.oracle_gap),
+        ] {
+            let mut row = format!("| {} | {label} |", p.name);
+            for m in METRICS {
+                for _ in &r.at {
+                    let _ = write!(row, " {} |", fg(of(refs, m)));
+                }
+            }
+            let _ = writeln!(w, "{row}");
+        }
+        for run in &p.runs {
+            let mut row = format!("| {} | {} |", p.name, run.density.label);
+            for m in METRICS {
+                for n in &r.at {
+                    let _ = write!(row, " {} |", fg(run.gap_at(m, *n)));
+                }
+            }
+            let _ = writeln!(w, "{row}");
+        }
+    }
+    let _ = writeln!(w);
 }
 
 /// The discussion kept beside the report (`STEM-notes.md`), if there is one.

@@ -2,8 +2,8 @@
 //! for two protocols, written as one report.
 //!
 //! Stages, each kept in the work folder so that running the command again continues where it
-//! stopped: prepare the data, sample each density from the same seed, measure coverage and
-//! plausibility, embed by MDS, draw, report.
+//! stopped: prepare the data, sample each density from the same seed, measure coverage, gap
+//! closed and plausibility, embed by MDS, draw, report.
 
 use super::coverage::read_samples;
 use super::report::{self, Density, ProtocolResult, Results, RunResult};
@@ -16,7 +16,8 @@ use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{Candidates, DissimilarityKind, Likelihood};
 use pairlift_core::sampler::run::{ProposalKind, SampleSettings};
 use pairlift_core::view::{SIGMA_V, View, ViewKde};
-use pairlift_eval::coverage::{Metric, Set, coverage};
+use pairlift_eval::coverage::{Metric, Set, minima};
+use pairlift_eval::gap::{Gap, gap_closed};
 use pairlift_eval::metrics::{Prepared, d_c, d_i3};
 use pairlift_eval::plots::{Group, Panel, Series, write_coverage, write_scatter};
 use pairlift_eval::sheet::{nearest_row, write_sheet};
@@ -42,6 +43,9 @@ and `held-out` (knowledge base from --held-out-kb takes, ground truth from --hel
 Densities, all from the same seed: interaction coordinates, Cartesian, shape context (each with
 the velocity-biased proposal), prior only (unbiased proposal); and, for the paper protocol, the
 interaction-coordinate likelihood with the unbiased proposal (the ablation of Figs. 6-7).
+Gap closed (SPEC 8) against each protocol's oracle set (data/oracle.json: the mocap pose-pairs
+behind its annotations; never given to the sampler), with a 95 % bootstrap interval over the
+ground truth (--bootstrap replicates).
 Everything is kept in --out: run the same command again after an interruption to continue.")]
 pub struct SalsaArgs {
     /// The cmu-salsa folder (default: $PAIRLIFT_DATA/cmu-salsa).
@@ -104,6 +108,9 @@ pub struct SalsaArgs {
     /// A small version for CI: 10 clips of 10 frames, 60 ground-truth pairs, 1,000 samples.
     #[arg(long)]
     quick: bool,
+    /// Bootstrap replicates of the gap closed's interval (resampling the ground truth).
+    #[arg(long, default_value_t = pairlift_eval::gap::REPLICATES)]
+    bootstrap: usize,
     /// Threads (default: all cores); results do not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -225,6 +232,13 @@ struct CoverageCache {
     /// Mean and largest D_C (metres, aligned) from the seed over the plausibility samples.
     #[serde(default)]
     spread: Option<(f64, f64)>,
+    /// The sample counts of `nearest`: the tables' (a subset of `prefixes`).
+    #[serde(default)]
+    nearest_at: Vec<usize>,
+    /// Per metric, at each of `nearest_at`, min over the samples of D(g, s) for each
+    /// ground-truth pair g in order: what the gap closed's bootstrap re-averages.
+    #[serde(default)]
+    nearest: Vec<(String, Vec<Vec<f64>>)>,
 }
 
 pub fn run(a: SalsaArgs) -> Result<()> {
@@ -309,15 +323,29 @@ pub fn run(a: SalsaArgs) -> Result<()> {
         let densities: &[Density] = if pi == 0 { &DENSITIES } else { &DENSITIES[..4] };
         let plaus_views = plausibility_views(&kb, a.plausibility_views, a.seed)?;
         let gt_sets: Vec<Set> = METRICS.iter().map(|m| Set::new(*m, &gt)).collect();
-        // The baseline every density starts from: the seed alone as the sample set.
-        let seed_coverage: Vec<(String, f64)> = METRICS
+        // The baseline every density starts from (the seed alone as the sample set) and the
+        // reference of the gap closed (the oracle set), each g's nearest distance once.
+        let oracle = oracle_once(&data, &data_dir, kb.len())?;
+        let refs = references_once(&dir, &gt_sets, &seed, &oracle)?;
+        let seed_coverage: Vec<(String, f64)> = refs
             .iter()
-            .zip(&gt_sets)
-            .map(|(m, g)| {
-                let (c, _) = coverage(*m, g, &Set::new(*m, std::slice::from_ref(&seed)), &[1]);
-                (m.name().to_string(), c[0])
-            })
+            .map(|r| (r.metric.clone(), r.seed_coverage))
             .collect();
+        let oracle_coverage: Vec<(String, f64)> = refs
+            .iter()
+            .map(|r| (r.metric.clone(), r.oracle_coverage))
+            .collect();
+        // The reference rows through the same function as every run: 0 and 1 by definition.
+        let gap_of = |pick: &dyn Fn(&References) -> &[f64]| -> Vec<(String, Gap)> {
+            refs.iter()
+                .map(|r| {
+                    let g = gap_closed(&r.seed, pick(r), &r.oracle, a.bootstrap);
+                    (r.metric.clone(), g)
+                })
+                .collect()
+        };
+        let seed_gap = gap_of(&|r| &r.seed);
+        let oracle_gap = gap_of(&|r| &r.oracle);
         let gt_plausibility =
             plausibility(&kb, &evenly(&gt, sizes.plausibility_samples), &plaus_views);
         let mut runs = Vec::new();
@@ -325,7 +353,7 @@ pub fn run(a: SalsaArgs) -> Result<()> {
             let run_dir = dir.join("runs").join(d.key);
             sample_once(&a, &sizes, d, &run_dir, &ann, &seed, &stop)?;
             let cov = coverage_once(&sizes, &run_dir, &gt_sets, &kb, &plaus_views, &seed)?;
-            runs.push(run_result(d, &run_dir, &cov)?);
+            runs.push(run_result(d, &run_dir, &cov, &refs, a.bootstrap)?);
         }
         results.push(ProtocolResult {
             name: name.to_string(),
@@ -335,6 +363,10 @@ pub fn run(a: SalsaArgs) -> Result<()> {
             ground_truth: gt.len(),
             gt_plausibility,
             seed_coverage,
+            oracle_pairs: oracle.len(),
+            oracle_coverage,
+            seed_gap,
+            oracle_gap,
             runs,
         });
     }
@@ -383,6 +415,7 @@ pub fn run(a: SalsaArgs) -> Result<()> {
         clip_len: sizes.clip_len,
         plausibility_samples: sizes.plausibility_samples,
         plausibility_views: a.plausibility_views,
+        bootstrap: a.bootstrap,
         mds_explained: explained,
         mds_gt: sizes.mds_gt,
         mds_samples: sizes.mds_samples,
@@ -592,8 +625,30 @@ fn coverage_once(
         && c.samples == sizes.samples
         && c.gt == gt
     {
-        if c.spread.is_none() {
-            c.spread = Some(spread_of(&read_samples(dir, sizes.samples)?));
+        let nearest_ok = c.nearest_at == sizes.at
+            && c.nearest.len() == METRICS.len()
+            && c.nearest
+                .iter()
+                .all(|(_, v)| v.len() == sizes.at.len() && v.iter().all(|g| g.len() == gt));
+        if c.spread.is_none() || !nearest_ok {
+            let samples = read_samples(dir, sizes.samples)?;
+            if c.spread.is_none() {
+                c.spread = Some(spread_of(&samples));
+            }
+            if !nearest_ok {
+                // Measured before the gap closed was: the per-g minima at the tables' counts.
+                eprintln!("eval salsa: {}: nearest samples for the gap", dir.display());
+                c.nearest_at = sizes.at.clone();
+                c.nearest = METRICS
+                    .iter()
+                    .zip(gt_sets)
+                    .map(|(m, g)| {
+                        let mm = minima(*m, g, &Set::new(*m, &samples), &sizes.at);
+                        let v = (0..sizes.at.len()).map(|k| mm.per_g(k)).collect();
+                        (m.name().to_string(), v)
+                    })
+                    .collect();
+            }
             write_atomic(&cache, serde_json::to_string_pretty(&c)?.as_bytes())?;
         }
         return Ok(c);
@@ -615,11 +670,26 @@ fn coverage_once(
         seconds: Vec::new(),
         plausibility: plausibility(kb, &evenly(&samples, sizes.plausibility_samples), views),
         spread: Some(spread_of(&samples)),
+        nearest_at: sizes.at.clone(),
+        nearest: Vec::new(),
     };
     for (m, g) in METRICS.iter().zip(gt_sets) {
         let t = Instant::now();
         let s = Set::new(*m, &samples);
-        let (c, _) = coverage(*m, g, &s, &prefixes);
+        let mm = minima(*m, g, &s, &prefixes);
+        let c = mm.coverage();
+        let nearest = sizes
+            .at
+            .iter()
+            .map(|n| {
+                let k = prefixes
+                    .iter()
+                    .position(|p| p == n)
+                    .expect("the curve holds the tables' counts");
+                mm.per_g(k)
+            })
+            .collect();
+        out.nearest.push((m.name().to_string(), nearest));
         let secs = t.elapsed().as_secs_f64();
         eprintln!(
             "eval salsa: {}: {} x {} in {secs:.1} s",
@@ -634,8 +704,115 @@ fn coverage_once(
     Ok(out)
 }
 
+/// Each ground-truth pair's distance to the seed and to its nearest oracle pair, for one metric.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+struct References {
+    metric: String,
+    seed: Vec<f64>,
+    oracle: Vec<f64>,
+    /// C(G, {s0}) and C(G, O), averaged as the coverage tables are.
+    seed_coverage: f64,
+    oracle_coverage: f64,
+}
+
+/// The references of a protocol's gap closed, cached in `DIR/references.json`.
+#[derive(Serialize, Deserialize)]
+struct ReferenceCache {
+    gt: usize,
+    oracle: usize,
+    seed: Vec<[f64; 3]>,
+    metrics: Vec<References>,
+}
+
+/// The per-g minima of the seed alone and of the oracle set, for every metric: measured once
+/// and cached in `DIR/references.json` (measured again where G, O or the seed differ).
+fn references_once(
+    dir: &Path,
+    gt_sets: &[Set],
+    seed: &PosePair,
+    oracle: &[PosePair],
+) -> Result<Vec<References>> {
+    let cache = dir.join("references.json");
+    let gt = gt_sets.first().map_or(0, |s| s.len());
+    let seed_rows = seed.to_rows().to_vec();
+    if let Ok(text) = std::fs::read_to_string(&cache)
+        && let Ok(c) = serde_json::from_str::<ReferenceCache>(&text)
+        && c.gt == gt
+        && c.oracle == oracle.len()
+        && c.seed == seed_rows
+        && c.metrics
+            .iter()
+            .map(|r| r.metric.as_str())
+            .eq(METRICS.iter().map(|m| m.name()))
+    {
+        return Ok(c.metrics);
+    }
+    let metrics = references(gt_sets, seed, oracle);
+    let c = ReferenceCache {
+        gt,
+        oracle: oracle.len(),
+        seed: seed_rows,
+        metrics,
+    };
+    write_atomic(&cache, serde_json::to_string_pretty(&c)?.as_bytes())?;
+    Ok(c.metrics)
+}
+
+/// The per-g minima of the seed alone and of the oracle set, for every metric.
+fn references(gt_sets: &[Set], seed: &PosePair, oracle: &[PosePair]) -> Vec<References> {
+    METRICS
+        .iter()
+        .zip(gt_sets)
+        .map(|(m, g)| {
+            let t = Instant::now();
+            let s0 = minima(*m, g, &Set::new(*m, std::slice::from_ref(seed)), &[1]);
+            let o = minima(*m, g, &Set::new(*m, oracle), &[oracle.len()]);
+            eprintln!(
+                "eval salsa: {}: {} x {} oracle pairs in {:.1} s",
+                m.name(),
+                g.len(),
+                oracle.len(),
+                t.elapsed().as_secs_f64()
+            );
+            References {
+                metric: m.name().to_string(),
+                seed: s0.per_g(0),
+                oracle: o.per_g(0),
+                seed_coverage: s0.coverage()[0],
+                oracle_coverage: o.coverage()[0],
+            }
+        })
+        .collect()
+}
+
+/// A protocol's oracle set (`DIR/oracle.json`), written from views.json first where the folder
+/// was prepared before `prepare salsa` wrote it; one pair an annotation.
+fn oracle_once(data: &Path, dir: &Path, annotations: usize) -> Result<Vec<PosePair>> {
+    let path = dir.join("oracle.json");
+    if !path.is_file() {
+        eprintln!("eval salsa: {}: writing it from views.json", path.display());
+        prepare::backfill_oracle(data, dir, annotations)?;
+    }
+    let oracle = pairlift_io::json::read_posepairs(&path)?;
+    if oracle.len() != annotations {
+        bail!(
+            "{}: {} pose-pairs for {} annotations; remove it to write it again",
+            path.display(),
+            oracle.len(),
+            annotations
+        );
+    }
+    Ok(oracle)
+}
+
 /// What the report shows of one run.
-fn run_result(d: &Density, dir: &Path, cov: &CoverageCache) -> Result<RunResult> {
+fn run_result(
+    d: &Density,
+    dir: &Path,
+    cov: &CoverageCache,
+    refs: &[References],
+    bootstrap: usize,
+) -> Result<RunResult> {
     let m = read_run_json(dir)?;
     let diag = &m["diagnostics"];
     let chains = m["chains"].as_array().cloned().unwrap_or_default();
@@ -660,6 +837,18 @@ fn run_result(d: &Density, dir: &Path, cov: &CoverageCache) -> Result<RunResult>
             .as_f64()
             .unwrap_or(f64::NAN),
         spread: cov.spread.unwrap_or((f64::NAN, f64::NAN)),
+        gap_at: cov.nearest_at.clone(),
+        gap: refs
+            .iter()
+            .filter_map(|r| {
+                let (_, per_n) = cov.nearest.iter().find(|c| c.0 == r.metric)?;
+                let g = per_n
+                    .iter()
+                    .map(|s| gap_closed(&r.seed, s, &r.oracle, bootstrap))
+                    .collect();
+                Some((r.metric.to_string(), g))
+            })
+            .collect(),
     })
 }
 
