@@ -206,6 +206,153 @@ pub fn bone_lengths(person: &Person) -> [f64; NJ] {
     l
 }
 
+/// Each person's bone lengths, metres, by child joint (index 0 unused): fixed for a whole run.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Skeleton {
+    pub lengths: [[f64; NJ]; 2],
+}
+
+impl Skeleton {
+    /// The bone lengths that parameters `theta` carry.
+    pub fn of(theta: &Params) -> Self {
+        let mut lengths = [[0.0; NJ]; 2];
+        for (p, l) in lengths.iter_mut().enumerate() {
+            for (c, lc) in l.iter_mut().enumerate().skip(1) {
+                *lc = theta.0[p * NP + bone_offset(c) + 2];
+            }
+        }
+        Skeleton { lengths }
+    }
+
+    /// The largest |length - this skeleton's| over the bones of `theta`, metres.
+    pub fn max_deviation(&self, theta: &Params) -> f64 {
+        let other = Skeleton::of(theta);
+        (0..2)
+            .flat_map(|p| (1..NJ).map(move |c| (p, c)))
+            .map(|(p, c)| (other.lengths[p][c] - self.lengths[p][c]).abs())
+            .fold(0.0, f64::max)
+    }
+
+    /// `theta` with this skeleton's bone lengths (bone directions and roots kept).
+    pub fn refit(&self, theta: &Params) -> Params {
+        let mut t = *theta;
+        for p in 0..2 {
+            for c in 1..NJ {
+                t.0[p * NP + bone_offset(c) + 2] = self.lengths[p][c];
+            }
+        }
+        t
+    }
+
+    /// Whether every length is finite and positive.
+    pub fn is_valid(&self) -> bool {
+        self.lengths
+            .iter()
+            .all(|l| l[1..].iter().all(|x| x.is_finite() && *x > 0.0))
+    }
+}
+
+/// The pair moved rigidly so that person A's root frame is the world frame: A's pelvis at the
+/// origin, A's left/up/forward along +x/+y/+z. The target is invariant under a common rigid
+/// motion, so this fixes the gauge for the chain's state, for what is written and for the
+/// diagnostics.
+pub fn gauge_fix(pair: &PosePair) -> PosePair {
+    let rot = DQuat::from_mat3(&root_frame(&pair.person(0)))
+        .normalize()
+        .inverse();
+    let origin = pair.0[joint::PELVIS];
+    PosePair(pair.0.map(|p| rot * (p - origin)))
+}
+
+/// The parameters of a pair in the gauge of [`gauge_fix`], person A's root exactly zero.
+pub fn gauge_params(pair: &PosePair) -> Params {
+    let mut t = ik(&gauge_fix(pair));
+    t.0[..6].fill(0.0);
+    t
+}
+
+/// Which of the 108 parameters the chain moves: not person A's root (the gauge), and bone
+/// lengths only where `bones` is set.
+pub fn free_mask(bones: bool) -> [bool; NP2] {
+    let mut m = [true; NP2];
+    m[..6].fill(false);
+    for p in 0..2 {
+        for c in 1..NJ {
+            m[p * NP + bone_offset(c) + 2] = bones;
+        }
+    }
+    m
+}
+
+/// The chain's coordinates for person B's root rotation: R_B = Q exp(r), with Q the seed's B
+/// root rotation, so that the seed sits at r = 0, far from the rotation-vector chart's edge
+/// at |r| = pi (a pair facing each other has B turned by pi relative to A: in plain rotation
+/// vectors it would sit on that edge). Every other parameter is as [`Params`] has it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Chart {
+    pub q_b: DQuat,
+}
+
+impl Chart {
+    /// The chart centred on parameters `seed` (in the gauge of [`gauge_params`]).
+    pub fn centred_on(seed: &Params) -> Self {
+        Chart {
+            q_b: DQuat::from_scaled_axis(DVec3::from_slice(&seed.0[NP..NP + 3])).normalize(),
+        }
+    }
+
+    /// The chart centred on `seed` and the seed in its coordinates (B's root rotation exactly 0).
+    pub fn start(seed: &Params) -> (Chart, Params) {
+        let c = Chart::centred_on(seed);
+        let mut x = c.from_params(seed);
+        x.0[NP..NP + 3].fill(0.0);
+        (c, x)
+    }
+
+    /// The identity chart: chain coordinates are plain parameters.
+    pub const IDENTITY: Chart = Chart {
+        q_b: DQuat::IDENTITY,
+    };
+
+    /// Plain parameters (for FK and the prior) from chain coordinates.
+    pub fn to_params(&self, x: &Params) -> Params {
+        let mut t = *x;
+        let r = DVec3::from_slice(&x.0[NP..NP + 3]);
+        let rb = (self.q_b * DQuat::from_scaled_axis(r)).normalize();
+        let rb = if rb.w < 0.0 { -rb } else { rb };
+        t.0[NP..NP + 3].copy_from_slice(&rb.to_scaled_axis().to_array());
+        t
+    }
+
+    /// Chain coordinates from plain parameters (the inverse of [`Chart::to_params`] on the
+    /// chart's ball).
+    pub fn from_params(&self, t: &Params) -> Params {
+        let mut x = *t;
+        let rb = DQuat::from_scaled_axis(DVec3::from_slice(&t.0[NP..NP + 3]));
+        let r = (self.q_b.inverse() * rb).normalize();
+        let r = if r.w < 0.0 { -r } else { r };
+        x.0[NP..NP + 3].copy_from_slice(&r.to_scaled_axis().to_array());
+        x
+    }
+}
+
+/// log of the Haar (uniform rotation) measure's density in rotation-vector coordinates,
+/// 2 (1 - cos |r|) / |r|^2, on the principal ball |r| <= pi (-infinity outside it). Person B's
+/// root rotation relative to A is sampled against this reference (in the coordinates of a
+/// [`Chart`]; left multiplication keeps Haar measure), so that no orientation of one person
+/// relative to the other is favoured by the coordinates.
+pub fn log_haar(r: DVec3) -> f64 {
+    let a = r.length();
+    if a > std::f64::consts::PI || !a.is_finite() {
+        return f64::NEG_INFINITY;
+    }
+    if a < 1e-8 {
+        return -a * a / 12.0;
+    }
+    let h = (0.5 * a).sin() / (0.5 * a);
+    2.0 * h.ln()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -221,6 +368,71 @@ mod tests {
             .zip(&back)
             .map(|(a, b)| (*a - *b).length())
             .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn gauge_fix_keeps_the_shape_and_zeroes_a_root() {
+        let pair = crate::testutil::facing_pair();
+        let t = gauge_params(&pair);
+        assert!(t.0[..6].iter().all(|x| *x == 0.0));
+        let back = fk(&t);
+        // Distances between all joints are those of the input: a rigid motion.
+        let mut worst: f64 = 0.0;
+        for a in 0..34 {
+            for b in 0..34 {
+                let d0 = (pair.0[a] - pair.0[b]).length();
+                let d1 = (back.0[a] - back.0[b]).length();
+                worst = worst.max((d0 - d1).abs());
+            }
+        }
+        assert!(worst < 1e-12, "{worst}");
+        assert!(back.0[joint::PELVIS].length() < 1e-15);
+    }
+
+    #[test]
+    fn refit_sets_every_bone_and_keeps_directions() {
+        let pair = crate::testutil::facing_pair();
+        let t = gauge_params(&pair);
+        let mut sk = Skeleton::of(&t);
+        sk.lengths[1][joint::L_ELBOW] = 0.5;
+        let r = sk.refit(&t);
+        assert_eq!(sk.max_deviation(&r), 0.0);
+        let lens = bone_lengths(&fk(&r).person(1));
+        assert!((lens[joint::L_ELBOW] - 0.5).abs() < 1e-12);
+        let mask = free_mask(false);
+        assert_eq!(mask.iter().filter(|m| **m).count(), 108 - 6 - 32);
+    }
+
+    #[test]
+    fn the_chart_centres_the_seed_and_round_trips() {
+        let t = gauge_params(&crate::testutil::facing_pair());
+        // A facing pair: B is turned by pi relative to A, on the plain chart's edge.
+        assert!((DVec3::from_slice(&t.0[NP..NP + 3]).length() - std::f64::consts::PI).abs() < 1e-9);
+        let c = Chart::centred_on(&t);
+        let x = c.from_params(&t);
+        assert!(DVec3::from_slice(&x.0[NP..NP + 3]).length() < 1e-12);
+        let mut y = x;
+        y.0[NP] += 0.3;
+        y.0[NP + 2] -= 0.2;
+        let back = c.from_params(&c.to_params(&y));
+        assert!((0..NP2).all(|k| (back.0[k] - y.0[k]).abs() < 1e-12));
+        // The same pose either way.
+        let p1 = fk(&c.to_params(&x));
+        let p0 = fk(&t);
+        assert!((0..34).all(|k| (p1.0[k] - p0.0[k]).length() < 1e-12));
+    }
+
+    #[test]
+    fn haar_density_matches_its_closed_form() {
+        assert_eq!(log_haar(DVec3::ZERO), 0.0);
+        let r = DVec3::new(0.3, -1.0, 0.5);
+        let a: f64 = r.length();
+        let h = 2.0 * (1.0 - a.cos()) / (a * a);
+        assert!((log_haar(r) - h.ln()).abs() < 1e-12);
+        assert_eq!(log_haar(DVec3::new(3.2, 0.0, 0.0)), f64::NEG_INFINITY);
+        // Near zero the series agrees with the closed form.
+        let s = DVec3::new(1e-9, 0.0, 0.0);
+        assert!(log_haar(s).abs() < 1e-16);
     }
 
     #[test]

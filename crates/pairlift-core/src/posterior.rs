@@ -40,85 +40,253 @@ pub fn log_posterior(log_prior: f64, log_likelihood: f64) -> f64 {
     }
 }
 
+use crate::frame::LocalFrame;
+use crate::ic;
 use crate::likelihood::{Dissimilarity, Likelihood, ViewMatch};
-use crate::pose::{Params, fk};
+use crate::pose::{Chart, Params, Skeleton, fk, log_haar};
 use crate::prior::{JointLimits, PhysicalPrior, PriorEval};
 use crate::skeleton::PosePair;
-use crate::view::View;
+use crate::view::{View, ViewKde};
 
-/// Everything one evaluation of the pair posterior found.
+/// Everything one evaluation of the pair posterior at a chain state (theta, views) found.
 #[derive(Clone, Debug)]
 pub struct PairEval {
     /// The pair's joint positions.
     pub pair: PosePair,
     pub prior: PriorEval,
-    /// log L; -infinity where the pair has no local frame.
+    /// log L-hat_V = logsumexp_i(l_i) - log m over the state's views; -infinity where the pair
+    /// has no local frame.
     pub log_likelihood: f64,
-    /// log prior + log L, untruncated.
+    /// log prior + log L-hat_V, untruncated.
     pub log_posterior: f64,
-    /// The truncated log density the chain targets (eq. 11).
+    /// sum_i log p(v_i), the view density of the state's views (eq. 5).
+    pub log_views: f64,
+    /// The reference measure's log density: Haar on B's root rotation, and the bone box.
+    pub log_reference: f64,
+    /// The log density the chain targets (see [`PairPosterior`]).
     pub log_target: f64,
     /// Each view sample's best annotation.
     pub matches: Vec<ViewMatch>,
 }
 
-/// The truncated pair posterior of eq. 11 over a fixed set of view samples.
+/// The joint target of a chain over theta and its m view samples (SPEC 6, 7):
 ///
-/// The views are fixed for a chain ("common random views"): a fresh draw at each evaluation
-/// makes log L a noisy estimate (its spread on salsa is hundreds of nats against a truncation
-/// window of +-4.6), which freezes a pseudo-marginal chain; fixed views make the target a
-/// deterministic function, so plain Metropolis-Hastings is exact for it, and different chains
-/// draw different views.
+/// log pi(theta, V) = trunc(log prior(theta) + log((1/m) sum_i exp l_i(theta, v_i)))
+///                    + sum_i log p(v_i) + log h(r_B)
+///
+/// The truncation of eq. 11 applies to the non-view factor only. The theta-marginal is
+/// E_V[trunc(prior x L-hat_V)], V drawn from the view KDE: without truncation it is exactly the
+/// paper's view-marginalised posterior prior x L. With the views frozen (`views_move` off) it is
+/// v1's target, prior x L-hat under those views. h is the Haar density of B's root rotation
+/// in the chain's [`Chart`] (person A's root is the gauge and never moves), see
+/// [`crate::pose::log_haar`].
 pub struct PairPosterior<'a, L: JointLimits, D: Dissimilarity> {
     pub prior: &'a PhysicalPrior<L>,
     pub likelihood: &'a Likelihood<'a, D>,
-    pub views: Vec<View>,
-    /// `None`: no likelihood term (prior only, as in the paper's Fig. 6a).
+    pub kde: &'a ViewKde,
+    /// `false`: no likelihood term (prior only, as in the paper's Fig. 6a).
     pub use_likelihood: bool,
     pub truncation: Option<Truncation>,
+    /// Bone lengths may move within this box about `skeleton` (metres); `None`: the moves
+    /// never change them.
+    pub bones: Option<(Skeleton, f64)>,
+    /// The chain's coordinates of B's root rotation (theta here is in chain coordinates).
+    pub chart: Chart,
 }
 
 impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
-    /// Evaluates the posterior at parameters `theta`.
-    pub fn evaluate(&self, theta: &Params) -> PairEval {
-        self.evaluate_near(theta, &[])
+    /// Evaluates the target at (theta, views).
+    pub fn evaluate(&self, theta: &Params, views: &[View]) -> PairEval {
+        self.evaluate_near(theta, views, None)
     }
 
     /// As [`PairPosterior::evaluate`], each view's search starting from the best annotation of
     /// a nearby state (`near`, e.g. the chain's current state): faster, the same result.
-    pub fn evaluate_near(&self, theta: &Params, near: &[ViewMatch]) -> PairEval {
-        let pair = fk(theta);
-        let prior = self.prior.evaluate(&pair, theta);
-        let mut matches = Vec::with_capacity(self.views.len());
+    pub fn evaluate_near(
+        &self,
+        theta: &Params,
+        views: &[View],
+        near: Option<&PairEval>,
+    ) -> PairEval {
+        let plain = self.chart.to_params(theta);
+        let pair = fk(&plain);
+        let prior = self.prior.evaluate(&pair, &plain);
+        let mut matches = Vec::with_capacity(views.len());
+        let near_matches = near.map_or(&[][..], |e| &e.matches[..]);
         let log_likelihood = if !self.use_likelihood {
             0.0
         } else if prior.log_prior == f64::NEG_INFINITY {
             f64::NEG_INFINITY
         } else {
             let mut hints = [0usize; 64];
-            let nh = near.len().min(hints.len());
-            for (h, m) in hints.iter_mut().zip(&near[..nh]) {
+            let nh = near_matches.len().min(hints.len());
+            for (h, m) in hints.iter_mut().zip(&near_matches[..nh]) {
                 *h = m.best;
             }
             self.likelihood
-                .log_likelihood_from(&pair, &self.views, &hints[..nh], &mut matches)
+                .log_likelihood_from(&pair, views, &hints[..nh], &mut matches)
                 .unwrap_or(f64::NEG_INFINITY)
         };
+        let same_views = near.is_some_and(|e| {
+            e.matches.len() == views.len() && e.matches.iter().zip(views).all(|(m, v)| m.view == *v)
+        });
+        let log_views = match near {
+            Some(e) if same_views => e.log_views,
+            _ if self.use_likelihood => views.iter().map(|v| self.kde.log_density(*v)).sum(),
+            _ => 0.0,
+        };
+        self.finish(theta, pair, prior, log_likelihood, log_views, matches)
+    }
+
+    /// The evaluation after view `i` of the state evaluated as `e` is replaced by `v`: only
+    /// that view's match is searched again (its old best annotation first).
+    pub fn evaluate_view(&self, theta: &Params, e: &PairEval, i: usize, v: View) -> PairEval {
+        let mut matches = e.matches.clone();
+        let old = matches[i];
+        let log_views = e.log_views - self.kde.log_density(old.view) + self.kde.log_density(v);
+        let log_likelihood = match LocalFrame::of(&e.pair) {
+            Ok(frame) if e.prior.log_prior > f64::NEG_INFINITY => {
+                let q = ic::Query::new(Likelihood::<D>::project(&e.pair, &frame, v));
+                matches[i] = self.likelihood.best_match_from(&q, v, Some(old.best));
+                crate::likelihood::combine(&matches)
+            }
+            _ => f64::NEG_INFINITY,
+        };
+        self.finish(theta, e.pair, e.prior, log_likelihood, log_views, matches)
+    }
+
+    fn finish(
+        &self,
+        theta: &Params,
+        pair: PosePair,
+        prior: PriorEval,
+        log_likelihood: f64,
+        log_views: f64,
+        matches: Vec<ViewMatch>,
+    ) -> PairEval {
         let log_posterior = log_posterior(prior.log_prior, log_likelihood);
-        let log_target = match self.truncation {
+        let mut log_reference = log_haar(glam::DVec3::from_slice(
+            &theta.0[crate::pose::NP..crate::pose::NP + 3],
+        ));
+        if let Some((sk, tol)) = &self.bones
+            && sk.max_deviation(theta) > *tol
+        {
+            log_reference = f64::NEG_INFINITY;
+        }
+        let trunc = match self.truncation {
             Some(t) => t.apply(log_posterior),
             None => log_posterior,
+        };
+        let log_target = if trunc == f64::NEG_INFINITY || log_reference == f64::NEG_INFINITY {
+            f64::NEG_INFINITY
+        } else {
+            trunc + log_views + log_reference
         };
         PairEval {
             pair,
             prior,
             log_likelihood,
             log_posterior,
+            log_views,
+            log_reference,
             log_target,
             matches,
         }
     }
 }
+
+/// Directions spread evenly over the sphere (a Fibonacci lattice), as views.
+pub fn sphere_views(n: usize) -> Vec<View> {
+    let golden = std::f64::consts::PI * (3.0 - 5f64.sqrt());
+    (0..n)
+        .map(|k| {
+            let b = 1.0 - 2.0 * (k as f64 + 0.5) / n as f64;
+            let r = (1.0 - b * b).sqrt();
+            let t = golden * k as f64;
+            View::from_local_direction(glam::DVec3::new(r * t.cos(), b, r * t.sin()))
+        })
+        .collect()
+}
+
+/// The best view of a pair and its l: max over directions of l(theta, v), found on a lattice of
+/// `grid` directions and refined by compass search (steps 0.05 rad halved down to below
+/// `tolerance` rad) from the best four. `None` where the pair has no local frame.
+pub fn best_view<D: Dissimilarity>(
+    likelihood: &Likelihood<'_, D>,
+    pair: &PosePair,
+    grid: usize,
+    tolerance: f64,
+) -> Option<(View, f64)> {
+    let frame = LocalFrame::of(pair).ok()?;
+    let l_of = |v: View| {
+        let q = ic::Query::new(Likelihood::<D>::project(pair, &frame, v));
+        likelihood.best_match_from(&q, v, None).l
+    };
+    let mut scored: Vec<(View, f64)> = sphere_views(grid)
+        .into_iter()
+        .map(|v| (v, l_of(v)))
+        .collect();
+    scored.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let mut best: Option<(View, f64)> = None;
+    for &(v0, l0) in scored.iter().take(4) {
+        let mut cur = (v0, l0);
+        let mut step = 0.05;
+        while step >= tolerance {
+            let c = cur.0;
+            let trials = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)];
+            let found = trials
+                .iter()
+                .map(|(dp, dq)| View::new(c.psi + dp, c.phi + dq))
+                .map(|v| (v, l_of(v)))
+                .filter(|(_, l)| *l > cur.1)
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            match found {
+                Some(b) => cur = b,
+                None => step *= 0.5,
+            }
+        }
+        if best.is_none_or(|b| cur.1 > b.1) {
+            best = Some(cur);
+        }
+    }
+    best.map(|(v, l)| (View::from_local_direction(v.local_direction()), l))
+}
+
+/// The reference level log f0 of eq. 11 for a seed, deterministic and the same for every chain:
+///
+/// log f0 = log prior(seed) - (d* + margin) / (2 sigma_l^2) - log m
+///
+/// d* the seed's best dissimilarity over all views ([`best_view`]): the level of a state one of
+/// whose views matches an annotation `margin` worse than the seed's best view does (a chain at
+/// stationarity holds about one view on its pose's best match, so its level is about
+/// log prior + l_best - log m). Returns the level and the best view (where there is a
+/// likelihood).
+pub fn reference_level<L: JointLimits, D: Dissimilarity>(
+    prior: &PhysicalPrior<L>,
+    likelihood: Option<&Likelihood<'_, D>>,
+    seed: &Params,
+    m: usize,
+    margin: f64,
+) -> Option<(f64, Option<View>)> {
+    let pair = fk(seed);
+    let lp = prior.evaluate(&pair, seed).log_prior;
+    if !lp.is_finite() {
+        return None;
+    }
+    match likelihood {
+        None => Some((lp, None)),
+        Some(lik) => {
+            let (v, l) = best_view(lik, &pair, BEST_VIEW_GRID, BEST_VIEW_TOLERANCE)?;
+            let s2 = 2.0 * lik.sigma_l() * lik.sigma_l();
+            Some((lp + l - margin / s2 - (m.max(1) as f64).ln(), Some(v)))
+        }
+    }
+}
+
+/// Directions on the lattice of [`best_view`]'s first search (about 7 degrees apart).
+pub const BEST_VIEW_GRID: usize = 800;
+/// The compass search's last step, radians.
+pub const BEST_VIEW_TOLERANCE: f64 = 2e-4;
 
 #[cfg(test)]
 mod tests {

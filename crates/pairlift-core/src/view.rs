@@ -323,14 +323,17 @@ impl ViewKde {
         self.sigma
     }
 
-    /// log f(v), in log space (logsumexp over kernels).
+    /// log f(v), in log space (logsumexp over kernels), over psi in [-pi, pi) and phi unfolded.
     pub fn log_density(&self, v: View) -> f64 {
         let s2 = 2.0 * self.sigma * self.sigma;
         let norm = -(PI * s2).ln() - (self.centres.len() as f64).ln();
-        let terms = self.centres.iter().map(|c| {
+        // psi is on the circle: each kernel is a wrapped normal in psi, of which the nearest
+        // two images count (the next is over 3 pi away: below e^-170 at sigma_v = 0.5).
+        let terms = self.centres.iter().flat_map(|c| {
             let dp = wrap(v.psi - c.psi);
             let df = v.phi - c.phi;
-            -(dp * dp + df * df) / s2
+            let dq = dp - 2.0 * PI * dp.signum();
+            [-(dp * dp + df * df) / s2, -(dq * dq + df * df) / s2]
         });
         crate::math::logsumexp(terms) + norm
     }

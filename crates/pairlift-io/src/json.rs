@@ -551,3 +551,150 @@ mod tests {
         assert!(write_atomic(&dir.join("missing/out.json"), b"{}").is_err());
     }
 }
+
+/// The bone names of a `pairlift.skeleton` file: each non-root joint names the bone that ends
+/// at it.
+fn bone_names() -> impl Iterator<Item = (usize, &'static str)> {
+    pairlift_core::skeleton::NAMES
+        .iter()
+        .copied()
+        .enumerate()
+        .skip(1)
+}
+
+/// A skeleton as `pairlift.skeleton` JSON: `{"format": "pairlift.skeleton", "version": 1,
+/// "units": "m", "persons": [{"r_hip": 0.09, ...}, {...}]}`, each bone named by the joint it
+/// ends at. run.json's "skeleton" is this object, so a run's skeleton can be given to another.
+pub fn skeleton_value(sk: &pairlift_core::pose::Skeleton) -> Value {
+    let persons: Vec<Value> = sk
+        .lengths
+        .iter()
+        .map(|l| {
+            Value::Object(
+                bone_names()
+                    .map(|(c, n)| (n.to_string(), serde_json::json!(l[c])))
+                    .collect(),
+            )
+        })
+        .collect();
+    serde_json::json!({"format": "pairlift.skeleton", "version": 1, "units": "m", "persons": persons})
+}
+
+/// Reads a `pairlift.skeleton` file (see [`skeleton_value`]); every bone of both persons must
+/// be given, finite and between 1 mm and 2 m.
+pub fn read_skeleton(path: &Path) -> Result<pairlift_core::pose::Skeleton, FormatError> {
+    let v = read_json(path)?;
+    skeleton_from_value(path, &v)
+}
+
+/// Parses a `pairlift.skeleton` object; errors name `path` and the place.
+pub fn skeleton_from_value(
+    path: &Path,
+    v: &Value,
+) -> Result<pairlift_core::pose::Skeleton, FormatError> {
+    let got = v.get("format").and_then(Value::as_str);
+    if got != Some("pairlift.skeleton") {
+        return Err(invalid(
+            path,
+            "top level",
+            format!("\"format\" must be \"pairlift.skeleton\", found {got:?}"),
+        ));
+    }
+    if v.get("version").and_then(Value::as_u64) != Some(1) {
+        return Err(invalid(path, "top level", "\"version\" must be 1"));
+    }
+    if v.get("units").and_then(Value::as_str) != Some("m") {
+        return Err(invalid(
+            path,
+            "top level",
+            "\"units\" must be \"m\" (bone lengths in metres)",
+        ));
+    }
+    let persons = v.get("persons").and_then(Value::as_array).ok_or_else(|| {
+        invalid(
+            path,
+            "top level",
+            "\"persons\" must be a list of two objects",
+        )
+    })?;
+    if persons.len() != 2 {
+        return Err(invalid(
+            path,
+            "\"persons\"",
+            format!("two persons needed (A, then B), found {}", persons.len()),
+        ));
+    }
+    let mut lengths = [[0.0; NJ]; 2];
+    for (p, obj) in persons.iter().enumerate() {
+        let at = format!("persons[{p}]");
+        let obj = obj
+            .as_object()
+            .ok_or_else(|| invalid(path, &at, "must be an object of bone lengths"))?;
+        for key in obj.keys() {
+            if !bone_names().any(|(_, n)| n == key) {
+                return Err(invalid(
+                    path,
+                    &at,
+                    format!(
+                        "unknown bone {key:?} (bones are named by the joint they end at: r_hip ... r_wrist; the pelvis has none)"
+                    ),
+                ));
+            }
+        }
+        for (c, n) in bone_names() {
+            let x = obj
+                .get(n)
+                .ok_or_else(|| invalid(path, &at, format!("bone {n:?} is missing")))?
+                .as_f64()
+                .ok_or_else(|| invalid(path, &at, format!("bone {n:?} must be a number")))?;
+            if !(0.001..=2.0).contains(&x) {
+                return Err(invalid(
+                    path,
+                    &at,
+                    format!(
+                        "bone {n:?} is {x} m: lengths must be between 0.001 and 2 m (is the file in metres?)"
+                    ),
+                ));
+            }
+            lengths[p][c] = x;
+        }
+    }
+    Ok(pairlift_core::pose::Skeleton { lengths })
+}
+
+#[cfg(test)]
+mod skeleton_tests {
+    use super::*;
+
+    fn demo_skeleton() -> pairlift_core::pose::Skeleton {
+        let theta = pairlift_core::pose::gauge_params(&pairlift_core::demo::couple(0.0));
+        pairlift_core::pose::Skeleton::of(&theta)
+    }
+
+    #[test]
+    fn skeleton_round_trips_and_bad_files_are_named() {
+        let sk = demo_skeleton();
+        let dir = std::env::temp_dir().join(format!("pairlift-sk-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("sk.json");
+        let v = skeleton_value(&sk);
+        std::fs::write(&p, v.to_string()).unwrap();
+        assert_eq!(read_skeleton(&p).unwrap(), sk);
+        let mut bad = v.clone();
+        bad["persons"][1].as_object_mut().unwrap().remove("l_elbow");
+        let e = skeleton_from_value(&p, &bad).unwrap_err().to_string();
+        assert!(
+            e.contains("sk.json") && e.contains("persons[1]") && e.contains("l_elbow"),
+            "{e}"
+        );
+        let mut cm = v.clone();
+        cm["persons"][0]["r_knee"] = serde_json::json!(43.0);
+        let e = skeleton_from_value(&p, &cm).unwrap_err().to_string();
+        assert!(e.contains("metres"), "{e}");
+        let mut extra = v;
+        extra["persons"][0]["tail"] = serde_json::json!(0.3);
+        let e = skeleton_from_value(&p, &extra).unwrap_err().to_string();
+        assert!(e.contains("unknown bone \"tail\""), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -13,6 +13,16 @@ use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
+/// The run folder format this version writes: 2 (sampler v2: gauge-fixed samples, fixed
+/// skeletons, moving views, per-move statistics). Folders of format 1 can be read (view, lift,
+/// eval) but not resumed.
+pub const RUN_FORMAT_VERSION: u64 = 2;
+
+/// The format version of a run folder's run.json (1 where it predates the field's meaning).
+pub fn run_format_version(meta: &serde_json::Value) -> u64 {
+    meta["version"].as_u64().unwrap_or(1)
+}
+
 /// Size of the .npy header we write (a multiple of 64, room for any row count).
 pub const NPY_HEADER: usize = 128;
 const ROW_BYTES: u64 = (NJ2 * 3 * 4) as u64;

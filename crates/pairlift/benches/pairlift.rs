@@ -9,14 +9,14 @@ use pairlift::reference::{Fixture, all_takes, fixture, salsa_dir};
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::ic::{self, Query, Weights};
 use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood};
-use pairlift_core::pose::{Params, ik};
+use pairlift_core::pose::{free_mask, gauge_params};
 use pairlift_core::posterior::{PairPosterior, Truncation};
 use pairlift_core::prior::{Anatomical, PhysicalPrior};
 use pairlift_core::sampler::gaussian::Gaussian;
 use pairlift_core::sampler::pair::chain_rng;
 use pairlift_core::sampler::run::SampleSettings;
 use pairlift_core::sampler::velocity::VelocityBiased;
-use pairlift_core::sampler::{ChainState, Proposal, step};
+use pairlift_core::sampler::{DiagonalMove, Kernel, MoveCount, Phase, State, Widths};
 use pairlift_core::view::{SIGMA_V, View, ViewKde};
 use std::sync::OnceLock;
 
@@ -127,32 +127,49 @@ fn target<'a>(
     fx: &'a Fixture,
     prior: &'a PhysicalPrior<Anatomical>,
     lik: &'a Likelihood<'a>,
-) -> PairPosterior<'a, Anatomical, InteractionCoordinates> {
+    kde: &'a ViewKde,
+) -> (
+    PairPosterior<'a, Anatomical, InteractionCoordinates>,
+    Vec<View>,
+) {
     let (views, _) = views_and_queries(fx);
+    let seed = &gauge_params(&fx.seed);
     let mut t = PairPosterior {
         prior,
         likelihood: lik,
-        views,
+        kde,
         use_likelihood: true,
         truncation: None,
+        bones: None,
+        chart: pairlift_core::pose::Chart::centred_on(seed),
     };
-    let f0 = t.evaluate(&ik(&fx.seed)).log_posterior;
+    let f0 = t
+        .evaluate(&pairlift_core::pose::Chart::start(seed).1, &views)
+        .log_posterior;
     t.truncation = Some(Truncation::new(f0, 100.0));
-    t
+    (t, views)
 }
 
-fn bench_steps<P>(b: Bencher, proposal: &P)
+/// One theta move (the views kept) per iteration.
+fn bench_steps<W>(b: Bencher, widths: W)
 where
-    P: for<'t> Proposal<PairPosterior<'t, Anatomical, InteractionCoordinates>>,
+    W: for<'t> Widths<PairPosterior<'t, Anatomical, InteractionCoordinates>>,
 {
     let fx = data(6000);
     let prior = pairlift::default_prior();
     let lik = Likelihood::new(&fx.kb, Candidates::Exact);
-    let t = target(fx, &prior, &lik);
-    let seed: Params = ik(&fx.seed);
-    let mut s = ChainState::start(&t, proposal, seed);
+    let kde = ViewKde::new(fx.kb.views(), SIGMA_V).expect("views");
+    let (t, views) = target(fx, &prior, &lik, &kde);
+    let start = pairlift_core::pose::Chart::start(&gauge_params(&fx.seed)).1;
+    let mut s = State::new(&t, start, views);
+    let k = DiagonalMove::new(widths);
+    let mut counts = vec![MoveCount::default()];
     let mut rng = chain_rng(1, 0);
-    b.bench_local(|| step(&t, proposal, &mut s, &mut rng));
+    let mut step = 0;
+    b.bench_local(|| {
+        step += 1;
+        k.apply(&t, &mut s, &mut rng, step, Phase::Sampling, &mut counts)
+    });
 }
 
 #[divan::bench_group(sample_count = 20)]
@@ -161,12 +178,18 @@ mod mh_step {
 
     #[divan::bench]
     fn velocity(b: Bencher) {
-        bench_steps(b, &VelocityBiased::new(SampleSettings::default().velocity));
+        bench_steps(
+            b,
+            VelocityBiased::new(SampleSettings::default().velocity, &free_mask(false)),
+        );
     }
 
     #[divan::bench]
     fn gaussian(b: Bencher) {
-        bench_steps(b, &Gaussian::new(SampleSettings::default().widths));
+        bench_steps(
+            b,
+            Gaussian::new(SampleSettings::default().widths, &free_mask(false)),
+        );
     }
 }
 

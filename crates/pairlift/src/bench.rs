@@ -5,14 +5,14 @@ use pairlift::reference::{Fixture, all_takes, fixture, salsa_dir};
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::ic::{self, Query, Weights};
 use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood, ViewMatch};
-use pairlift_core::pose::{Params, ik};
+use pairlift_core::pose::{Params, free_mask, gauge_params};
 use pairlift_core::posterior::{PairPosterior, Truncation};
 use pairlift_core::prior::{Anatomical, PhysicalPrior};
 use pairlift_core::sampler::gaussian::Gaussian;
 use pairlift_core::sampler::pair::{Checkpoint, Record, chain_rng};
 use pairlift_core::sampler::run::{ProposalKind, SampleSettings, Sink, run};
 use pairlift_core::sampler::velocity::VelocityBiased;
-use pairlift_core::sampler::{ChainState, Proposal, step};
+use pairlift_core::sampler::{DiagonalMove, Kernel, MoveCount, Phase, State, Widths};
 use pairlift_core::view::{SIGMA_V, View, ViewKde};
 use serde_json::{Value, json};
 use std::path::PathBuf;
@@ -91,50 +91,61 @@ impl Sink for Discard {
 }
 
 /// One chain's target at the reference setting: chain 0's views under run seed 1, truncated
-/// about the seed, as `pairlift sample` builds it.
+/// about the seed under them (the views stay as drawn: a step is one theta move).
 fn chain_target<'a>(
     prior: &'a PhysicalPrior<Anatomical>,
     lik: &'a Likelihood<'a>,
-    kde: &ViewKde,
+    kde: &'a ViewKde,
     seed: &Params,
     m: usize,
-) -> PairPosterior<'a, Anatomical, InteractionCoordinates> {
+) -> (
+    PairPosterior<'a, Anatomical, InteractionCoordinates>,
+    Vec<View>,
+) {
     let mut rng = chain_rng(1, 0);
     let views: Vec<View> = (0..m).map(|_| kde.sample(&mut rng)).collect();
     let mut t = PairPosterior {
         prior,
         likelihood: lik,
-        views,
+        kde,
         use_likelihood: true,
         truncation: None,
+        bones: None,
+        chart: pairlift_core::pose::Chart::centred_on(seed),
     };
-    let f0 = t.evaluate(seed).log_posterior;
+    let f0 = t
+        .evaluate(&pairlift_core::pose::Chart::start(seed).1, &views)
+        .log_posterior;
     t.truncation = Some(Truncation::new(f0, 100.0));
-    t
+    (t, views)
 }
 
-/// Seconds a step and the acceptance of one chain of `steps` steps from the seed.
-fn chain_figures<P>(
+/// Seconds a step and the acceptance of one chain of `steps` theta moves from the seed.
+fn chain_figures<W>(
     target: &PairPosterior<'_, Anatomical, InteractionCoordinates>,
-    proposal: &P,
+    views: &[View],
+    widths: W,
     seed: &Params,
     steps: u64,
     repeat: usize,
 ) -> (f64, f64)
 where
-    P: for<'t> Proposal<PairPosterior<'t, Anatomical, InteractionCoordinates>>,
+    W: for<'t> Widths<PairPosterior<'t, Anatomical, InteractionCoordinates>>,
 {
+    let k = DiagonalMove::new(widths);
     let mut acc = 0.0;
     let t = median(
         (0..repeat.max(1))
             .map(|_| {
                 let mut rng = chain_rng(1, 0);
-                let mut s = ChainState::start(target, proposal, *seed);
+                let start = pairlift_core::pose::Chart::start(seed).1;
+                let mut s = State::new(target, start, views.to_vec());
+                let mut counts = vec![MoveCount::default()];
                 let t0 = Instant::now();
-                for _ in 0..steps {
-                    step(target, proposal, &mut s, &mut rng);
+                for step in 1..=steps {
+                    k.apply(target, &mut s, &mut rng, step, Phase::Sampling, &mut counts);
                 }
-                acc = s.acceptance();
+                acc = counts[0].acceptance();
                 t0.elapsed().as_secs_f64() / steps as f64
             })
             .collect(),
@@ -148,12 +159,11 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
     let prior = pairlift::default_prior();
     let lik = Likelihood::new(kb, Candidates::Exact);
-    let seed = ik(&fx.seed);
+    let seed = gauge_params(&fx.seed);
     let m = 16;
-    let target = chain_target(&prior, &lik, &kde, &seed, m);
+    let (target, views) = chain_target(&prior, &lik, &kde, &seed, m);
     let frame = LocalFrame::of(&fx.seed).context("seed frame")?;
-    let queries: Vec<Query> = target
-        .views
+    let queries: Vec<Query> = views
         .iter()
         .map(|v| {
             Query::new(Likelihood::<InteractionCoordinates>::project(
@@ -186,11 +196,11 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     // One view's best-candidate search: brute force, pruned from nothing, pruned from a hint.
     let brute: Vec<ViewMatch> = queries
         .iter()
-        .zip(&target.views)
+        .zip(&views)
         .map(|(q, v)| lik.best_match_brute_force(&q.ic, *v))
         .collect();
     let mut checked = 0;
-    for (q, (v, b)) in queries.iter().zip(target.views.iter().zip(&brute)) {
+    for (q, (v, b)) in queries.iter().zip(views.iter().zip(&brute)) {
         for hint in [None, Some(0), Some(b.best), Some(n - 1)] {
             let got = lik.best_match_from(q, *v, hint);
             if got.best != b.best || got.d.to_bits() != b.d.to_bits() {
@@ -200,14 +210,14 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
         }
     }
     let search_brute = time_per_call(rep, few(4), || {
-        for (q, v) in queries.iter().zip(&target.views) {
+        for (q, v) in queries.iter().zip(&views) {
             std::hint::black_box(lik.best_match_brute_force(&q.ic, *v));
         }
     }) / m as f64;
     let mut evaluated = [0usize; 2];
     let search = [None, Some(())].map(|warm| {
         time_per_call(rep, few(10), || {
-            for (i, (q, v)) in queries.iter().zip(&target.views).enumerate() {
+            for (i, (q, v)) in queries.iter().zip(&views).enumerate() {
                 let hint = warm.map(|_| brute[i].best);
                 let r = lik.best_match_from(q, *v, hint);
                 evaluated[warm.is_some() as usize] = r.evaluated;
@@ -220,14 +230,11 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     let mut matches = Vec::new();
     let hints: Vec<usize> = brute.iter().map(|b| b.best).collect();
     let lik_cold = time_per_call(rep, few(5), || {
-        std::hint::black_box(
-            lik.log_likelihood(&fx.seed, &target.views, &mut matches)
-                .ok(),
-        );
+        std::hint::black_box(lik.log_likelihood(&fx.seed, &views, &mut matches).ok());
     });
     let lik_warm = time_per_call(rep, few(5), || {
         std::hint::black_box(
-            lik.log_likelihood_from(&fx.seed, &target.views, &hints, &mut matches)
+            lik.log_likelihood_from(&fx.seed, &views, &hints, &mut matches)
                 .ok(),
         );
     });
@@ -241,10 +248,11 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
         a.steps
     };
     let settings = SampleSettings::default();
-    let vel = VelocityBiased::new(settings.velocity);
-    let gau = Gaussian::new(settings.widths);
-    let (step_vel, acc_vel) = chain_figures(&target, &vel, &seed, steps, rep);
-    let (step_gau, acc_gau) = chain_figures(&target, &gau, &seed, steps, rep);
+    let free = free_mask(false);
+    let vel = VelocityBiased::new(settings.velocity, &free);
+    let gau = Gaussian::new(settings.widths, &free);
+    let (step_vel, acc_vel) = chain_figures(&target, &views, vel, &seed, steps, rep);
+    let (step_gau, acc_gau) = chain_figures(&target, &views, gau, &seed, steps, rep);
 
     // Whole runs: 2 chains, on 1 and 2 threads, output discarded.
     let mut runs = Vec::new();

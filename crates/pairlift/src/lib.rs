@@ -6,7 +6,7 @@
 //!
 //! ```
 //! use pairlift::core::{knowledge::KnowledgeBase, likelihood::{Candidates, Likelihood}};
-//! use pairlift::core::{pose::ik, sampler::run::{run, SampleSettings, VecSink}, view::{ViewKde, SIGMA_V}};
+//! use pairlift::core::{pose::gauge_params, sampler::run::{run, SampleSettings, VecSink}, view::{ViewKde, SIGMA_V}};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! # let dir = std::env::temp_dir().join(format!("pairlift-doc-{}", std::process::id()));
 //! # std::fs::create_dir_all(&dir)?;
@@ -19,10 +19,12 @@
 //! let kde = ViewKde::new(kb.views(), SIGMA_V).expect("at least one view");
 //!
 //! // A seed pose-pair (here the built-in demo couple; `pairlift::io::json::read_posepairs`
-//! // or `pairlift::io::bvh::load_pair` read yours) as the 108 parameters.
-//! let seed = ik(&pairlift::core::demo::couple(4.0));
+//! // or `pairlift::io::bvh::load_pair` read yours) as the 108 parameters, in person A's root
+//! // frame (the gauge the chains and their samples use); its bone lengths stay for the run.
+//! let seed = gauge_params(&pairlift::core::demo::couple(4.0));
 //!
-//! // Two chains of 50 steps, the posterior of eqs. 1-11 with the anatomical prior.
+//! // Two chains of 50 steps, the posterior of eqs. 1-11 with the anatomical prior; each chain's
+//! // 4 view samples move with it (SPEC 6).
 //! let prior = pairlift::default_prior();
 //! let likelihood = Likelihood::new(&kb, Candidates::Exact);
 //! let settings = SampleSettings { chains: 2, steps: 50, views: 4, ..SampleSettings::default() };

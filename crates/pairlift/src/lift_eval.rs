@@ -351,7 +351,11 @@ pub fn run(a: Args) -> Result<()> {
         .filter_map(|pts| lift(&pts, &prior, &LiftSettings::default()).ok())
         .collect();
     lifted.sort_by(|x, y| x.energy.1.total_cmp(&y.energy.1));
-    let seeds: Vec<Params> = lifted.iter().take(n_chains).map(|l| ik(&l.pair)).collect();
+    let seeds: Vec<Params> = lifted
+        .iter()
+        .take(n_chains)
+        .map(|l| pairlift_core::pose::gauge_params(&l.pair))
+        .collect();
     if seeds.is_empty() {
         bail!("no knowledge-base annotation lifts to a valid seed");
     }

@@ -8,13 +8,17 @@ use pairlift_core::likelihood::{
     Candidates, Cartesian, Dissimilarity, DissimilarityKind, InteractionCoordinates, Likelihood,
     ShapeContext2d,
 };
-use pairlift_core::pose::{Params, ik};
-use pairlift_core::sampler::diagnostics::{bulk_ess, split_rhat};
+use pairlift_core::pose::{Params, Skeleton, fk, gauge_params};
+use pairlift_core::sampler::diagnostics::{bulk_ess, rank_rhat, split_rhat, tail_ess};
+use pairlift_core::sampler::gaussian::Widths;
 use pairlift_core::sampler::pair::{Checkpoint, Record};
-use pairlift_core::sampler::run::{ProposalKind, SampleSettings, Sink, run};
+use pairlift_core::sampler::run::{ProposalKind, Reference, SampleSettings, Sink, ViewsMode, run};
 use pairlift_core::skeleton::{NJ, joint};
 use pairlift_core::view::{SIGMA_V, ViewKde};
-use pairlift_io::run::{RunFolder, for_each_sample, read_checkpoints, read_run_json};
+use pairlift_io::run::{
+    RUN_FORMAT_VERSION, RunFolder, for_each_sample, read_checkpoints, read_run_json,
+    run_format_version,
+};
 use serde_json::{Value, json};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -28,7 +32,10 @@ use std::time::Instant;
   pairlift sample --annotations ann.json --seeds seed.json --out run1 --chains 4 --steps 5000
   pairlift sample --annotations ann.json --bvh 60_01.bvh 61_01.bvh --frame 1200 --out run2
   pairlift sample --resume run1        # after Ctrl-C or a kill: continues bit-identically
+  pairlift sample --annotations ann.json --seeds seed.json --skeleton body.json --out run3
 
+Each person keeps the seed's bone lengths (or --skeleton's) for the whole run; samples are
+written in person A's root frame (A's pelvis at the origin, A facing +z, up +y).
 The run folder holds samples.npy (float32 [N, 34, 3]), samples.csv, run.json and checkpoint/.")]
 pub struct Args {
     /// Continue the run in this folder (all other options come from its run.json).
@@ -61,12 +68,46 @@ pub struct Args {
     /// Steps between writes and checkpoints.
     #[arg(long, default_value_t = 100)]
     block: u64,
+    /// Warm-up steps a chain before sampling: the proposal scale adapts, nothing is recorded.
+    #[arg(long, default_value_t = 500)]
+    warmup: u64,
     /// Keep every N-th step.
     #[arg(long, default_value_t = 1)]
     thin: u64,
-    /// View samples m a likelihood (fixed per chain).
+    /// View samples m a likelihood (auxiliary variables of each chain).
     #[arg(long, default_value_t = 16)]
     views: usize,
+    /// auxiliary: the views move with the chain (the paper's view-marginalised posterior);
+    /// frozen: drawn once a chain and kept (pairlift 0.1).
+    #[arg(long, default_value = "auxiliary", value_parser = ["auxiliary", "frozen"])]
+    views_mode: String,
+    /// The truncation's reference log f0: best-view (log prior + the seed's best l over all
+    /// views - log m, the same for every chain) or chain-views (the seed under the chain's
+    /// first views, pairlift 0.1).
+    #[arg(long, default_value = "best-view", value_parser = ["best-view", "chain-views"])]
+    reference: String,
+    /// With --reference best-view: how much worse than the seed's best view (in d_I) a
+    /// sample's best view may match at the reference level log f0.
+    #[arg(long, default_value_t = pairlift_core::sampler::run::REFERENCE_MARGIN)]
+    reference_margin: f64,
+    /// A clip-following move every N steps (0: none): from the annotation the state matches
+    /// best, towards its clip's next or previous frame.
+    #[arg(long, default_value_t = 2)]
+    clip_every: u64,
+    /// The clip move's Gaussian widths as a fraction of the Gaussian proposal's.
+    #[arg(long, default_value_t = pairlift_core::sampler::clip::CLIP_WIDTH_SCALE)]
+    clip_width_scale: f64,
+    /// A sweep of view moves every N steps.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
+    view_every: u64,
+    /// Bone lengths for both persons (pairlift.skeleton JSON, as run.json's "skeleton");
+    /// the seeds are refit to it. Default: each seed's own.
+    #[arg(long, value_name = "SKELETON.json")]
+    skeleton: Option<PathBuf>,
+    /// Let bone lengths move (the paper's translation along the bone) within this many
+    /// metres of the skeleton's. Default: fixed.
+    #[arg(long, value_name = "METRES")]
+    bone_tolerance: Option<f64>,
     /// Random seed; with the chain index it fixes every random stream.
     #[arg(long, default_value_t = 1)]
     seed: u64,
@@ -152,7 +193,9 @@ impl FolderSink {
         m["chains"] = cps
             .iter()
             .map(|c| json!({"chain": c.chain, "steps": c.steps, "accepted": c.accepted,
-                "acceptance": if c.steps > 0 { c.accepted as f64 / c.steps as f64 } else { 0.0 }, "log_f0": c.log_f0}))
+                "acceptance": if c.steps > 0 { c.accepted as f64 / c.steps as f64 } else { 0.0 }, "log_f0": c.log_f0,
+                "moves": c.moves.iter().map(|m| json!({"move": m.name, "proposed": m.proposed,
+                    "accepted": m.accepted, "acceptance": m.acceptance()})).collect::<Vec<_>>()}))
             .collect();
         m
     }
@@ -238,7 +281,8 @@ pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) 
         let ess = bulk_ess(s);
         out.insert(
             n.to_string(),
-            json!({"split_rhat": split_rhat(s), "bulk_ess": ess, "ess_per_s": ess / elapsed.max(1e-9)}),
+            json!({"rhat": rank_rhat(s), "split_rhat": split_rhat(s), "bulk_ess": ess,
+                "tail_ess": tail_ess(s), "ess_per_s": ess / elapsed.max(1e-9)}),
         );
     }
     out.insert("thinned_every".into(), json!(stride));
@@ -273,7 +317,7 @@ pub fn new_meta(
     seeds: &[PosePair],
 ) -> Value {
     json!({
-        "format": "pairlift.run", "version": 1, "pairlift": env!("CARGO_PKG_VERSION"),
+        "format": "pairlift.run", "version": RUN_FORMAT_VERSION, "pairlift": env!("CARGO_PKG_VERSION"),
         "command": std::env::args().collect::<Vec<_>>(),
         "inputs": {"annotations": annotations, "seed_source": seed_source},
         "settings": settings,
@@ -281,6 +325,7 @@ pub fn new_meta(
             "candidates": "exact", "sigma_v": SIGMA_V},
         "prior": {"limits": "anatomical", "capsules": "one-bone-apart", "alpha": 10.0, "sigma_p": 0.05, "max_invalid": 8},
         "seed_pairs": seeds.iter().map(|p| p.to_rows().to_vec()).collect::<Vec<_>>(),
+        "gauge": "person A's root frame: A's pelvis at the origin, A's left/up/forward along +x/+y/+z",
     })
 }
 
@@ -294,6 +339,15 @@ pub fn run_cmd(a: Args) -> Result<()> {
     let (dir, meta, settings, resume, seeds, ann_path) = match &a.resume {
         Some(dir) => {
             let meta = read_run_json(dir)?;
+            let version = run_format_version(&meta);
+            if version != RUN_FORMAT_VERSION {
+                bail!(
+                    "{}: this run folder is of run format {version} (pairlift's sampler v1); this \
+                     pairlift writes format {RUN_FORMAT_VERSION} and cannot continue it. Its samples \
+                     still open in view, lift and eval; start a new run to sample further",
+                    dir.join("run.json").display()
+                );
+            }
             let settings: SampleSettings = serde_json::from_value(meta["settings"].clone())
                 .with_context(|| {
                     format!("{}: settings unreadable", dir.join("run.json").display())
@@ -328,7 +382,25 @@ pub fn run_cmd(a: Args) -> Result<()> {
             if !(a.c > 1.0 && a.width_scale > 0.0 && a.sigma_l > 0.0) {
                 bail!("--c must be above 1, --width-scale and --sigma-l above 0");
             }
-            let (seeds, seed_src) = load_seeds(&a)?;
+            let (mut seeds, seed_src) = load_seeds(&a)?;
+            if let Some(p) = &a.skeleton {
+                let sk = pairlift_io::json::read_skeleton(p)?;
+                seeds = seeds
+                    .iter()
+                    .map(|s| fk(&sk.refit(&gauge_params(s))))
+                    .collect();
+            }
+            if !(a.reference_margin.is_finite() && a.reference_margin >= 0.0) {
+                bail!(
+                    "--reference-margin must be a finite number >= 0, got {}",
+                    a.reference_margin
+                );
+            }
+            if let Some(t) = a.bone_tolerance
+                && !(t.is_finite() && t > 0.0 && t <= 0.2)
+            {
+                bail!("--bone-tolerance must be above 0 and at most 0.2 m, got {t}");
+            }
             let mut settings = SampleSettings {
                 chains: a.chains,
                 steps: a.steps,
@@ -346,8 +418,30 @@ pub fn run_cmd(a: Args) -> Result<()> {
                 sigma_l: a.sigma_l,
                 dissimilarity: DissimilarityKind::parse(&a.dissimilarity)
                     .context("clap checks --dissimilarity")?,
+                views_mode: if a.views_mode == "frozen" {
+                    ViewsMode::Frozen
+                } else {
+                    ViewsMode::Auxiliary
+                },
+                reference: if a.reference == "chain-views" {
+                    Reference::ChainViews
+                } else {
+                    Reference::BestView
+                },
+                bone_tolerance: a.bone_tolerance,
+                reference_margin: a.reference_margin,
+                warmup: a.warmup,
                 ..SampleSettings::default()
             };
+            settings.view_moves.every = a.view_every;
+            settings.clip.every = a.clip_every;
+            if !(a.clip_width_scale.is_finite() && a.clip_width_scale > 0.0) {
+                bail!(
+                    "--clip-width-scale must be above 0, got {}",
+                    a.clip_width_scale
+                );
+            }
+            settings.clip.sigma = Widths::DEFAULT.scaled(a.clip_width_scale);
             settings.widths = settings.widths.scaled(a.width_scale);
             settings.velocity.sigma0 = settings.velocity.sigma0.scaled(a.width_scale);
             settings.velocity.scale = a.velocity_scale;
@@ -463,6 +557,25 @@ fn run_loaded<D: Dissimilarity>(
         interrupt_after_blocks,
         verbose,
     } = job;
+    // A new run writes its seeds in the gauge of its samples (person A's root frame), with the
+    // skeleton each keeps; a resumed run reads them back and takes the same path to theta.
+    let mut meta = meta;
+    let seeds: Vec<PosePair> = if resume.is_none() {
+        let fixed: Vec<PosePair> = seeds.iter().map(|p| fk(&gauge_params(p))).collect();
+        meta["seed_pairs"] = json!(
+            fixed
+                .iter()
+                .map(|p| p.to_rows().to_vec())
+                .collect::<Vec<_>>()
+        );
+        meta["skeletons"] = fixed
+            .iter()
+            .map(|p| pairlift_io::json::skeleton_value(&Skeleton::of(&gauge_params(p))))
+            .collect();
+        fixed
+    } else {
+        seeds
+    };
     let akhter = meta["prior"]["akhter_black"].as_str().map(PathBuf::from);
     let prior = pairlift::prior_with(akhter.as_deref()).map_err(anyhow::Error::msg)?;
     let folder = match &resume {
@@ -479,7 +592,7 @@ fn run_loaded<D: Dissimilarity>(
     // run.json exists from the start, so a folder is never without its settings.
     let start_meta = sink.meta_with("running", resume.as_deref().unwrap_or(&[]));
     sink.folder.write_run_json(&start_meta)?;
-    let total = settings.steps * settings.chains as u64;
+    let total = (settings.warmup + settings.steps) * settings.chains as u64;
     let bar = if progress_bar {
         ProgressBar::new(total)
     } else {
@@ -489,7 +602,7 @@ fn run_loaded<D: Dissimilarity>(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  {msg}  eta {eta}")
             .expect("a valid template"),
     );
-    let thetas: Vec<Params> = seeds.iter().map(ik).collect();
+    let thetas: Vec<Params> = seeds.iter().map(gauge_params).collect();
     let interrupt_after = interrupt_after_blocks;
     let mut blocks_done = 0u64;
     let result = run(

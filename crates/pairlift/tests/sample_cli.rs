@@ -67,6 +67,9 @@ fn sample(ann: &Path, data: &Path, out: &Path, extra: &[&str]) -> (bool, String)
             "20",
             "--views",
             "8",
+            // Two blocks of warm-up (not recorded), so a resume crosses into sampling.
+            "--warmup",
+            "40",
         ])
         .args(extra)
         .output()
@@ -137,7 +140,7 @@ fn resume_equals_uninterrupted_even_after_a_kill() {
     };
     let (full, cut) = (tmp("full"), tmp("cut"));
     assert!(sample(&ann, &data, &full, &[]).0);
-    let (ok, err) = sample(&ann, &data, &cut, &["--interrupt-after-blocks", "1"]);
+    let (ok, err) = sample(&ann, &data, &cut, &["--interrupt-after-blocks", "3"]);
     assert!(ok, "{err}");
     assert!(err.contains("interrupted"), "{err}");
     let run: serde_json::Value =
@@ -252,4 +255,150 @@ fn each_dissimilarity_samples_deterministically_and_is_recorded() {
         !ok && err.contains("euclid") && err.contains("shape-context"),
         "{err}"
     );
+}
+
+/// Each sample's bone lengths, metres, by person and child joint, from samples.npy.
+fn sample_bones(dir: &Path) -> Vec<[[f64; 17]; 2]> {
+    let npy = std::fs::read(dir.join("samples.npy")).unwrap();
+    let rows = (npy.len() - 128) / (34 * 3 * 4);
+    (0..rows)
+        .map(|r| {
+            let at = |j: usize, c: usize| {
+                let o = 128 + ((r * 34 + j) * 3 + c) * 4;
+                f32::from_le_bytes(npy[o..o + 4].try_into().unwrap()) as f64
+            };
+            let mut out = [[0.0; 17]; 2];
+            for (p, o) in out.iter_mut().enumerate() {
+                for (c, l) in o.iter_mut().enumerate().skip(1) {
+                    let par = pairlift_core::skeleton::parent(c);
+                    let d: f64 = (0..3)
+                        .map(|k| (at(p * 17 + c, k) - at(p * 17 + par, k)).powi(2))
+                        .sum();
+                    *l = d.sqrt();
+                }
+            }
+            out
+        })
+        .collect()
+}
+
+/// run.json's skeleton of seed 0 (pairlift.skeleton), by person and child joint.
+fn run_skeleton(dir: &Path) -> [[f64; 17]; 2] {
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
+    let sk = pairlift_io::json::skeleton_from_value(&dir.join("run.json"), &run["skeletons"][0])
+        .unwrap();
+    sk.lengths
+}
+
+#[test]
+fn bones_stay_the_skeletons_in_every_state_and_sample() {
+    let Some((ann, data)) = knowledge() else {
+        return;
+    };
+    // The seed's own skeleton by default.
+    let dir = tmp("bones");
+    let (ok, err) = sample(&ann, &data, &dir, &[]);
+    assert!(ok, "{err}");
+    let sk = run_skeleton(&dir);
+    let bones = sample_bones(&dir);
+    assert_eq!(bones.len(), 180);
+    let worst = bones
+        .iter()
+        .flat_map(|b| (0..2).flat_map(move |p| (1..17).map(move |c| (b[p][c] - sk[p][c]).abs())))
+        .fold(0.0, f64::max);
+    // float32 positions of about a metre: a bone's length is exact to a few 1e-7 m.
+    assert!(worst < 1e-6, "bone length off by {worst} m in samples.npy");
+    // Every state (the checkpoints' theta, chain coordinates) carries the skeleton to 1e-9 m.
+    for e in std::fs::read_dir(dir.join("checkpoint")).unwrap() {
+        let cp: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(e.unwrap().path()).unwrap()).unwrap();
+        let theta: Vec<f64> = serde_json::from_value(cp["theta"].clone()).unwrap();
+        for p in 0..2 {
+            for c in 1..17 {
+                let l = theta[p * 54 + pairlift_core::pose::bone_offset(c) + 2];
+                assert!(
+                    (l - sk[p][c]).abs() < 1e-9,
+                    "person {p} bone {c}: {l} vs {}",
+                    sk[p][c]
+                );
+            }
+        }
+    }
+
+    // A skeleton the user gives: the seed is refit to it, and samples keep it.
+    let mut given = sk;
+    given[1][12] = 0.31; // B's left upper arm
+    given[0][2] = 0.47; // A's right thigh
+    let file = dir.with_extension("skeleton.json");
+    let v = pairlift_io::json::skeleton_value(&pairlift_core::pose::Skeleton { lengths: given });
+    std::fs::write(&file, v.to_string()).unwrap();
+    let dir2 = tmp("bones-given");
+    let (ok, err) = sample(&ann, &data, &dir2, &["--skeleton", file.to_str().unwrap()]);
+    assert!(ok, "{err}");
+    for b in sample_bones(&dir2) {
+        assert!((b[1][12] - 0.31).abs() < 1e-6 && (b[0][2] - 0.47).abs() < 1e-6);
+    }
+
+    // The paper's translation along the bone, kept within the stated tolerance.
+    let dir3 = tmp("bones-tol");
+    let (ok, err) = sample(&ann, &data, &dir3, &["--bone-tolerance", "0.01"]);
+    assert!(ok, "{err}");
+    let moved = sample_bones(&dir3)
+        .iter()
+        .flat_map(|b| (0..2).flat_map(move |p| (1..17).map(move |c| (b[p][c] - sk[p][c]).abs())))
+        .fold(0.0, f64::max);
+    assert!(
+        moved > 1e-4 && moved <= 0.01 + 1e-6,
+        "bones moved by {moved} m"
+    );
+
+    // A bad skeleton file is named with the place.
+    let bad = dir.with_extension("bad-skeleton.json");
+    std::fs::write(
+        &bad,
+        r#"{"format": "pairlift.skeleton", "version": 1, "units": "m", "persons": [{}, {}]}"#,
+    )
+    .unwrap();
+    let (ok, err) = sample(
+        &ann,
+        &data,
+        &tmp("bones-bad"),
+        &["--skeleton", bad.to_str().unwrap()],
+    );
+    assert!(
+        !ok && err.contains("bad-skeleton.json") && err.contains("persons[0]"),
+        "{err}"
+    );
+    for d in [&dir, &dir2, &dir3] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn a_format_1_run_folder_is_refused_by_resume_with_the_reason() {
+    let Some((ann, data)) = knowledge() else {
+        return;
+    };
+    let dir = tmp("v1");
+    let (ok, err) = sample(&ann, &data, &dir, &["--interrupt-after-blocks", "3"]);
+    assert!(ok, "{err}");
+    let p = dir.join("run.json");
+    let mut run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();
+    run["version"] = serde_json::json!(1);
+    std::fs::write(&p, run.to_string()).unwrap();
+    let o = bin()
+        .args(["sample", "--resume", dir.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("run format 1")
+            && err.contains("cannot continue")
+            && err.contains("view, lift and eval"),
+        "{err}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
 }

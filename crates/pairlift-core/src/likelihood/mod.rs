@@ -228,6 +228,11 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         }
     }
 
+    /// The bandwidth sigma_l of l = -d / (2 sigma_l^2).
+    pub fn sigma_l(&self) -> f64 {
+        self.sigma_l
+    }
+
     /// The knowledge base.
     pub fn knowledge(&self) -> &KnowledgeBase {
         self.kb

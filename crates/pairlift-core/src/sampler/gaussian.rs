@@ -1,10 +1,8 @@
-//! The unbiased Gaussian proposal: theta' = theta + sigma_0 * N(0, I), per-parameter sigma_0.
+//! The unbiased Gaussian proposal: theta' = theta + sigma_0 * N(0, I) on the free parameters.
 
-use super::{Proposal, Target};
+use super::kernel::{Model, Widths as ProposalWidths};
 use crate::pose::{NP, NP2, Params, bone_offset};
 use crate::skeleton::NJ;
-use rand::{Rng, RngExt};
-use rand_distr::StandardNormal;
 
 /// Per-parameter proposal widths sigma_0 of one person's 54 parameters, by kind.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -15,7 +13,7 @@ pub struct Widths {
     pub root_translation: f64,
     /// Swing angles (radians).
     pub swing: f64,
-    /// Bone lengths (metres).
+    /// Bone lengths (metres), used only where bone lengths may move.
     pub length: f64,
 }
 
@@ -28,8 +26,8 @@ impl Widths {
         length: 0.002,
     };
 
-    /// The 108 widths, in parameter order.
-    pub fn vector(&self) -> [f64; NP2] {
+    /// The 108 widths, in parameter order, 0 where `free` holds a parameter fixed.
+    pub fn vector(&self, free: &[bool; NP2]) -> [f64; NP2] {
         let mut s = [0.0; NP2];
         for p in 0..2 {
             let o = p * NP;
@@ -40,6 +38,11 @@ impl Widths {
                 s[b] = self.swing;
                 s[b + 1] = self.swing;
                 s[b + 2] = self.length;
+            }
+        }
+        for (w, f) in s.iter_mut().zip(free) {
+            if !f {
+                *w = 0.0;
             }
         }
         s
@@ -56,24 +59,6 @@ impl Widths {
     }
 }
 
-/// Draws theta + sigma * z for per-parameter sigma.
-pub fn draw_diag<R: Rng + ?Sized>(x: &Params, sigma: &[f64; NP2], rng: &mut R) -> Params {
-    let mut y = *x;
-    for (v, s) in y.0.iter_mut().zip(sigma) {
-        *v += s * rng.sample::<f64, _>(StandardNormal);
-    }
-    y
-}
-
-/// log N(to; from, diag sigma^2) without the constant.
-pub fn log_q_diag(to: &Params, from: &Params, sigma: &[f64; NP2]) -> f64 {
-    to.0.iter()
-        .zip(&from.0)
-        .zip(sigma)
-        .map(|((a, b), s)| -(a - b).powi(2) / (2.0 * s * s) - s.ln())
-        .sum()
-}
-
 /// The unbiased Gaussian proposal with fixed widths.
 #[derive(Clone, Debug)]
 pub struct Gaussian {
@@ -81,19 +66,22 @@ pub struct Gaussian {
 }
 
 impl Gaussian {
-    /// A proposal with these widths.
-    pub fn new(w: Widths) -> Self {
-        Gaussian { sigma: w.vector() }
+    /// A proposal with these widths on the free parameters.
+    pub fn new(w: Widths, free: &[bool; NP2]) -> Self {
+        Gaussian {
+            sigma: w.vector(free),
+        }
     }
 }
 
-impl<T: Target<State = Params>> Proposal<T> for Gaussian {
-    type Aux = ();
-    fn aux(&self, _: &T, _: &Params, _: &T::Cache) {}
-    fn draw<R: Rng + ?Sized>(&self, x: &Params, _: &(), rng: &mut R) -> Params {
-        draw_diag(x, &self.sigma, rng)
+impl<M: Model> ProposalWidths<M> for Gaussian {
+    fn name(&self) -> &'static str {
+        "gaussian"
     }
-    fn log_q(&self, to: &Params, from: &Params, _: &()) -> f64 {
-        log_q_diag(to, from, &self.sigma)
+    fn state_dependent(&self) -> bool {
+        false
+    }
+    fn widths(&self, _: &M, _: &Params, _: &M::Eval) -> [f64; NP2] {
+        self.sigma
     }
 }

@@ -1,24 +1,28 @@
-//! The pair posterior as a sampling target, and K chains run in parallel in blocks.
+//! The pair posterior as a [`Model`] over (theta, views), a chain's checkpoint and records, and
+//! one chain's block of steps.
 
-use super::{ChainState, Proposal, Target, step};
+use super::kernel::{Kernel, Model, MoveCount, Phase, State};
 use crate::likelihood::Dissimilarity;
 use crate::pose::Params;
 use crate::posterior::{PairEval, PairPosterior};
 use crate::prior::JointLimits;
-use crate::view::View;
+use crate::view::{View, ViewKde};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-impl<L: JointLimits, D: Dissimilarity> Target for PairPosterior<'_, L, D> {
-    type State = Params;
-    type Cache = PairEval;
-    fn evaluate(&self, x: &Params) -> (f64, PairEval) {
-        let e = PairPosterior::evaluate(self, x);
-        (e.log_target, e)
+impl<L: JointLimits, D: Dissimilarity> Model for PairPosterior<'_, L, D> {
+    type Eval = PairEval;
+    fn evaluate(&self, theta: &Params, views: &[View], near: Option<&PairEval>) -> PairEval {
+        self.evaluate_near(theta, views, near)
     }
-    fn evaluate_near(&self, x: &Params, near: &PairEval) -> (f64, PairEval) {
-        let e = PairPosterior::evaluate_near(self, x, &near.matches);
-        (e.log_target, e)
+    fn evaluate_view(&self, theta: &Params, e: &PairEval, i: usize, v: View) -> PairEval {
+        PairPosterior::evaluate_view(self, theta, e, i, v)
+    }
+    fn log_target(&self, e: &PairEval) -> f64 {
+        e.log_target
+    }
+    fn kde(&self) -> &ViewKde {
+        self.kde
     }
 }
 
@@ -30,18 +34,27 @@ pub fn chain_rng(seed: u64, index: usize) -> ChaCha8Rng {
     r
 }
 
-/// A chain's resumable position: its state, counts, random stream position and its views.
+/// A chain's resumable position: its state (theta in the chain's coordinates, see
+/// [`crate::pose::Chart`], and views), counts, random stream position and each move type's
+/// statistics.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Checkpoint {
     pub chain: usize,
     pub theta: Vec<f64>,
     pub steps: u64,
+    /// Steps whose theta move was accepted.
     pub accepted: u64,
     /// ChaCha8 word position of the chain's stream.
     pub word_pos: u128,
     pub views: Vec<View>,
-    /// The seed's log posterior under this chain's views (log f0).
+    /// The reference level log f0 of the chain's truncation window.
     pub log_f0: f64,
+    /// Each move type's proposals and acceptances (absent in run format 1).
+    #[serde(default)]
+    pub moves: Vec<MoveCount>,
+    /// Warm-up steps done (they are not recorded).
+    #[serde(default)]
+    pub warmup: u64,
 }
 
 /// One recorded step of one chain.
@@ -49,36 +62,44 @@ pub struct Checkpoint {
 pub struct Record {
     pub chain: usize,
     pub step: u64,
+    /// Whether the step's theta move was accepted.
     pub accepted: bool,
     pub log_prior: f64,
     pub log_likelihood: f64,
     pub log_posterior: f64,
-    /// Joint positions, float32 as stored.
+    /// Joint positions, float32 as stored (person A's root frame: the gauge).
     pub joints: [[f32; 3]; crate::skeleton::NJ2],
 }
 
-/// Advances one chain by `n` steps, recording every `thin`-th step.
-pub fn run_block<T, P>(
-    target: &T,
-    proposal: &P,
-    state: &mut ChainState<Params, PairEval, P::Aux>,
+/// Advances one chain by `n` applications of `kernel`, recording every `thin`-th step; the
+/// first counter's acceptances mark a record accepted.
+#[allow(clippy::too_many_arguments)]
+pub fn run_block<M, K>(
+    model: &M,
+    kernel: &K,
+    state: &mut State<PairEval>,
+    counts: &mut [MoveCount],
+    steps: &mut u64,
     rng: &mut ChaCha8Rng,
     chain: usize,
     n: u64,
     thin: u64,
 ) -> Vec<Record>
 where
-    T: Target<State = Params, Cache = PairEval>,
-    P: Proposal<T>,
+    M: Model<Eval = PairEval>,
+    K: Kernel<M> + ?Sized,
 {
     let mut out = Vec::with_capacity((n / thin.max(1)) as usize + 1);
     for _ in 0..n {
-        let acc = step(target, proposal, state, rng);
-        if state.steps % thin.max(1) == 0 {
-            let e = &state.cache;
+        *steps += 1;
+        let before = counts.first().map_or(0, |c| c.accepted);
+        kernel.apply(model, state, rng, *steps, Phase::Sampling, counts);
+        let acc = counts.first().map_or(0, |c| c.accepted) > before;
+        if (*steps).is_multiple_of(thin.max(1)) {
+            let e = &state.eval;
             out.push(Record {
                 chain,
-                step: state.steps,
+                step: *steps,
                 accepted: acc,
                 log_prior: e.prior.log_prior,
                 log_likelihood: e.log_likelihood,
@@ -88,4 +109,23 @@ where
         }
     }
     out
+}
+
+/// Advances one chain by `n` warm-up steps (adapting, recording nothing); `done` counts them.
+pub fn warm_up<M, K>(
+    model: &M,
+    kernel: &K,
+    state: &mut State<PairEval>,
+    counts: &mut [MoveCount],
+    done: &mut u64,
+    rng: &mut ChaCha8Rng,
+    n: u64,
+) where
+    M: Model<Eval = PairEval>,
+    K: Kernel<M> + ?Sized,
+{
+    for _ in 0..n {
+        *done += 1;
+        kernel.apply(model, state, rng, *done, Phase::Warmup(*done), counts);
+    }
 }

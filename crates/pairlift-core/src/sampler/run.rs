@@ -1,13 +1,14 @@
 //! K chains from one or more seeds, advanced in parallel in blocks; each block's records reach a
 //! [`Sink`] in chain order, so the output is the same for any number of threads.
 
+use super::clip::{ClipSettings, clip_move};
 use super::gaussian::{Gaussian, Widths};
-use super::pair::{Checkpoint, Record, chain_rng, run_block};
+use super::kernel::{Cycle, DiagonalMove, MoveCount, State, ViewMoves};
+use super::pair::{Checkpoint, Record, chain_rng, run_block, warm_up};
 use super::velocity::{VelocityBiased, VelocitySettings};
-use super::{ChainState, Proposal};
 use crate::likelihood::{Dissimilarity, Likelihood};
-use crate::pose::{NP2, Params};
-use crate::posterior::{C, PairEval, PairPosterior, Truncation};
+use crate::pose::{Chart, NP2, Params, Skeleton, free_mask};
+use crate::posterior::{C, PairEval, PairPosterior, Truncation, reference_level};
 use crate::prior::{JointLimits, PhysicalPrior};
 use crate::view::{View, ViewKde};
 use rand_chacha::ChaCha8Rng;
@@ -50,6 +51,88 @@ pub struct SampleSettings {
     /// The likelihood's 2D dissimilarity (runs from before it was a setting used d_I).
     #[serde(default)]
     pub dissimilarity: crate::likelihood::DissimilarityKind,
+    /// Whether the view samples move (auxiliary variables) or stay as drawn (run format 1).
+    #[serde(default = "ViewsMode::format1")]
+    pub views_mode: ViewsMode,
+    /// How the truncation's reference level log f0 is set (run format 1: the chain's views).
+    #[serde(default = "Reference::format1")]
+    pub reference: Reference,
+    /// With [`Reference::BestView`]: how much worse (in the dissimilarity's units, d_I by
+    /// default) than the seed's best view a state's best view may match at the reference level.
+    #[serde(default)]
+    pub reference_margin: f64,
+    /// The view moves (with auxiliary views).
+    #[serde(default)]
+    pub view_moves: ViewMoveSettings,
+    /// The clip-following move ([`super::clip`]).
+    #[serde(default = "ClipSettings::off")]
+    pub clip: ClipSettings,
+    /// Warm-up steps a chain before sampling: proposal scales adapt, nothing is recorded, then
+    /// the scales are frozen (run format 1 had none).
+    #[serde(default)]
+    pub warmup: u64,
+    /// Let bone lengths move within this many metres of the seed's (the paper's translation
+    /// along the bone); `None` (the default): each person's bones stay the seed's.
+    #[serde(default)]
+    pub bone_tolerance: Option<f64>,
+}
+
+/// The default reference margin (d_I units): see docs/sampler.md for the study that set it.
+pub const REFERENCE_MARGIN: f64 = 0.01;
+
+/// Whether a chain's view samples move.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ViewsMode {
+    /// Views are auxiliary variables of the chain with their own moves: the theta-marginal is
+    /// the paper's view-marginalised posterior (SPEC 6).
+    Auxiliary,
+    /// Views are drawn once a chain and kept (pairlift 0.1's sampler).
+    Frozen,
+}
+
+impl ViewsMode {
+    fn format1() -> Self {
+        ViewsMode::Frozen
+    }
+}
+
+/// The reference level log f0 of eq. 11.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Reference {
+    /// log prior(seed) + max_v l(seed, v) - log m, the same for every chain
+    /// ([`crate::posterior::reference_level`]).
+    BestView,
+    /// The seed's log posterior under the chain's own first views (pairlift 0.1).
+    ChainViews,
+}
+
+impl Reference {
+    fn format1() -> Self {
+        Reference::ChainViews
+    }
+}
+
+/// Settings of the view moves.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ViewMoveSettings {
+    /// A sweep over all views every this many steps.
+    pub every: u64,
+    /// Probability of a fresh KDE draw (else a local step).
+    pub independence: f64,
+    /// Local step widths, radians, one drawn at random a move.
+    pub scales: Vec<f64>,
+}
+
+impl Default for ViewMoveSettings {
+    fn default() -> Self {
+        ViewMoveSettings {
+            every: 5,
+            independence: 0.5,
+            scales: vec![0.003, 0.03, 0.3],
+        }
+    }
 }
 
 impl Default for SampleSettings {
@@ -68,6 +151,13 @@ impl Default for SampleSettings {
             prior_only: false,
             sigma_l: crate::likelihood::SIGMA_L,
             dissimilarity: crate::likelihood::DissimilarityKind::InteractionCoordinates,
+            views_mode: ViewsMode::Auxiliary,
+            reference: Reference::BestView,
+            reference_margin: REFERENCE_MARGIN,
+            view_moves: ViewMoveSettings::default(),
+            bone_tolerance: None,
+            warmup: 500,
+            clip: ClipSettings::default(),
         }
     }
 }
@@ -114,12 +204,17 @@ pub struct ChainSummary {
     pub acceptance: f64,
     pub log_f0: f64,
     pub seed_index: usize,
+    /// Each move type's proposals and acceptances.
+    pub moves: Vec<MoveCount>,
 }
 
-struct Chain<'a, L: JointLimits, D: Dissimilarity, A> {
+struct Chain<'a, L: JointLimits, D: Dissimilarity> {
     index: usize,
     target: PairPosterior<'a, L, D>,
-    state: ChainState<Params, PairEval, A>,
+    state: State<PairEval>,
+    counts: Vec<MoveCount>,
+    steps: u64,
+    warm: u64,
     rng: ChaCha8Rng,
     log_f0: f64,
 }
@@ -132,13 +227,50 @@ fn seed_density_why(e: &PairEval) -> String {
         )
     } else if e.log_likelihood == f64::NEG_INFINITY {
         "its local frame is undefined (pelvises coincide or backbones along the pelvis line)".into()
+    } else if e.log_reference == f64::NEG_INFINITY {
+        "person B's root rotation vector is longer than pi (not in the gauge of pose::gauge_params)"
+            .into()
     } else {
         "log density is not finite".into()
     }
 }
 
-/// Runs the chains; `resume` continues from checkpoints. Stops early (after a whole block) when
-/// `stop` is set. Returns each chain's summary.
+/// The kernel of a run: the theta move (velocity-biased or Gaussian) every step, the
+/// clip-following move every `clip.every` steps, then, with moving views, a sweep of view
+/// moves every `view_moves.every` steps. The theta move's counter comes first (a record's
+/// `accepted`).
+pub fn kernel_for<'k, 'a, L: JointLimits, D: Dissimilarity>(
+    settings: &SampleSettings,
+) -> Cycle<'k, PairPosterior<'a, L, D>>
+where
+    'a: 'k,
+{
+    let free = free_mask(settings.bone_tolerance.is_some());
+    let cycle = match (settings.proposal, settings.prior_only) {
+        (ProposalKind::Gaussian, _) | (_, true) => {
+            Cycle::new().with(DiagonalMove::new(Gaussian::new(settings.widths, &free)), 1)
+        }
+        (ProposalKind::Velocity, false) => Cycle::new().with(
+            DiagonalMove::new(VelocityBiased::new(settings.velocity, &free)),
+            1,
+        ),
+    };
+    let cycle = if settings.clip.every > 0 && !settings.prior_only {
+        cycle.with(clip_move(&settings.clip, &free), settings.clip.every)
+    } else {
+        cycle
+    };
+    if settings.views_mode == ViewsMode::Auxiliary && !settings.prior_only {
+        let v = &settings.view_moves;
+        cycle.with(ViewMoves::new(v.independence, v.scales.clone()), v.every)
+    } else {
+        cycle
+    }
+}
+
+/// Runs the chains from seeds (parameters in the gauge of [`crate::pose::gauge_params`]);
+/// `resume` continues from checkpoints. Stops early (after a whole block) when `stop` is set.
+/// Returns each chain's summary.
 #[allow(clippy::too_many_arguments)]
 pub fn run<L: JointLimits, D: Dissimilarity>(
     prior: &PhysicalPrior<L>,
@@ -151,85 +283,89 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
     stop: &AtomicBool,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<Vec<ChainSummary>, RunError> {
-    match (settings.proposal, settings.prior_only) {
-        (ProposalKind::Gaussian, _) | (_, true) => run_with(
-            prior,
-            likelihood,
-            kde,
-            seeds,
-            settings,
-            resume,
-            sink,
-            stop,
-            progress,
-            &Gaussian::new(settings.widths),
-        ),
-        (ProposalKind::Velocity, false) => {
-            let p = VelocityBiased::new(settings.velocity);
-            run_with(
-                prior, likelihood, kde, seeds, settings, resume, sink, stop, progress, &p,
-            )
-        }
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn run_with<'a, L, D, P>(
-    prior: &'a PhysicalPrior<L>,
-    likelihood: &'a Likelihood<'a, D>,
-    kde: &ViewKde,
-    seeds: &[Params],
-    settings: &SampleSettings,
-    resume: Option<&[Checkpoint]>,
-    sink: &mut dyn Sink,
-    stop: &AtomicBool,
-    progress: &mut dyn FnMut(&Progress),
-    proposal: &P,
-) -> Result<Vec<ChainSummary>, RunError>
-where
-    L: JointLimits,
-    D: Dissimilarity,
-    P: for<'t> Proposal<PairPosterior<'a, L, D>> + Sync,
-    <P as Proposal<PairPosterior<'a, L, D>>>::Aux: Send,
-{
     if seeds.is_empty() {
         return Err(RunError::NoSeeds);
     }
-    let make_target = |views: Vec<View>, trunc: Option<Truncation>| PairPosterior {
+    let m = if settings.prior_only {
+        0
+    } else {
+        settings.views
+    };
+    let lik = (!settings.prior_only).then_some(likelihood);
+    let kernel = kernel_for::<L, D>(settings);
+    // Each seed's chart centres B's root rotation on the seed; chains start at its origin.
+    let (charts, starts): (Vec<Chart>, Vec<Params>) = seeds.iter().map(Chart::start).unzip();
+    let make_target = |k: usize, log_f0: Option<f64>| PairPosterior {
         prior,
         likelihood,
-        views,
+        kde,
         use_likelihood: !settings.prior_only,
-        truncation: trunc,
+        truncation: log_f0.map(|f| Truncation::new(f, settings.c)),
+        bones: settings
+            .bone_tolerance
+            .map(|t| (Skeleton::of(&seeds[k]), t)),
+        chart: charts[k],
     };
-    let mut chains: Vec<Chain<'a, L, D, P::Aux>> = Vec::with_capacity(settings.chains);
+    // The best-view reference of each seed, once (it does not depend on the chain).
+    let mut references: Vec<Option<(f64, Option<View>)>> = vec![None; seeds.len()];
+    if resume.is_none() && settings.reference == Reference::BestView {
+        for (k, s) in seeds.iter().enumerate().take(settings.chains) {
+            references[k] = Some(
+                reference_level(prior, lik, s, m, settings.reference_margin).ok_or_else(|| {
+                    RunError::SeedDensityZero {
+                        seed: k,
+                        chain: k,
+                        why: seed_density_why(&make_target(k, None).evaluate(&starts[k], &[])),
+                    }
+                })?,
+            );
+        }
+    }
+    let mut chains: Vec<Chain<'_, L, D>> = Vec::with_capacity(settings.chains);
     for index in 0..settings.chains {
         let seed_index = index % seeds.len();
+        let start = &starts[seed_index];
         let chain = match resume {
             None => {
                 let mut rng = chain_rng(settings.seed, index);
-                let m = if settings.prior_only {
-                    0
-                } else {
-                    settings.views
+                let mut views: Vec<View> = (0..m).map(|_| kde.sample(&mut rng)).collect();
+                let log_f0 = match references[seed_index] {
+                    Some((f0, best)) => {
+                        if let (Some(v), Some(first)) = (best, views.first_mut()) {
+                            *first = v;
+                        }
+                        f0
+                    }
+                    None => {
+                        make_target(seed_index, None)
+                            .evaluate(start, &views)
+                            .log_posterior
+                    }
                 };
-                let views: Vec<View> = (0..m).map(|_| kde.sample(&mut rng)).collect();
-                let e = make_target(views.clone(), None).evaluate(&seeds[seed_index]);
-                if !e.log_posterior.is_finite() {
+                let target = make_target(seed_index, Some(log_f0));
+                let state = State::new(&target, *start, views);
+                if !state.log_target.is_finite() {
                     return Err(RunError::SeedDensityZero {
                         seed: seed_index,
                         chain: index,
-                        why: seed_density_why(&e),
+                        why: if log_f0.is_finite() {
+                            seed_density_why(&state.eval)
+                        } else {
+                            seed_density_why(
+                                &make_target(seed_index, None).evaluate(start, &state.views),
+                            )
+                        },
                     });
                 }
-                let target = make_target(views, Some(Truncation::new(e.log_posterior, settings.c)));
-                let state = ChainState::start(&target, proposal, seeds[seed_index]);
                 Chain {
                     index,
                     target,
                     state,
+                    counts: kernel.counters(),
+                    steps: 0,
+                    warm: 0,
                     rng,
-                    log_f0: e.log_posterior,
+                    log_f0,
                 }
             }
             Some(cps) => {
@@ -243,20 +379,27 @@ where
                         cp.theta.len()
                     )));
                 }
+                let counts = kernel.counters();
+                if cp.moves.len() != counts.len()
+                    || cp.moves.iter().zip(&counts).any(|(a, b)| a.name != b.name)
+                {
+                    return Err(RunError::Resume(format!(
+                        "chain {index}: the checkpoint's move statistics do not match this \
+                         run's moves (a checkpoint of another sampler version)"
+                    )));
+                }
                 let theta = Params(std::array::from_fn(|k| cp.theta[k]));
-                let target = make_target(
-                    cp.views.clone(),
-                    Some(Truncation::new(cp.log_f0, settings.c)),
-                );
-                let mut state = ChainState::start(&target, proposal, theta);
-                state.steps = cp.steps;
-                state.accepted = cp.accepted;
+                let target = make_target(seed_index, Some(cp.log_f0));
+                let state = State::new(&target, theta, cp.views.clone());
                 let mut rng = chain_rng(settings.seed, index);
                 rng.set_word_pos(cp.word_pos);
                 Chain {
                     index,
                     target,
                     state,
+                    counts: cp.moves.clone(),
+                    steps: cp.steps,
+                    warm: cp.warmup,
                     rng,
                     log_f0: cp.log_f0,
                 }
@@ -264,59 +407,88 @@ where
         };
         chains.push(chain);
     }
-    let total = settings.steps * settings.chains as u64;
+    let total = (settings.warmup + settings.steps) * settings.chains as u64;
     let seed_of = |i: usize| i % seeds.len();
     loop {
-        let done = chains[0].state.steps;
+        let (warm, done) = (chains[0].warm, chains[0].steps);
         if done >= settings.steps || stop.load(Ordering::SeqCst) {
             break;
         }
-        let n = settings.block.max(1).min(settings.steps - done);
-        let blocks: Vec<Vec<Record>> = chains
-            .par_iter_mut()
-            .map(|c| {
-                run_block(
+        let records: Vec<Record> = if warm < settings.warmup {
+            let n = settings.block.max(1).min(settings.warmup - warm);
+            chains.par_iter_mut().for_each(|c| {
+                warm_up(
                     &c.target,
-                    proposal,
+                    &kernel,
                     &mut c.state,
+                    &mut c.counts,
+                    &mut c.warm,
                     &mut c.rng,
-                    c.index,
                     n,
-                    settings.thin,
-                )
-            })
-            .collect();
-        let records: Vec<Record> = blocks.into_iter().flatten().collect();
-        let cps: Vec<Checkpoint> = chains
-            .iter()
-            .map(|c| Checkpoint {
-                chain: c.index,
-                theta: c.state.x.0.to_vec(),
-                steps: c.state.steps,
-                accepted: c.state.accepted,
-                word_pos: c.rng.get_word_pos(),
-                views: c.target.views.clone(),
-                log_f0: c.log_f0,
-            })
-            .collect();
+                );
+                if c.warm == settings.warmup {
+                    // Sampling statistics start afresh; the adapted scales stay.
+                    for m in &mut c.counts {
+                        m.proposed = 0;
+                        m.accepted = 0;
+                    }
+                }
+            });
+            Vec::new()
+        } else {
+            let n = settings.block.max(1).min(settings.steps - done);
+            let blocks: Vec<Vec<Record>> = chains
+                .par_iter_mut()
+                .map(|c| {
+                    run_block(
+                        &c.target,
+                        &kernel,
+                        &mut c.state,
+                        &mut c.counts,
+                        &mut c.steps,
+                        &mut c.rng,
+                        c.index,
+                        n,
+                        settings.thin,
+                    )
+                })
+                .collect();
+            blocks.into_iter().flatten().collect()
+        };
+        let cps: Vec<Checkpoint> = chains.iter().map(checkpoint_of).collect();
         sink.block(&records, &cps).map_err(RunError::Sink)?;
         progress(&Progress {
-            steps: chains.iter().map(|c| c.state.steps).sum(),
+            steps: chains.iter().map(|c| c.warm + c.steps).sum(),
             total,
-            accepted: chains.iter().map(|c| c.state.accepted).sum(),
+            accepted: chains.iter().map(|c| c.counts[0].accepted).sum(),
         });
     }
     Ok(chains
         .iter()
         .map(|c| ChainSummary {
             chain: c.index,
-            steps: c.state.steps,
-            accepted: c.state.accepted,
-            acceptance: c.state.acceptance(),
+            steps: c.steps,
+            accepted: c.counts[0].accepted,
+            acceptance: c.counts[0].acceptance(),
             log_f0: c.log_f0,
             seed_index: seed_of(c.index),
+            moves: c.counts.clone(),
         })
         .collect())
+}
+
+fn checkpoint_of<L: JointLimits, D: Dissimilarity>(c: &Chain<'_, L, D>) -> Checkpoint {
+    Checkpoint {
+        chain: c.index,
+        theta: c.state.theta.0.to_vec(),
+        steps: c.steps,
+        accepted: c.counts[0].accepted,
+        word_pos: c.rng.get_word_pos(),
+        views: c.state.views.clone(),
+        log_f0: c.log_f0,
+        moves: c.counts.clone(),
+        warmup: c.warm,
+    }
 }
 
 /// A sink that keeps every record in memory (for library use and tests; a run folder streams).

@@ -10,19 +10,18 @@
 //! clip's end), mapped from the annotation's normalised frame back into the projection's metres
 //! through the inverse of the similarity that aligns them.
 
-use super::gaussian::{Widths, draw_diag, log_q_diag};
-use super::{Proposal, Target};
+use super::gaussian::Widths;
+use super::kernel::Widths as ProposalWidths;
 use crate::frame::LocalFrame;
 use crate::ic;
 use crate::likelihood::Dissimilarity;
 use crate::pose::{NP2, Params, fk};
-use crate::posterior::PairPosterior;
+use crate::posterior::{PairEval, PairPosterior};
 use crate::prior::JointLimits;
 use crate::skeleton::{NJ2, PosePair};
 use crate::view::{Camera, View};
 use glam::DVec2;
 use nalgebra::{DMatrix, DVector};
-use rand::Rng;
 
 /// Settings of the velocity-biased proposal.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -45,19 +44,21 @@ impl Default for VelocitySettings {
     }
 }
 
-/// The proposal of eq. 12 over a pair posterior.
+/// The proposal of eq. 12 over a pair posterior, on the free parameters.
 #[derive(Clone, Debug)]
 pub struct VelocityBiased {
     settings: VelocitySettings,
     sigma0: [f64; NP2],
+    free: [bool; NP2],
 }
 
 impl VelocityBiased {
-    /// The proposal with these settings.
-    pub fn new(settings: VelocitySettings) -> Self {
+    /// The proposal with these settings, moving the parameters `free` marks.
+    pub fn new(settings: VelocitySettings, free: &[bool; NP2]) -> Self {
         VelocityBiased {
             settings,
-            sigma0: settings.sigma0.vector(),
+            sigma0: settings.sigma0.vector(free),
+            free: *free,
         }
     }
 }
@@ -71,104 +72,128 @@ fn project(pair: &PosePair, view: View) -> Option<[DVec2; NJ2]> {
     Some(out)
 }
 
+/// FK of the pair at `theta` (chain coordinates) and of each one-parameter perturbation of
+/// a free parameter (`None` for fixed ones): what [`lift_motion`] differentiates.
+pub struct Perturbed {
+    base: PosePair,
+    perturbed: Vec<Option<PosePair>>,
+}
+
+impl Perturbed {
+    /// The forward differences' poses at `theta`.
+    pub fn at(chart: &crate::pose::Chart, theta: &Params, free: &[bool; NP2]) -> Self {
+        let perturbed = (0..NP2)
+            .map(|k| {
+                free[k].then(|| {
+                    let mut t = *theta;
+                    t.0[k] += H;
+                    fk(&chart.to_params(&t))
+                })
+            })
+            .collect();
+        Perturbed {
+            base: fk(&chart.to_params(theta)),
+            perturbed,
+        }
+    }
+}
+
+/// The 2D motion from annotation `from` to annotation `to` (knowledge-base indices), seen
+/// under `view`, lifted to parameters: Delta theta = J^T (J J^T + lambda^2 I)^-1 Delta x, only
+/// the free parameters moving. `None` where the projection or its alignment degenerates.
+pub fn lift_motion(
+    kb: &crate::knowledge::KnowledgeBase,
+    at: &Perturbed,
+    view: View,
+    from: usize,
+    to: usize,
+    damping: f64,
+) -> Option<[f64; NP2]> {
+    let (e, nb) = (&kb.entries()[from], &kb.entries()[to]);
+    let q = project(&at.base, view)?;
+    let qn = ic::normalize(&q)?;
+    let c = q.iter().copied().sum::<DVec2>() / NJ2 as f64;
+    let rms = (q.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64).sqrt();
+    let sim = ic::align(&e.ic.pts, &qn);
+    let s2 = sim.length_squared();
+    if s2 < 1e-18 {
+        return None;
+    }
+    // Delta q = Delta p / (s e^{i a}) as complex numbers, then back to metres.
+    let inv = DVec2::new(sim.x, -sim.y) / s2;
+    let mut dx = DVector::<f64>::zeros(2 * NJ2);
+    for k in 0..NJ2 {
+        let d = inv.rotate(nb.ic.pts[k] - e.ic.pts[k]) * rms;
+        dx[2 * k] = d.x;
+        dx[2 * k + 1] = d.y;
+    }
+    let mut j = DMatrix::<f64>::zeros(2 * NJ2, NP2);
+    for (k, p) in at.perturbed.iter().enumerate() {
+        let Some(p) = p else { continue };
+        let qk = project(p, view)?;
+        for r in 0..NJ2 {
+            j[(2 * r, k)] = (qk[r].x - q[r].x) / H;
+            j[(2 * r + 1, k)] = (qk[r].y - q[r].y) / H;
+        }
+    }
+    let mut a = &j * j.transpose();
+    for d in 0..2 * NJ2 {
+        a[(d, d)] += damping * damping;
+    }
+    let chol = a.cholesky()?;
+    let dtheta = j.transpose() * chol.solve(&dx);
+    Some(std::array::from_fn(|k| dtheta[k]))
+}
+
 /// The lifted motions Delta theta, one per view sample that has a best annotation with a
-/// neighbouring frame.
-pub fn lifted_motions<L: JointLimits, D: Dissimilarity>(
-    target: &PairPosterior<'_, L, D>,
+/// neighbouring frame (its next, else its previous); only the parameters `free` marks move.
+pub fn lifted_motions(
+    kb: &crate::knowledge::KnowledgeBase,
+    chart: &crate::pose::Chart,
     theta: &Params,
     matches: &[crate::likelihood::ViewMatch],
     damping: f64,
+    free: &[bool; NP2],
 ) -> Vec<[f64; NP2]> {
-    let kb = target.likelihood.knowledge();
-    let base = fk(theta);
-    // FK of each one-parameter perturbation, shared by all views.
-    let perturbed: Vec<PosePair> = (0..NP2)
-        .map(|k| {
-            let mut t = *theta;
-            t.0[k] += H;
-            fk(&t)
+    let at = Perturbed::at(chart, theta, free);
+    matches
+        .iter()
+        .filter_map(|m| {
+            let e = &kb.entries()[m.best];
+            let nb = e.next.or(e.prev)?;
+            lift_motion(kb, &at, m.view, m.best, nb, damping)
         })
-        .collect();
-    let mut out = Vec::new();
-    for m in matches {
-        let e = &kb.entries()[m.best];
-        let Some(nb) = e.next.or(e.prev).map(|n| &kb.entries()[n]) else {
-            continue;
-        };
-        let Some(q) = project(&base, m.view) else {
-            continue;
-        };
-        let Some(qn) = ic::normalize(&q) else {
-            continue;
-        };
-        let c = q.iter().copied().sum::<DVec2>() / NJ2 as f64;
-        let rms = (q.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64).sqrt();
-        let sim = ic::align(&e.ic.pts, &qn);
-        let s2 = sim.length_squared();
-        if s2 < 1e-18 {
-            continue;
-        }
-        // Delta q = Delta p / (s e^{i a}) as complex numbers, then back to metres.
-        let inv = DVec2::new(sim.x, -sim.y) / s2;
-        let mut dx = DVector::<f64>::zeros(2 * NJ2);
-        for k in 0..NJ2 {
-            let d = inv.rotate(nb.ic.pts[k] - e.ic.pts[k]) * rms;
-            dx[2 * k] = d.x;
-            dx[2 * k + 1] = d.y;
-        }
-        let mut j = DMatrix::<f64>::zeros(2 * NJ2, NP2);
-        let mut ok = true;
-        for (k, p) in perturbed.iter().enumerate() {
-            let Some(qk) = project(p, m.view) else {
-                ok = false;
-                break;
-            };
-            for r in 0..NJ2 {
-                j[(2 * r, k)] = (qk[r].x - q[r].x) / H;
-                j[(2 * r + 1, k)] = (qk[r].y - q[r].y) / H;
-            }
-        }
-        if !ok {
-            continue;
-        }
-        let mut a = &j * j.transpose();
-        for d in 0..2 * NJ2 {
-            a[(d, d)] += damping * damping;
-        }
-        let Some(chol) = a.cholesky() else { continue };
-        let dtheta = j.transpose() * chol.solve(&dx);
-        out.push(std::array::from_fn(|k| dtheta[k]));
-    }
-    out
+        .collect()
 }
 
-impl<L: JointLimits, D: Dissimilarity> Proposal<PairPosterior<'_, L, D>> for VelocityBiased {
-    type Aux = [f64; NP2];
-
-    fn aux(
-        &self,
-        target: &PairPosterior<'_, L, D>,
-        x: &Params,
-        cache: &<PairPosterior<'_, L, D> as Target>::Cache,
-    ) -> [f64; NP2] {
-        let lifted = lifted_motions(target, x, &cache.matches, self.settings.damping);
+impl<L: JointLimits, D: Dissimilarity> ProposalWidths<PairPosterior<'_, L, D>> for VelocityBiased {
+    fn name(&self) -> &'static str {
+        "velocity"
+    }
+    fn state_dependent(&self) -> bool {
+        true
+    }
+    fn widths(&self, target: &PairPosterior<'_, L, D>, x: &Params, e: &PairEval) -> [f64; NP2] {
+        let kb = target.likelihood.knowledge();
+        let lifted = lifted_motions(
+            kb,
+            &target.chart,
+            x,
+            &e.matches,
+            self.settings.damping,
+            &self.free,
+        );
         let mut var = self.sigma0.map(|s| s * s);
         if !lifted.is_empty() {
             let k = self.settings.scale * self.settings.scale / lifted.len() as f64;
             for d in &lifted {
-                for (v, x) in var.iter_mut().zip(d) {
-                    *v += k * x * x;
+                for ((v, x), f) in var.iter_mut().zip(d).zip(&self.free) {
+                    if *f {
+                        *v += k * x * x;
+                    }
                 }
             }
         }
         var.map(f64::sqrt)
-    }
-
-    fn draw<R: Rng + ?Sized>(&self, x: &Params, sigma: &[f64; NP2], rng: &mut R) -> Params {
-        draw_diag(x, sigma, rng)
-    }
-
-    fn log_q(&self, to: &Params, from: &Params, sigma: &[f64; NP2]) -> f64 {
-        log_q_diag(to, from, sigma)
     }
 }
