@@ -229,27 +229,51 @@ pub fn best_view<D: Dissimilarity>(
     scored.sort_by(|a, b| b.1.total_cmp(&a.1));
     let mut best: Option<(View, f64)> = None;
     for &(v0, l0) in scored.iter().take(4) {
-        let mut cur = (v0, l0);
-        let mut step = 0.05;
-        while step >= tolerance {
-            let c = cur.0;
-            let trials = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)];
-            let found = trials
-                .iter()
-                .map(|(dp, dq)| View::new(c.psi + dp, c.phi + dq))
-                .map(|v| (v, l_of(v)))
-                .filter(|(_, l)| *l > cur.1)
-                .max_by(|a, b| a.1.total_cmp(&b.1));
-            match found {
-                Some(b) => cur = b,
-                None => step *= 0.5,
-            }
-        }
+        let cur = compass(&l_of, (v0, l0), tolerance);
         if best.is_none_or(|b| cur.1 > b.1) {
             best = Some(cur);
         }
     }
     best.map(|(v, l)| (View::from_local_direction(v.local_direction()), l))
+}
+
+/// Compass search for a higher `l_of` from `start` (its view and value): steps of 0.05 rad on
+/// psi and phi, halved when no step improves, down to below `tolerance` rad.
+fn compass(l_of: &impl Fn(View) -> f64, start: (View, f64), tolerance: f64) -> (View, f64) {
+    let mut cur = start;
+    let mut step = 0.05;
+    while step >= tolerance {
+        let c = cur.0;
+        let trials = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)];
+        let found = trials
+            .iter()
+            .map(|(dp, dq)| View::new(c.psi + dp, c.phi + dq))
+            .map(|v| (v, l_of(v)))
+            .filter(|(_, l)| *l > cur.1)
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        match found {
+            Some(b) => cur = b,
+            None => step *= 0.5,
+        }
+    }
+    cur
+}
+
+/// The view near `start` where l(pair, v) is highest, by compass search to `tolerance` rad;
+/// `None` where the pair has no local frame.
+pub fn refine_view<D: Dissimilarity>(
+    likelihood: &Likelihood<'_, D>,
+    pair: &PosePair,
+    start: View,
+    tolerance: f64,
+) -> Option<(View, f64)> {
+    let frame = LocalFrame::of(pair).ok()?;
+    let l_of = |v: View| {
+        let q = ic::Query::new(Likelihood::<D>::project(pair, &frame, v));
+        likelihood.best_match_from(&q, v, None).l
+    };
+    let (v, l) = compass(&l_of, (start, l_of(start)), tolerance);
+    Some((View::from_local_direction(v.local_direction()), l))
 }
 
 /// The reference level log f0 of eq. 11 for a seed, deterministic and the same for every chain:

@@ -145,7 +145,7 @@ pub fn run(a: Args) -> Result<()> {
         "# pairlift demo\n\n{} annotations ({CLIPS} clips of {CLIP_LEN} frames, random views) of a procedural couple in dance hold;\n\
          seed: the couple at t = 4 s. {} chains x {} steps, m = {} views, seed {}.\n\n\
          | figure | value |\n|---|---|\n| samples | {} |\n| acceptance | {:.3} |\n| steps/s | {:.1} |\n\
-         | split R-hat, pelvis distance | {:.3} |\n| bulk ESS, pelvis distance | {:.1} |\n| wall time, whole demo | {:.1} s |\n\n\
+         | R-hat (rank, ArviZ's default), pelvis distance | {:.3} |\n| bulk ESS, pelvis distance | {:.1} |\n| wall time, whole demo | {:.1} s |\n\n\
          ![samples](samples.png)\n\nEach row: a sample (white, person A blue, B red) projected under its best view, then the three\n\
          annotations nearest to it in d_I (grey). Rows: each chain at a third, two thirds and the end of its run.\n",
         CLIPS * CLIP_LEN,
@@ -156,9 +156,7 @@ pub fn run(a: Args) -> Result<()> {
         m["samples"],
         outcome.accepted as f64 / outcome.steps.max(1) as f64,
         m["steps_per_s"].as_f64().unwrap_or(0.0),
-        d["root_distance"]["split_rhat"]
-            .as_f64()
-            .unwrap_or(f64::NAN),
+        d["root_distance"]["rhat"].as_f64().unwrap_or(f64::NAN),
         d["root_distance"]["bulk_ess"].as_f64().unwrap_or(f64::NAN),
         t0.elapsed().as_secs_f64()
     );

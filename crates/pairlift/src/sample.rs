@@ -90,13 +90,21 @@ pub struct Args {
     /// sample's best view may match at the reference level log f0.
     #[arg(long, default_value_t = pairlift_core::sampler::run::REFERENCE_MARGIN)]
     reference_margin: f64,
-    /// A clip-following move every N steps (0: none): from the annotation the state matches
-    /// best, towards its clip's next or previous frame.
-    #[arg(long, default_value_t = 2)]
+    /// A clip-following move every N steps (0: none, the default): from the annotation the
+    /// state matches best, towards its clip's next or previous frame.
+    #[arg(long, default_value_t = 0)]
     clip_every: u64,
     /// The clip move's Gaussian widths as a fraction of the Gaussian proposal's.
     #[arg(long, default_value_t = pairlift_core::sampler::clip::CLIP_WIDTH_SCALE)]
     clip_width_scale: f64,
+    /// A data-driven jump every N steps (0: none, the default): to a pose lifted from one of
+    /// --jump-pool annotations, refit to the run's skeleton, with the view it was annotated
+    /// under (only lifts inside the truncation window enter the pool; run.json says how many).
+    #[arg(long, default_value_t = 0)]
+    jump_every: u64,
+    /// Annotations lifted for the jump pool (spread evenly over the knowledge base).
+    #[arg(long, default_value_t = 200)]
+    jump_pool: usize,
     /// A sweep of view moves every N steps.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
     view_every: u64,
@@ -435,6 +443,8 @@ pub fn run_cmd(a: Args) -> Result<()> {
             };
             settings.view_moves.every = a.view_every;
             settings.clip.every = a.clip_every;
+            settings.jump.every = a.jump_every;
+            settings.jump.pool = a.jump_pool;
             if !(a.clip_width_scale.is_finite() && a.clip_width_scale > 0.0) {
                 bail!(
                     "--clip-width-scale must be above 0, got {}",
@@ -646,6 +656,7 @@ fn run_loaded<D: Dissimilarity>(
     let accepted: u64 = summaries.iter().map(|s| s.accepted).sum();
     m["accepted_per_s"] = json!(accepted as f64 / elapsed.max(1e-9));
     m["diagnostics"] = diagnostics(&dir, settings.chains, &seeds, elapsed)?;
+    m["jump_pool"] = json!(summaries.iter().map(|s| s.jump_pool).collect::<Vec<_>>());
     sink.folder.write_run_json(&m)?;
     if verbose {
         eprintln!(

@@ -130,7 +130,10 @@ fn output_is_identical_for_one_and_two_threads_and_truncated() {
         accepted += (v[2] == "1") as usize;
     }
     assert!(accepted > 0, "the chains move");
-    assert!(run["diagnostics"]["root_distance"]["split_rhat"].is_number());
+    let d = &run["diagnostics"]["root_distance"];
+    for k in ["rhat", "split_rhat", "bulk_ess", "tail_ess"] {
+        assert!(d[k].is_number(), "diagnostics.root_distance.{k}: {d}");
+    }
 }
 
 #[test]
@@ -401,4 +404,50 @@ fn a_format_1_run_folder_is_refused_by_resume_with_the_reason() {
         "{err}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn every_move_type_runs_reports_and_is_deterministic_across_threads() {
+    let Some((ann, data)) = knowledge() else {
+        return;
+    };
+    let moves = [
+        "--clip-every",
+        "3",
+        "--jump-every",
+        "7",
+        "--jump-pool",
+        "8",
+        "--threads",
+    ];
+    let (one, two) = (tmp("moves1"), tmp("moves2"));
+    let (ok, err) = sample(&ann, &data, &one, &[&moves[..], &["1"]].concat());
+    assert!(ok, "{err}");
+    let (ok, err) = sample(&ann, &data, &two, &[&moves[..], &["2"]].concat());
+    assert!(ok, "{err}");
+    assert_eq!(files(&one), files(&two));
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(one.join("run.json")).unwrap()).unwrap();
+    let names: Vec<&str> = run["chains"][0]["moves"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m["move"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        names,
+        ["velocity", "clip", "jump", "view-kde", "view-local"]
+    );
+    for m in run["chains"][0]["moves"].as_array().unwrap() {
+        assert!(m["proposed"].as_u64().unwrap() > 0, "{m}");
+    }
+    // The pool holds at least the seed.
+    assert!(
+        run["jump_pool"][0].as_u64().unwrap() >= 1,
+        "{}",
+        run["jump_pool"]
+    );
+    for d in [&one, &two] {
+        let _ = std::fs::remove_dir_all(d);
+    }
 }

@@ -25,9 +25,10 @@ use rand_distr::StandardNormal;
 /// Settings of the clip-following move.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ClipSettings {
-    /// Apply the move every this many steps (0: never).
+    /// Apply the move every this many steps (0, the default: never; on salsa it accepted
+    /// under 1 % of its proposals, docs/sampler.md).
     pub every: u64,
-    /// The Gaussian's widths before the adapted factor.
+    /// The Gaussian's widths.
     pub sigma: super::gaussian::Widths,
     /// Damping lambda of the pseudo-inverse, metres.
     pub damping: f64,
@@ -53,7 +54,7 @@ impl ClipSettings {
 impl Default for ClipSettings {
     fn default() -> Self {
         ClipSettings {
-            every: 2,
+            every: 0,
             sigma: super::gaussian::Widths::DEFAULT.scaled(CLIP_WIDTH_SCALE),
             damping: 0.03,
         }

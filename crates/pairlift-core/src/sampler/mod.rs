@@ -5,6 +5,7 @@
 pub mod clip;
 pub mod diagnostics;
 pub mod gaussian;
+pub mod jump;
 pub mod kernel;
 pub mod pair;
 pub mod run;

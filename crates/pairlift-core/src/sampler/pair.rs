@@ -26,6 +26,18 @@ impl<L: JointLimits, D: Dissimilarity> Model for PairPosterior<'_, L, D> {
     }
 }
 
+impl<L: JointLimits, D: Dissimilarity> super::jump::DominantView for PairPosterior<'_, L, D> {
+    fn dominant_view(&self, e: &PairEval) -> Option<usize> {
+        let mut best: Option<usize> = None;
+        for (i, m) in e.matches.iter().enumerate() {
+            if best.is_none_or(|b| m.l > e.matches[b].l) {
+                best = Some(i);
+            }
+        }
+        best
+    }
+}
+
 /// The random stream of chain `index` under run seed `seed`: ChaCha8, one stream a chain, so
 /// output does not depend on how chains are spread over threads.
 pub fn chain_rng(seed: u64, index: usize) -> ChaCha8Rng {

@@ -3,6 +3,7 @@
 
 use super::clip::{ClipSettings, clip_move};
 use super::gaussian::{Gaussian, Widths};
+use super::jump::{JumpMove, JumpSettings, PoolEntry, lifted_pool};
 use super::kernel::{Cycle, DiagonalMove, MoveCount, State, ViewMoves};
 use super::pair::{Checkpoint, Record, chain_rng, run_block, warm_up};
 use super::velocity::{VelocityBiased, VelocitySettings};
@@ -64,6 +65,9 @@ pub struct SampleSettings {
     /// The view moves (with auxiliary views).
     #[serde(default)]
     pub view_moves: ViewMoveSettings,
+    /// The jump move ([`super::jump`]).
+    #[serde(default = "JumpSettings::off")]
+    pub jump: JumpSettings,
     /// The clip-following move ([`super::clip`]).
     #[serde(default = "ClipSettings::off")]
     pub clip: ClipSettings,
@@ -158,6 +162,7 @@ impl Default for SampleSettings {
             bone_tolerance: None,
             warmup: 500,
             clip: ClipSettings::default(),
+            jump: JumpSettings::default(),
         }
     }
 }
@@ -206,10 +211,13 @@ pub struct ChainSummary {
     pub seed_index: usize,
     /// Each move type's proposals and acceptances.
     pub moves: Vec<MoveCount>,
+    /// Entries of the chain's jump pool (0 without jumps).
+    pub jump_pool: usize,
 }
 
 struct Chain<'a, L: JointLimits, D: Dissimilarity> {
     index: usize,
+    seed_index: usize,
     target: PairPosterior<'a, L, D>,
     state: State<PairEval>,
     counts: Vec<MoveCount>,
@@ -236,11 +244,12 @@ fn seed_density_why(e: &PairEval) -> String {
 }
 
 /// The kernel of a run: the theta move (velocity-biased or Gaussian) every step, the
-/// clip-following move every `clip.every` steps, then, with moving views, a sweep of view
-/// moves every `view_moves.every` steps. The theta move's counter comes first (a record's
-/// `accepted`).
+/// clip-following move every `clip.every` steps, the jump move over `pool` every `jump.every`
+/// steps, then, with moving views, a sweep of view moves every `view_moves.every` steps. The
+/// theta move's counter comes first (a record's `accepted`).
 pub fn kernel_for<'k, 'a, L: JointLimits, D: Dissimilarity>(
     settings: &SampleSettings,
+    pool: Vec<PoolEntry>,
 ) -> Cycle<'k, PairPosterior<'a, L, D>>
 where
     'a: 'k,
@@ -257,6 +266,13 @@ where
     };
     let cycle = if settings.clip.every > 0 && !settings.prior_only {
         cycle.with(clip_move(&settings.clip, &free), settings.clip.every)
+    } else {
+        cycle
+    };
+    let cycle = if settings.jump.every > 0 && !settings.prior_only {
+        let j = &settings.jump;
+        let sigma = settings.widths.scaled(j.width_scale).vector(&free);
+        cycle.with(JumpMove::new(pool, sigma, j.view_width), j.every)
     } else {
         cycle
     };
@@ -292,7 +308,6 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
         settings.views
     };
     let lik = (!settings.prior_only).then_some(likelihood);
-    let kernel = kernel_for::<L, D>(settings);
     // Each seed's chart centres B's root rotation on the seed; chains start at its origin.
     let (charts, starts): (Vec<Chart>, Vec<Params>) = seeds.iter().map(Chart::start).unzip();
     let make_target = |k: usize, log_f0: Option<f64>| PairPosterior {
@@ -307,8 +322,9 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
         chart: charts[k],
     };
     // The best-view reference of each seed, once (it does not depend on the chain).
+    let jumps = settings.jump.every > 0 && !settings.prior_only;
     let mut references: Vec<Option<(f64, Option<View>)>> = vec![None; seeds.len()];
-    if resume.is_none() && settings.reference == Reference::BestView {
+    if (resume.is_none() && settings.reference == Reference::BestView) || jumps {
         for (k, s) in seeds.iter().enumerate().take(settings.chains) {
             references[k] = Some(
                 reference_level(prior, lik, s, m, settings.reference_margin).ok_or_else(|| {
@@ -321,6 +337,27 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
             );
         }
     }
+    // One kernel a seed (the jump pool is the seed's: its skeleton, chart and window).
+    let mut pool_sizes = vec![0; seeds.len()];
+    let kernels: Vec<Cycle<'_, PairPosterior<'_, L, D>>> = (0..seeds.len())
+        .map(|k| {
+            let pool = match references[k] {
+                Some((f0, Some(v))) if jumps => lifted_pool(
+                    prior,
+                    likelihood,
+                    &Skeleton::of(&seeds[k]),
+                    &charts[k],
+                    (starts[k], v),
+                    settings.jump.pool,
+                    m,
+                    f0 - settings.c.ln(),
+                ),
+                _ => Vec::new(),
+            };
+            pool_sizes[k] = pool.len();
+            kernel_for::<L, D>(settings, pool)
+        })
+        .collect();
     let mut chains: Vec<Chain<'_, L, D>> = Vec::with_capacity(settings.chains);
     for index in 0..settings.chains {
         let seed_index = index % seeds.len();
@@ -329,7 +366,9 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
             None => {
                 let mut rng = chain_rng(settings.seed, index);
                 let mut views: Vec<View> = (0..m).map(|_| kde.sample(&mut rng)).collect();
-                let log_f0 = match references[seed_index] {
+                let log_f0 = match references[seed_index]
+                    .filter(|_| settings.reference == Reference::BestView)
+                {
                     Some((f0, best)) => {
                         if let (Some(v), Some(first)) = (best, views.first_mut()) {
                             *first = v;
@@ -359,9 +398,10 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                 }
                 Chain {
                     index,
+                    seed_index,
                     target,
                     state,
-                    counts: kernel.counters(),
+                    counts: kernels[seed_index].counters(),
                     steps: 0,
                     warm: 0,
                     rng,
@@ -379,7 +419,7 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                         cp.theta.len()
                     )));
                 }
-                let counts = kernel.counters();
+                let counts = kernels[seed_index].counters();
                 if cp.moves.len() != counts.len()
                     || cp.moves.iter().zip(&counts).any(|(a, b)| a.name != b.name)
                 {
@@ -395,6 +435,7 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                 rng.set_word_pos(cp.word_pos);
                 Chain {
                     index,
+                    seed_index,
                     target,
                     state,
                     counts: cp.moves.clone(),
@@ -419,7 +460,7 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
             chains.par_iter_mut().for_each(|c| {
                 warm_up(
                     &c.target,
-                    &kernel,
+                    &kernels[c.seed_index],
                     &mut c.state,
                     &mut c.counts,
                     &mut c.warm,
@@ -442,7 +483,7 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                 .map(|c| {
                     run_block(
                         &c.target,
-                        &kernel,
+                        &kernels[c.seed_index],
                         &mut c.state,
                         &mut c.counts,
                         &mut c.steps,
@@ -473,6 +514,7 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
             log_f0: c.log_f0,
             seed_index: seed_of(c.index),
             moves: c.counts.clone(),
+            jump_pool: pool_sizes[c.seed_index],
         })
         .collect())
 }

@@ -33,7 +33,7 @@ pub struct RunResult {
     pub acceptance: f64,
     pub steps_per_s: f64,
     pub seconds: f64,
-    /// Split R-hat and bulk ESS of the pelvis-pelvis distance.
+    /// Rank R-hat (split R-hat for format-1 runs) and bulk ESS of the pelvis-pelvis distance.
     pub rhat: f64,
     pub ess: f64,
     /// Mean and largest D_C from the seed (metres, aligned) over the plausibility samples.
@@ -408,7 +408,7 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
     let _ = writeln!(w, "## Runs\n");
     let _ = writeln!(
         w,
-        "| protocol | density | wall s | steps/s | acceptance | D_C from the seed, mean (m) | split R-hat (pelvis distance) | bulk ESS | coverage s |\n|---|---|---:|---:|---:|---:|---:|---:|---:|"
+        "| protocol | density | wall s | steps/s | acceptance | D_C from the seed, mean (m) | R-hat (pelvis distance; rank, ArviZ's default) | bulk ESS | coverage s |\n|---|---|---:|---:|---:|---:|---:|---:|---:|"
     );
     for p in &r.protocols {
         for run in &p.runs {

@@ -830,8 +830,10 @@ fn run_result(
         acceptance,
         steps_per_s: m["steps_per_s"].as_f64().unwrap_or(f64::NAN),
         seconds: m["elapsed_s"].as_f64().unwrap_or(f64::NAN),
-        rhat: diag["root_distance"]["split_rhat"]
+        // Rank R-hat (ArviZ's default); runs of format 1 recorded the split R-hat alone.
+        rhat: diag["root_distance"]["rhat"]
             .as_f64()
+            .or(diag["root_distance"]["split_rhat"].as_f64())
             .unwrap_or(f64::NAN),
         ess: diag["root_distance"]["bulk_ess"]
             .as_f64()

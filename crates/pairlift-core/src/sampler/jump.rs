@@ -1,0 +1,384 @@
+//! Data-driven jumps: an independence proposal from a mixture about a pool of pose-pairs lifted
+//! from annotations (and the seed), each with the view it was seen under. The pool is built
+//! once before sampling from the 2D annotations and the seed alone, so the proposal is fixed.
+//!
+//! With pool entries (mu_k, w_k), the move takes the state's dominant view j (the first of the
+//! highest l_i), draws k uniformly, theta' ~ N(mu_k, S^2) on the free parameters and
+//! v_j' ~ N(w_k, s_v^2) (psi on the circle), keeps the other views, and accepts with
+//!
+//! pi(theta', V') q(theta, v_j) / (pi(theta, V) q(theta', v_j')),
+//! q(theta, v) = (1/K) sum_k N(theta; mu_k, S^2) N(v; w_k, s_v^2),
+//!
+//! where the proposal is refused outright unless j is still the dominant view at (theta', V')
+//! (else the reverse move, which changes the dominant view, could not return).
+
+use super::kernel::{Kernel, Model, MoveCount, Phase, State};
+use crate::pose::{NP2, Params};
+use crate::view::View;
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use std::f64::consts::PI;
+
+/// Settings of the jump move.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct JumpSettings {
+    /// Apply the move every this many steps (0, the default: never; on salsa no lifted
+    /// annotation fell inside the truncation window, docs/sampler.md).
+    pub every: u64,
+    /// Annotations lifted for the pool (spread evenly over the knowledge base).
+    pub pool: usize,
+    /// Widths S of the mixture's Gaussians, as a fraction of the Gaussian proposal's.
+    pub width_scale: f64,
+    /// The view Gaussian's width s_v, radians.
+    pub view_width: f64,
+}
+
+impl JumpSettings {
+    /// The move switched off (runs of format 1 had none).
+    pub fn off() -> Self {
+        JumpSettings {
+            every: 0,
+            ..JumpSettings::default()
+        }
+    }
+}
+
+impl Default for JumpSettings {
+    fn default() -> Self {
+        JumpSettings {
+            every: 0,
+            pool: 200,
+            width_scale: 0.5,
+            view_width: 0.01,
+        }
+    }
+}
+
+/// One pool entry: parameters in the chain's coordinates and the view that sees it best.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoolEntry {
+    pub theta: Params,
+    pub view: View,
+}
+
+/// A model whose states have a dominant view.
+pub trait DominantView: Model {
+    /// The index of the view with the highest l_i (the first of them); `None` without views.
+    fn dominant_view(&self, e: &Self::Eval) -> Option<usize>;
+}
+
+/// The jump move over a fixed pool.
+pub struct JumpMove {
+    pool: Vec<PoolEntry>,
+    sigma: [f64; NP2],
+    view_width: f64,
+    hastings: bool,
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + PI).rem_euclid(2.0 * PI) - PI
+}
+
+impl JumpMove {
+    /// The move over `pool` with mixture widths `sigma` (0: parameter fixed) and view width
+    /// `view_width` radians.
+    pub fn new(pool: Vec<PoolEntry>, sigma: [f64; NP2], view_width: f64) -> Self {
+        JumpMove {
+            pool,
+            sigma,
+            view_width,
+            hastings: true,
+        }
+    }
+
+    /// The pool's size.
+    pub fn len(&self) -> usize {
+        self.pool.len()
+    }
+
+    /// Whether the pool is empty (the move then never proposes).
+    pub fn is_empty(&self) -> bool {
+        self.pool.is_empty()
+    }
+
+    /// log q(theta, v) up to a constant shared by all states.
+    fn log_q(&self, theta: &Params, v: View) -> f64 {
+        let sv2 = self.view_width * self.view_width;
+        let terms = self.pool.iter().map(|p| {
+            let mut s = 0.0;
+            for ((a, b), w) in theta.0.iter().zip(&p.theta.0).zip(&self.sigma) {
+                if *w > 0.0 {
+                    s -= (a - b).powi(2) / (2.0 * w * w);
+                }
+            }
+            let dp = wrap(v.psi - p.view.psi);
+            let df = v.phi - p.view.phi;
+            s - (dp * dp + df * df) / (2.0 * sv2)
+        });
+        crate::math::logsumexp(terms)
+    }
+}
+
+impl<M: DominantView> Kernel<M> for JumpMove {
+    fn moves(&self) -> Vec<&'static str> {
+        vec!["jump"]
+    }
+
+    fn apply(
+        &self,
+        model: &M,
+        s: &mut State<M::Eval>,
+        rng: &mut ChaCha8Rng,
+        _step: u64,
+        _phase: Phase,
+        counts: &mut [MoveCount],
+    ) -> bool {
+        if self.pool.is_empty() {
+            return false;
+        }
+        // Every draw is made whatever the outcome, so the stream does not depend on it.
+        let k = rng.random_range(0..self.pool.len());
+        let z: [f64; NP2] = std::array::from_fn(|_| rng.sample(StandardNormal));
+        let (zp, zf): (f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal));
+        let u: f64 = rng.random();
+        let Some(j) = model.dominant_view(&s.eval) else {
+            return false;
+        };
+        counts[0].proposed += 1;
+        let p = &self.pool[k];
+        let mut y = s.theta;
+        for (((v, m), zi), w) in y.0.iter_mut().zip(&p.theta.0).zip(&z).zip(&self.sigma) {
+            if *w > 0.0 {
+                *v = m + w * zi;
+            }
+        }
+        let w = View::new(
+            wrap(p.view.psi + self.view_width * zp),
+            p.view.phi + self.view_width * zf,
+        );
+        let mut views = s.views.clone();
+        views[j] = w;
+        let e = model.evaluate(&y, &views, Some(&s.eval));
+        let lt = model.log_target(&e);
+        if lt == f64::NEG_INFINITY || lt.is_nan() || model.dominant_view(&e) != Some(j) {
+            return false;
+        }
+        let mut log_alpha = lt - s.log_target;
+        if self.hastings {
+            log_alpha += self.log_q(&s.theta, s.views[j]) - self.log_q(&y, w);
+        }
+        if u.ln() < log_alpha {
+            s.accept(y, e, lt, None);
+            s.views = views;
+            counts[0].accepted += 1;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// The jump pool of a seed: `n` annotations spread evenly over the knowledge base, each lifted
+/// ([`crate::lift::lift`]), moved into the gauge, refit to `skeleton` and put in `chart`'s
+/// coordinates, with the view it was annotated under (refined by compass search on l), kept
+/// where a state holding it on its dominant view is inside the truncation window
+/// (log prior + l - log m >= log f0 - log c); the seed itself (at `seed_view`) is entry 0.
+/// Deterministic, and built from the annotations and the seed alone.
+#[allow(clippy::too_many_arguments)]
+pub fn lifted_pool<L: crate::prior::JointLimits, D: crate::likelihood::Dissimilarity>(
+    prior: &crate::prior::PhysicalPrior<L>,
+    likelihood: &crate::likelihood::Likelihood<'_, D>,
+    skeleton: &crate::pose::Skeleton,
+    chart: &crate::pose::Chart,
+    seed: (Params, View),
+    n: usize,
+    m: usize,
+    floor: f64,
+) -> Vec<PoolEntry> {
+    use crate::pose::{fk, gauge_params, log_haar};
+    let kb = likelihood.knowledge();
+    let mut pool = vec![PoolEntry {
+        theta: seed.0,
+        view: seed.1,
+    }];
+    let total = kb.len();
+    let picks: Vec<usize> = (0..n.min(total))
+        .map(|i| i * total / n.min(total))
+        .collect();
+    let settings = crate::lift::LiftSettings::default();
+    let found: Vec<Option<PoolEntry>> = {
+        use rayon::prelude::*;
+        picks
+            .par_iter()
+            .map(|&k| {
+                let lifted = crate::lift::lift(&kb.entries()[k].ic.pts, prior, &settings).ok()?;
+                // The lift is in the camera's axes: the camera looks along -z from +z.
+                let frame = crate::frame::LocalFrame::of(&lifted.pair).ok()?;
+                let seen = View::from_local_direction(frame.to_local(glam::DVec3::Z));
+                let plain = skeleton.refit(&gauge_params(&lifted.pair));
+                let theta = chart.from_params(&plain);
+                if !log_haar(glam::DVec3::from_slice(
+                    &theta.0[crate::pose::NP..crate::pose::NP + 3],
+                ))
+                .is_finite()
+                {
+                    return None;
+                }
+                let pair = fk(&plain);
+                let lp = prior.evaluate(&pair, &plain).log_prior;
+                let (view, l) = crate::posterior::refine_view(likelihood, &pair, seen, 1e-3)?;
+                (lp + l - (m.max(1) as f64).ln() >= floor).then_some(PoolEntry { theta, view })
+            })
+            .collect()
+    };
+    pool.extend(found.into_iter().flatten());
+    pool
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sampler::kernel::{Cycle, DiagonalMove, ViewMoves, Widths};
+    use crate::sampler::pair::chain_rng;
+    use crate::view::ViewKde;
+
+    /// Two modes in x (coordinate 6): prior a mixture at -2 and +2 (sd 0.3); each view's
+    /// l = -(x - phi)^2 / (2 0.1^2) ties a view to x; KDE one Gaussian about (0, 0), sd 3 in
+    /// both angles (wide, so both modes have views). Local moves alone cannot cross between
+    /// the modes; the jumps can. The x-marginal: prior(x) x N(x; 0, 9 + 0.01), whose modes
+    /// have equal weight by symmetry.
+    struct TwoModes {
+        kde: ViewKde,
+    }
+
+    #[derive(Clone)]
+    struct Eval {
+        x: f64,
+        views: Vec<View>,
+        l: Vec<f64>,
+        log_views: f64,
+    }
+
+    impl TwoModes {
+        fn l(x: f64, v: View) -> f64 {
+            -(x - v.phi).powi(2) / (2.0 * 0.01)
+        }
+    }
+
+    impl Model for TwoModes {
+        type Eval = Eval;
+        fn evaluate(&self, theta: &Params, views: &[View], _: Option<&Eval>) -> Eval {
+            let x = theta.0[6];
+            Eval {
+                x,
+                views: views.to_vec(),
+                l: views.iter().map(|v| Self::l(x, *v)).collect(),
+                log_views: views.iter().map(|v| self.kde.log_density(*v)).sum(),
+            }
+        }
+        fn evaluate_view(&self, _: &Params, e: &Eval, i: usize, v: View) -> Eval {
+            let mut out = e.clone();
+            out.l[i] = Self::l(e.x, v);
+            out.log_views += self.kde.log_density(v) - self.kde.log_density(e.views[i]);
+            out.views[i] = v;
+            out
+        }
+        fn log_target(&self, e: &Eval) -> f64 {
+            let prior = crate::math::logsumexp([
+                -(e.x - 2.0).powi(2) / (2.0 * 0.09),
+                -(e.x + 2.0).powi(2) / (2.0 * 0.09),
+            ]);
+            prior + crate::math::logsumexp(e.l.iter().copied()) - (e.l.len() as f64).ln()
+                + e.log_views
+        }
+        fn kde(&self) -> &ViewKde {
+            &self.kde
+        }
+    }
+
+    impl DominantView for TwoModes {
+        fn dominant_view(&self, e: &Eval) -> Option<usize> {
+            let mut best: Option<usize> = None;
+            for (i, l) in e.l.iter().enumerate() {
+                if best.is_none_or(|b| *l > e.l[b]) {
+                    best = Some(i);
+                }
+            }
+            best
+        }
+    }
+
+    struct Fixed;
+    impl<M: Model> Widths<M> for Fixed {
+        fn name(&self) -> &'static str {
+            "gaussian"
+        }
+        fn state_dependent(&self) -> bool {
+            false
+        }
+        fn widths(&self, _: &M, _: &Params, _: &M::Eval) -> [f64; NP2] {
+            let mut w = [0.0; NP2];
+            w[6] = 0.1;
+            w
+        }
+    }
+
+    /// The share of time at x > 0 and the mean of |x|.
+    fn run(hastings: bool) -> (f64, f64, u64) {
+        let model = TwoModes {
+            kde: ViewKde::new(vec![View::new(0.0, 0.0)], 3.0).unwrap(),
+        };
+        let at = |x: f64| {
+            let mut t = Params([0.0; NP2]);
+            t.0[6] = x;
+            t
+        };
+        // An uneven pool: three entries near +2, one near -2 (the weights must not follow it).
+        let pool = [2.1, 1.8, 2.3, -2.0]
+            .map(|x| PoolEntry {
+                theta: at(x),
+                view: View::new(0.0, x),
+            })
+            .to_vec();
+        let mut sigma = [0.0; NP2];
+        sigma[6] = 0.3;
+        let mut jump = JumpMove::new(pool, sigma, 0.1);
+        jump.hastings = hastings;
+        let cycle = Cycle::new()
+            .with(DiagonalMove::new(Fixed), 1)
+            .with(ViewMoves::new(0.3, vec![0.05, 0.3]), 1)
+            .with(jump, 1);
+        let mut s = State::new(
+            &model,
+            at(2.0),
+            vec![View::new(0.0, 2.0), View::new(0.5, 1.0)],
+        );
+        let mut counts = cycle.counters();
+        let mut rng = chain_rng(11, 0);
+        let n = 200_000;
+        let (mut pos, mut abs) = (0u64, 0.0);
+        for t in 1..=n {
+            cycle.apply(&model, &mut s, &mut rng, t, Phase::Sampling, &mut counts);
+            pos += u64::from(s.theta.0[6] > 0.0);
+            abs += s.theta.0[6].abs();
+        }
+        (pos as f64 / n as f64, abs / n as f64, counts[2].accepted)
+    }
+
+    #[test]
+    fn jumps_between_modes_give_them_their_weights() {
+        let (share, mean_abs, jumps) = run(true);
+        assert!(jumps > 1000, "{jumps} jumps");
+        assert!((share - 0.5).abs() < 0.04, "share at x > 0: {share}");
+        assert!((mean_abs - 2.0).abs() < 0.1, "mean |x| {mean_abs}");
+    }
+
+    #[test]
+    fn dropping_the_jumps_hastings_term_is_wrong() {
+        // Without q(theta, v_j) / q(theta', v_j') the pool's three entries near +2 pull the chain
+        // there: the share is off.
+        let (share, _, _) = run(false);
+        assert!((share - 0.5).abs() > 0.08, "share at x > 0: {share}");
+    }
+}
