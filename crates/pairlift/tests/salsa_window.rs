@@ -4,14 +4,15 @@
 //! its dominant view); it can be sampled only if that is at or above the floor log f0 - log c.
 //! Knowledge base: 60 clips of 20 frames from takes 01-07; "held-in" pairs are the clips' own
 //! middles (their annotations are in the knowledge base), "held-out" ones come from takes 09-15
-//! (indices 8..14 of the 15 takes).
+//! (indices 8..14 of the 15 takes). The best d_I over views does not depend on sigma_l, so one
+//! search gives the window at every sigma_l.
 
 mod common;
 
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{Candidates, Likelihood};
-use pairlift_core::pose::gauge_params;
-use pairlift_core::posterior::reference_level;
+use pairlift_core::pose::{fk, gauge_params};
+use pairlift_core::posterior::{BEST_VIEW_GRID, BEST_VIEW_TOLERANCE, best_view};
 use pairlift_core::sampler::run::REFERENCE_MARGIN;
 use rand::SeedableRng;
 
@@ -23,14 +24,15 @@ fn real_pairs_against_the_truncation_window() {
     let kb = KnowledgeBase::new(&seqs).unwrap();
     let lik = Likelihood::new(&kb, Candidates::Exact);
     let prior = pairlift::default_prior();
-    let m = 16;
-    let seed = gauge_params(&takes[0].1[1200]);
-    let (f0, _) = reference_level(&prior, Some(&lik), &seed, m, REFERENCE_MARGIN).unwrap();
-    let floor = f0 - 100f64.ln();
-    let level = |p: &pairlift_core::PosePair| {
-        reference_level(&prior, Some(&lik), &gauge_params(p), m, 0.0)
-            .map_or(f64::NEG_INFINITY, |r| r.0)
+    let (m, log_c) = (16f64, 100f64.ln());
+    // (log prior, best d_I over all views) of a pose-pair.
+    let score = |p: &pairlift_core::PosePair| {
+        let theta = gauge_params(p);
+        let lp = prior.evaluate(&fk(&theta), &theta).log_prior;
+        let (_, l) = best_view(&lik, &fk(&theta), BEST_VIEW_GRID, BEST_VIEW_TOLERANCE).unwrap();
+        (lp, -l * 2.0 * lik.sigma_l() * lik.sigma_l())
     };
+    let (seed_lp, seed_d) = score(&takes[0].1[1200]);
     let held_out: Vec<_> = (8..14)
         .flat_map(|t| {
             takes[t]
@@ -38,25 +40,51 @@ fn real_pairs_against_the_truncation_window() {
                 .iter()
                 .step_by(997)
                 .filter(|p| common::close(p))
-                .take(2)
+                .take(3)
         })
         .copied()
         .collect();
-    let mut inside = Vec::new();
-    for (what, pairs) in [("held-in", &members[..12]), ("held-out", &held_out[..])] {
-        let levels: Vec<f64> = pairs.iter().map(level).collect();
-        let n_in = levels.iter().filter(|l| **l >= floor).count();
-        let mut sorted = levels.clone();
-        sorted.sort_by(f64::total_cmp);
+    let sets = [("held-in", members[..12].to_vec()), ("held-out", held_out)];
+    let scored: Vec<Vec<(f64, f64)>> = sets
+        .iter()
+        .map(|(_, p)| p.iter().map(score).collect())
+        .collect();
+    eprintln!("seed: log prior {seed_lp:.2}, best d_I {seed_d:.4}");
+    for ((what, _), s) in sets.iter().zip(&scored) {
+        let mut d: Vec<f64> = s.iter().map(|x| x.1).collect();
+        d.sort_by(f64::total_cmp);
         eprintln!(
-            "{what}: {n_in} of {} real pairs inside the window (floor {floor:.1}); levels median {:.1}, min {:.1}, max {:.1}",
-            levels.len(),
-            sorted[sorted.len() / 2],
-            sorted[0],
-            sorted[sorted.len() - 1]
+            "{what}: best d_I median {:.4}, min {:.4}, max {:.4}",
+            d[d.len() / 2],
+            d[0],
+            d[d.len() - 1]
         );
-        inside.push((n_in, levels.len()));
+    }
+    let mut inside_at_paper = (0, 0);
+    for sigma_l in [0.01, 0.02, 0.05, 0.1] {
+        let s2 = 2.0 * sigma_l * sigma_l;
+        let floor = seed_lp - (seed_d + REFERENCE_MARGIN) / s2 - m.ln() - log_c;
+        let counts: Vec<(usize, usize)> = scored
+            .iter()
+            .map(|s| {
+                let n = s
+                    .iter()
+                    .filter(|(lp, d)| lp - d / s2 - m.ln() >= floor)
+                    .count();
+                (n, s.len())
+            })
+            .collect();
+        eprintln!(
+            "sigma_l {sigma_l}: inside the window: held-in {} of {}, held-out {} of {}",
+            counts[0].0, counts[0].1, counts[1].0, counts[1].1
+        );
+        if sigma_l == 0.01 {
+            inside_at_paper = counts[0];
+        }
     }
     // The held-in pairs match their own annotations exactly (up to their prior): most are inside.
-    assert!(inside[0].0 * 2 > inside[0].1, "{inside:?}");
+    assert!(
+        inside_at_paper.0 * 2 > inside_at_paper.1,
+        "{inside_at_paper:?}"
+    );
 }
