@@ -1,9 +1,10 @@
 //! `pairlift demo`: the built-in interaction rendered to 2D clips, one seed from it, a short
 //! sampling run, and a picture of samples beside the annotations that support them (Fig. 11).
 
-use crate::sample::{Job, new_meta, run_job};
+use crate::sample::run_job;
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
+use pairlift::run::{Job, new_meta};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::sampler::run::SampleSettings;
@@ -103,16 +104,18 @@ pub fn run(a: Args) -> Result<()> {
         settings.chains,
         settings.steps
     );
-    let outcome = run_job(Job {
-        dir: dir.clone(),
-        meta,
-        settings: settings.clone(),
-        resume: None,
-        seeds,
-        annotations: ann_abs,
-        interrupt_after_blocks: None,
-        verbose: true,
-    })?;
+    let outcome = run_job(
+        Job {
+            dir: dir.clone(),
+            meta,
+            settings: settings.clone(),
+            resume: None,
+            seeds,
+            annotations: ann_abs,
+            interrupt_after_blocks: None,
+        },
+        true,
+    )?;
 
     // The picture: per chain, samples at a third, two thirds and the end, each beside its three
     // nearest annotations under the chain's own view samples.

@@ -42,6 +42,7 @@
 
 pub mod lifting;
 pub mod reference;
+pub mod run;
 
 pub use pairlift_core as core;
 pub use pairlift_eval as eval;

@@ -8,9 +8,10 @@
 use super::coverage::read_samples;
 use super::report::{self, Density, ProtocolResult, Results, RunResult};
 use crate::prepare;
-use crate::sample::{Job, new_meta, run_job_with};
+use crate::sample::run_job_until;
 use anyhow::{Context, Result, bail};
 use pairlift::reference::close;
+use pairlift::run::{Job, new_meta};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{Candidates, DissimilarityKind, Likelihood};
@@ -27,7 +28,6 @@ use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use serde_json::{Value, json};
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -539,7 +539,7 @@ fn sample_once(
             std::slice::from_ref(seed),
         ),
     };
-    run_job_with(
+    run_job_until(
         Job {
             dir: dir.to_path_buf(),
             meta,
@@ -548,10 +548,9 @@ fn sample_once(
             seeds: vec![*seed],
             annotations: ann_abs,
             interrupt_after_blocks: None,
-            verbose: true,
         },
         stop,
-        std::io::stderr().is_terminal(),
+        true,
     )?;
     if stop.load(Ordering::SeqCst) {
         bail!("interrupted: run the same command again to continue");

@@ -2,8 +2,8 @@
 //! one background thread at a time and saved as `restarts/NNN/`, whose run.json names its parent.
 
 use super::data::{Source, pair_of, restart_dir};
-use crate::sample::{Job, new_meta, run_job_with};
 use anyhow::{Context, Result, anyhow, bail};
+use pairlift::run::{Job, new_meta, run_job_with};
 use pairlift_core::sampler::run::SampleSettings;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -146,7 +146,7 @@ impl Restarts {
                 .spawn(move || {
                     let steps = job.settings.steps;
                     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-                        run_job_with(job, &stop, false)
+                        run_job_with(job, &stop, &mut |_| {})
                     }));
                     let s = match r {
                         Ok(Ok(o)) if o.steps >= steps => State::Complete,
@@ -225,7 +225,6 @@ fn prepare(root: &Path, from: &From<'_>) -> Result<Job> {
         seeds: vec![seed],
         annotations: ann,
         interrupt_after_blocks: None,
-        verbose: false,
     })
 }
 

@@ -1,0 +1,333 @@
+//! A sampling run into a run folder (library code: the CLI's `sample`, the demo, the salsa
+//! evaluation and the viewer's restarts all call [`run_job_with`]): the sink that writes the run
+//! folder, run.json, the diagnostics over the samples, and the closing figures.
+
+use anyhow::{Context, Result};
+use pairlift_core::PosePair;
+use pairlift_core::knowledge::KnowledgeBase;
+use pairlift_core::likelihood::{
+    Candidates, Cartesian, Dissimilarity, DissimilarityKind, InteractionCoordinates, Likelihood,
+    ShapeContext2d,
+};
+use pairlift_core::pose::{Params, Skeleton, fk, gauge_params};
+use pairlift_core::sampler::diagnostics::{bulk_ess, rank_rhat, split_rhat, tail_ess};
+use pairlift_core::sampler::pair::{Checkpoint, Record};
+use pairlift_core::sampler::run::{Progress, SampleSettings, Sink, run};
+use pairlift_core::skeleton::{NJ, joint};
+use pairlift_core::view::{SIGMA_V, ViewKde};
+use pairlift_io::run::{RUN_FORMAT_VERSION, RunFolder, for_each_sample, read_checkpoints};
+use serde_json::{Value, json};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Writes each block to the run folder and keeps run.json current.
+struct FolderSink {
+    folder: RunFolder,
+    meta: Value,
+    started: Instant,
+    elapsed_before: f64,
+}
+
+impl FolderSink {
+    fn meta_with(&self, status: &str, cps: &[Checkpoint]) -> Value {
+        let mut m = self.meta.clone();
+        m["status"] = json!(status);
+        m["samples"] = json!(self.folder.rows());
+        m["elapsed_s"] = json!(self.elapsed_before + self.started.elapsed().as_secs_f64());
+        m["chains"] = cps
+            .iter()
+            .map(|c| json!({"chain": c.chain, "steps": c.steps, "accepted": c.accepted,
+                "acceptance": if c.steps > 0 { c.accepted as f64 / c.steps as f64 } else { 0.0 }, "log_f0": c.log_f0,
+                "moves": c.moves.iter().map(|m| json!({"move": m.name, "proposed": m.proposed,
+                    "accepted": m.accepted, "acceptance": m.acceptance()})).collect::<Vec<_>>()}))
+            .collect();
+        m
+    }
+}
+
+impl Sink for FolderSink {
+    fn block(&mut self, records: &[Record], cps: &[Checkpoint]) -> std::result::Result<(), String> {
+        self.folder.append(records).map_err(|e| e.to_string())?;
+        self.folder.checkpoint(cps).map_err(|e| e.to_string())?;
+        let m = self.meta_with("running", cps);
+        self.folder.write_run_json(&m).map_err(|e| e.to_string())
+    }
+}
+
+fn angle_at(j: &[[f32; 3]], a: usize, b: usize, c: usize) -> f64 {
+    let v = |k: usize| glam::DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64);
+    (v(a) - v(b)).angle_between(v(c) - v(b))
+}
+
+/// Samples a chain the diagnostics keep at least (at most twice as many, evenly spaced).
+pub const DIAGNOSTIC_CAP: usize = 65_536;
+
+/// R-hat, ESS and distance from the seed over the run folder's samples (evenly thinned past
+/// [`DIAGNOSTIC_CAP`] samples a chain, so that memory does not grow with the run).
+pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) -> Result<Value> {
+    let names = [
+        "root_distance",
+        "a_l_knee_angle",
+        "b_r_elbow_angle",
+        "a_b_head_distance",
+    ];
+    let mut series: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); chains]; names.len()];
+    let mut travel = vec![(0.0f64, 0.0f64); chains];
+    // Memory flat in the number of samples: past 2 x DIAGNOSTIC_CAP samples a chain the series
+    // keep every other one and the stride doubles (evenly spaced; unchanged below the cap).
+    let mut seen = vec![0u64; chains];
+    let mut stride = vec![1u64; chains];
+    for_each_sample(dir, |c, j| {
+        if c >= chains {
+            return;
+        }
+        let s = &seeds[c % seeds.len()];
+        let mean: f64 = (0..2 * NJ)
+            .map(|k| {
+                (glam::DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64) - s.0[k]).length()
+            })
+            .sum::<f64>()
+            / (2 * NJ) as f64;
+        travel[c] = (mean, travel[c].1.max(mean));
+        let i = seen[c];
+        seen[c] += 1;
+        if !i.is_multiple_of(stride[c]) {
+            return;
+        }
+        if series[0][c].len() >= 2 * DIAGNOSTIC_CAP {
+            for sr in series.iter_mut() {
+                let kept: Vec<f64> = sr[c].iter().copied().step_by(2).collect();
+                sr[c] = kept;
+            }
+            stride[c] *= 2;
+            if !i.is_multiple_of(stride[c]) {
+                return;
+            }
+        }
+        let d = |a: usize, b: usize| {
+            ((j[a][0] - j[b][0]).powi(2)
+                + (j[a][1] - j[b][1]).powi(2)
+                + (j[a][2] - j[b][2]).powi(2))
+            .sqrt() as f64
+        };
+        series[0][c].push(d(joint::PELVIS, NJ + joint::PELVIS));
+        series[1][c].push(angle_at(j, joint::L_HIP, joint::L_KNEE, joint::L_ANKLE));
+        series[2][c].push(angle_at(
+            j,
+            NJ + joint::R_SHOULDER,
+            NJ + joint::R_ELBOW,
+            NJ + joint::R_WRIST,
+        ));
+        series[3][c].push(d(joint::HEAD, NJ + joint::HEAD));
+    })?;
+    let mut out = serde_json::Map::new();
+    for (n, s) in names.iter().zip(&series) {
+        let ess = bulk_ess(s);
+        out.insert(
+            n.to_string(),
+            json!({"rhat": rank_rhat(s), "split_rhat": split_rhat(s), "bulk_ess": ess,
+                "tail_ess": tail_ess(s), "ess_per_s": ess / elapsed.max(1e-9)}),
+        );
+    }
+    out.insert("thinned_every".into(), json!(stride));
+    out.insert(
+        "distance_from_seed_m".into(),
+        travel
+            .iter()
+            .map(|(last, max)| json!({"last": last, "max": max}))
+            .collect(),
+    );
+    Ok(Value::Object(out))
+}
+
+/// A sampling run to start or continue, however it was asked for (CLI, demo).
+pub struct Job {
+    pub dir: PathBuf,
+    pub meta: Value,
+    pub settings: SampleSettings,
+    pub resume: Option<Vec<Checkpoint>>,
+    pub seeds: Vec<PosePair>,
+    pub annotations: PathBuf,
+    pub interrupt_after_blocks: Option<u64>,
+}
+
+/// The run.json skeleton of a new run.
+pub fn new_meta(
+    annotations: &Path,
+    seed_source: Value,
+    settings: &SampleSettings,
+    seeds: &[PosePair],
+) -> Value {
+    json!({
+        "format": "pairlift.run", "version": RUN_FORMAT_VERSION, "pairlift": env!("CARGO_PKG_VERSION"),
+        "command": std::env::args().collect::<Vec<_>>(),
+        "inputs": {"annotations": annotations, "seed_source": seed_source},
+        "settings": settings,
+        "likelihood": {"dissimilarity": if settings.prior_only { "none" } else { settings.dissimilarity.name() },
+            "candidates": "exact", "sigma_v": SIGMA_V},
+        "prior": {"limits": "anatomical", "capsules": "one-bone-apart", "alpha": 10.0, "sigma_p": 0.05, "max_invalid": 8},
+        "seed_pairs": seeds.iter().map(|p| p.to_rows().to_vec()).collect::<Vec<_>>(),
+        "gauge": "person A's root frame: A's pelvis at the origin, A's left/up/forward along +x/+y/+z",
+    })
+}
+
+/// Removes the files a new run folder was made with (and the folder, where that empties it).
+fn remove_new_run(dir: &Path) {
+    for f in ["samples.npy", "samples.csv", "run.json"] {
+        let _ = std::fs::remove_file(dir.join(f));
+    }
+    if let Ok(rd) = std::fs::read_dir(dir.join("checkpoint")) {
+        for e in rd.flatten() {
+            let name = e.file_name();
+            if name.to_string_lossy().starts_with("chain-") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+    let _ = std::fs::remove_dir(dir.join("checkpoint"));
+    let _ = std::fs::remove_dir(dir);
+}
+
+/// What a finished (or interrupted) run did.
+pub struct Outcome {
+    /// Steps of every chain together (warm-up not counted).
+    pub steps: u64,
+    pub accepted: u64,
+    /// Rows in samples.npy.
+    pub samples: u64,
+    /// Seconds of sampling, earlier sessions of a resumed run included.
+    pub elapsed_s: f64,
+    /// Whether every chain reached its steps (else it was interrupted).
+    pub complete: bool,
+}
+
+/// Runs a job until it ends or `stop` is set (checked after each block), without touching the
+/// process's signal handlers: for runs started inside a long-lived process (`pairlift view`).
+pub fn run_job_with(
+    job: Job,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<Outcome> {
+    let seqs = pairlift_io::json::read_annotations(&job.annotations)?;
+    let kb = KnowledgeBase::new(&seqs).with_context(|| job.annotations.display().to_string())?;
+    drop(seqs);
+    let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
+    let (sigma_l, exact) = (job.settings.sigma_l, Candidates::Exact);
+    match job.settings.dissimilarity {
+        DissimilarityKind::InteractionCoordinates => {
+            let lik = Likelihood::with(&kb, InteractionCoordinates, sigma_l, exact);
+            run_loaded(job, &lik, &kde, stop, progress)
+        }
+        DissimilarityKind::Cartesian => {
+            let lik = Likelihood::with(&kb, Cartesian, sigma_l, exact);
+            run_loaded(job, &lik, &kde, stop, progress)
+        }
+        DissimilarityKind::ShapeContext => {
+            let lik = Likelihood::with(&kb, ShapeContext2d, sigma_l, exact);
+            run_loaded(job, &lik, &kde, stop, progress)
+        }
+    }
+}
+
+/// [`run_job_with`] once the knowledge base is loaded and the likelihood built.
+fn run_loaded<D: Dissimilarity>(
+    job: Job,
+    lik: &Likelihood<'_, D>,
+    kde: &ViewKde,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<Outcome> {
+    let Job {
+        dir,
+        meta,
+        settings,
+        resume,
+        seeds,
+        annotations: _,
+        interrupt_after_blocks,
+    } = job;
+    // A new run writes its seeds in the gauge of its samples (person A's root frame), with the
+    // skeleton each keeps; a resumed run reads them back and takes the same path to theta.
+    let mut meta = meta;
+    let seeds: Vec<PosePair> = if resume.is_none() {
+        let fixed: Vec<PosePair> = seeds.iter().map(|p| fk(&gauge_params(p))).collect();
+        meta["seed_pairs"] = json!(
+            fixed
+                .iter()
+                .map(|p| p.to_rows().to_vec())
+                .collect::<Vec<_>>()
+        );
+        meta["skeletons"] = fixed
+            .iter()
+            .map(|p| pairlift_io::json::skeleton_value(&Skeleton::of(&gauge_params(p))))
+            .collect();
+        fixed
+    } else {
+        seeds
+    };
+    let akhter = meta["prior"]["akhter_black"].as_str().map(PathBuf::from);
+    let prior = crate::prior_with(akhter.as_deref()).map_err(anyhow::Error::msg)?;
+    let folder = match &resume {
+        None => RunFolder::create(&dir)?,
+        Some(cps) => RunFolder::reopen(&dir, cps.iter().map(|c| c.steps / settings.thin).sum())?,
+    };
+    let elapsed_before = meta["elapsed_s"].as_f64().unwrap_or(0.0);
+    let mut sink = FolderSink {
+        folder,
+        meta,
+        started: Instant::now(),
+        elapsed_before,
+    };
+    // run.json exists from the start, so a folder is never without its settings.
+    let start_meta = sink.meta_with("running", resume.as_deref().unwrap_or(&[]));
+    sink.folder.write_run_json(&start_meta)?;
+    let thetas: Vec<Params> = seeds.iter().map(gauge_params).collect();
+    let interrupt_after = interrupt_after_blocks;
+    let mut blocks_done = 0u64;
+    let result = run(
+        &prior,
+        lik,
+        kde,
+        &thetas,
+        &settings,
+        resume.as_deref(),
+        &mut sink,
+        stop,
+        &mut |p| {
+            blocks_done += 1;
+            if interrupt_after.is_some_and(|k| blocks_done >= k) {
+                stop.store(true, Ordering::SeqCst);
+            }
+            progress(p);
+        },
+    );
+    let summaries = match result {
+        Ok(s) => s,
+        Err(e) => {
+            // A new run that failed before its first block leaves nothing behind.
+            if resume.is_none() && sink.folder.rows() == 0 {
+                remove_new_run(&dir);
+            }
+            return Err(e.into());
+        }
+    };
+    let steps_done: u64 = summaries.iter().map(|s| s.steps).sum();
+    let complete = summaries.iter().all(|s| s.steps >= settings.steps);
+    let elapsed = sink.elapsed_before + sink.started.elapsed().as_secs_f64();
+    let cps = read_checkpoints(&dir)?;
+    let mut m = sink.meta_with(if complete { "complete" } else { "interrupted" }, &cps);
+    m["steps_per_s"] = json!(steps_done as f64 / elapsed.max(1e-9));
+    let accepted: u64 = summaries.iter().map(|s| s.accepted).sum();
+    m["accepted_per_s"] = json!(accepted as f64 / elapsed.max(1e-9));
+    m["diagnostics"] = diagnostics(&dir, settings.chains, &seeds, elapsed)?;
+    m["jump_pool"] = json!(summaries.iter().map(|s| s.jump_pool).collect::<Vec<_>>());
+    sink.folder.write_run_json(&m)?;
+    Ok(Outcome {
+        steps: steps_done,
+        accepted,
+        samples: sink.folder.rows(),
+        elapsed_s: elapsed,
+        complete,
+    })
+}
