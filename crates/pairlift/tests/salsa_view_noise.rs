@@ -1,5 +1,6 @@
-//! How noisy log L is when the m view samples are drawn afresh (the reason views are fixed per
-//! chain): one pose-pair, 8 re-estimates with 16 fresh views each, against the +-4.6 window.
+//! How noisy log L is when the m view samples are drawn afresh (the reason a chain holds its
+//! views as auxiliary variables, and f0 is not such an estimate): one pose-pair, 8 re-estimates
+//! with 16 fresh views each, against the +-4.6 window.
 
 mod common;
 
