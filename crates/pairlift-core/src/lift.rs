@@ -101,6 +101,17 @@ pub fn lift<L: JointLimits>(
     prior: &PhysicalPrior<L>,
     settings: &LiftSettings,
 ) -> Result<Lifted, LiftError> {
+    lift_with(pts, prior, settings, None)
+}
+
+/// As [`lift`], with both persons' bone lengths those of `skeleton` instead of the template's
+/// (a run's skeleton, so that the lift needs no refit that would move its projection).
+pub fn lift_with<L: JointLimits>(
+    pts: &[DVec2; NJ2],
+    prior: &PhysicalPrior<L>,
+    settings: &LiftSettings,
+    skeleton: Option<&crate::pose::Skeleton>,
+) -> Result<Lifted, LiftError> {
     let est = estimate_torsos(pts).ok_or(LiftError::Degenerate)?;
     let s0 = est.scale;
     let target: Vec<DVec2> = pts.iter().map(|p| *p / s0).collect();
@@ -122,6 +133,9 @@ pub fn lift<L: JointLimits>(
         }
     }
     let mut theta = ik(&PosePair(init));
+    if let Some(sk) = skeleton {
+        theta = sk.refit(&theta);
+    }
     // Unknowns: free parameters, then log image scale and a 2D offset.
     let free = free_params();
     let nv = free.len() + 3;

@@ -179,6 +179,9 @@ impl<M: DominantView> Kernel<M> for JumpMove {
     }
 }
 
+/// The reprojection noise of the pool's lifts, template metres.
+pub const POOL_SIGMA_R: f64 = 0.005;
+
 /// The jump pool of a seed: `n` annotations spread evenly over the knowledge base, each lifted
 /// ([`crate::lift::lift`]), moved into the gauge, refit to `skeleton` and put in `chart`'s
 /// coordinates, with the view it was annotated under (refined by compass search on l), kept
@@ -206,13 +209,26 @@ pub fn lifted_pool<L: crate::prior::JointLimits, D: crate::likelihood::Dissimila
     let picks: Vec<usize> = (0..n.min(total))
         .map(|i| i * total / n.min(total))
         .collect();
-    let settings = crate::lift::LiftSettings::default();
+    // A tighter fit to the 2D points than `pairlift seed`'s, with the run's own bone lengths: on
+    // salsa, 2 cm of reprojection noise leaves log prior + l at -335 to -927, 5 mm at -67 to
+    // -426 (2 of 5 lifts then fail the prior), 2 mm fails 4 of 5 (docs/sampler.md).
+    let settings = crate::lift::LiftSettings {
+        sigma_r: POOL_SIGMA_R,
+        iterations: 100,
+        ..crate::lift::LiftSettings::default()
+    };
     let found: Vec<Option<PoolEntry>> = {
         use rayon::prelude::*;
         picks
             .par_iter()
             .map(|&k| {
-                let lifted = crate::lift::lift(&kb.entries()[k].ic.pts, prior, &settings).ok()?;
+                let lifted = crate::lift::lift_with(
+                    &kb.entries()[k].ic.pts,
+                    prior,
+                    &settings,
+                    Some(skeleton),
+                )
+                .ok()?;
                 // The lift is in the camera's axes: the camera looks along -z from +z.
                 let frame = crate::frame::LocalFrame::of(&lifted.pair).ok()?;
                 let seen = View::from_local_direction(frame.to_local(glam::DVec3::Z));
