@@ -262,15 +262,18 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
     let _ = writeln!(
         w,
         "Setup (paper sec. 6): every chain starts from salsa take {} frame {}. {} chains a density, \
-         {} samples in all (every step kept), m = {} view samples fixed per chain, sigma_l = 0.01, \
-         c = 100, random seed {}. Each protocol's knowledge base is {} clips of {} frames, each clip \
+         {} samples in all (every step after a {}-step warm-up kept), m = {} view samples a \
+         chain (auxiliary variables that move with it, sampler v2), sigma_l = 0.01, c = 100, f0 \
+         from the seed's best view with a margin of {} in d_I, random seed {}. Each protocol's knowledge base is {} clips of {} frames, each clip \
          under one random camera; coverage is measured over the protocol's {} ground-truth pose-pairs, \
          evenly subsampled from the close frames (pelvises within 1 m) of its ground-truth takes.\n",
         r.seed_take,
         r.seed_frame,
         r.chains,
         r.samples,
+        pairlift_core::sampler::run::SampleSettings::default().warmup,
         r.views,
+        pairlift_core::sampler::run::REFERENCE_MARGIN,
         r.seed,
         r.clips,
         r.clip_len,
