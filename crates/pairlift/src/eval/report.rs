@@ -28,8 +28,8 @@ pub struct RunResult {
     /// Per metric name, coverage at each prefix.
     pub coverage: Vec<(String, Vec<f64>)>,
     pub coverage_seconds: f64,
-    /// Mean and median best d_I to the annotations.
-    pub plausibility: (f64, f64),
+    /// Mean, median and 90th percentile of the best d_I to the annotations.
+    pub plausibility: (f64, f64, f64),
     pub acceptance: f64,
     pub steps_per_s: f64,
     pub seconds: f64,
@@ -70,7 +70,7 @@ pub struct ProtocolResult {
     pub annotations: usize,
     pub ground_truth: usize,
     /// Plausibility of the ground truth itself (mean, median): the reference.
-    pub gt_plausibility: (f64, f64),
+    pub gt_plausibility: (f64, f64, f64),
     /// Coverage by the seed alone, per metric: where every density starts.
     pub seed_coverage: Vec<(String, f64)>,
     /// The oracle set's size: the true 3D pose-pair behind each annotation.
@@ -340,32 +340,35 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
 
     let _ = writeln!(
         w,
-        "## Plausibility (mean and median best d_I of a run's samples to the annotations)\n\n\
+        "## Plausibility (best d_I of a run's samples to the annotations; lower is more plausible)\n\n\
          For {} samples evenly spread over each run: the least d_I between any of their projections \
          under {} views (drawn once from the knowledge base's view KDE) and any annotation. The \
-         ground truth's own value is the reference.\n",
+         ground truth's own value is the reference: a run whose 90th percentile is no higher than \
+         the ground truth's has no more implausible tail than real pairs.\n",
         r.plausibility_samples, r.plausibility_views
     );
     let _ = writeln!(
         w,
-        "| protocol | density | mean | median |\n|---|---|---:|---:|"
+        "| protocol | density | mean | median | 90th percentile |\n|---|---|---:|---:|---:|"
     );
     for p in &r.protocols {
         let _ = writeln!(
             w,
-            "| {} | *ground truth* | {} | {} |",
+            "| {} | *ground truth* | {} | {} | {} |",
             p.name,
             f(p.gt_plausibility.0),
-            f(p.gt_plausibility.1)
+            f(p.gt_plausibility.1),
+            f(p.gt_plausibility.2)
         );
         for run in &p.runs {
             let _ = writeln!(
                 w,
-                "| {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} |",
                 p.name,
                 run.density.label,
                 f(run.plausibility.0),
-                f(run.plausibility.1)
+                f(run.plausibility.1),
+                f(run.plausibility.2)
             );
         }
     }

@@ -229,6 +229,9 @@ struct CoverageCache {
     /// Per metric, seconds to measure.
     seconds: Vec<(String, f64)>,
     plausibility: (f64, f64),
+    /// The plausibility's 90th percentile (absent in caches made before it was measured).
+    #[serde(default)]
+    plausibility_p90: Option<f64>,
     /// Mean and largest D_C (metres, aligned) from the seed over the plausibility samples.
     #[serde(default)]
     spread: Option<(f64, f64)>,
@@ -574,9 +577,9 @@ fn plausibility_views(kb: &KnowledgeBase, n: usize, seed: u64) -> Result<Vec<Vie
     Ok((0..n.max(1)).map(|_| kde.sample(&mut rng)).collect())
 }
 
-/// Mean and median over `pairs` of the best d_I of any of their projections (under `views`) to
-/// any annotation: how plausible, as 2D, the pose-pairs look.
-fn plausibility(kb: &KnowledgeBase, pairs: &[PosePair], views: &[View]) -> (f64, f64) {
+/// Mean, median and 90th percentile over `pairs` of the best d_I of any of their projections
+/// (under `views`) to any annotation: how plausible, as 2D, the pose-pairs look.
+fn plausibility(kb: &KnowledgeBase, pairs: &[PosePair], views: &[View]) -> (f64, f64, f64) {
     let lik = Likelihood::new(kb, Candidates::Exact);
     let mut best: Vec<f64> = pairs
         .par_iter()
@@ -590,11 +593,12 @@ fn plausibility(kb: &KnowledgeBase, pairs: &[PosePair], views: &[View]) -> (f64,
         .collect();
     best.retain(|d| d.is_finite());
     if best.is_empty() {
-        return (f64::NAN, f64::NAN);
+        return (f64::NAN, f64::NAN, f64::NAN);
     }
     best.sort_by(f64::total_cmp);
     let mean = best.iter().sum::<f64>() / best.len() as f64;
-    (mean, best[best.len() / 2])
+    let p90 = best[((best.len() as f64 * 0.9).ceil() as usize).clamp(1, best.len()) - 1];
+    (mean, best[best.len() / 2], p90)
 }
 
 /// Coverage and plausibility of one run, measured once and cached in `RUN/coverage.json`.
@@ -629,10 +633,14 @@ fn coverage_once(
             && c.nearest
                 .iter()
                 .all(|(_, v)| v.len() == sizes.at.len() && v.iter().all(|g| g.len() == gt));
-        if c.spread.is_none() || !nearest_ok {
+        if c.spread.is_none() || c.plausibility_p90.is_none() || !nearest_ok {
             let samples = read_samples(dir, sizes.samples)?;
             if c.spread.is_none() {
                 c.spread = Some(spread_of(&samples));
+            }
+            if c.plausibility_p90.is_none() {
+                let p = plausibility(kb, &evenly(&samples, sizes.plausibility_samples), views);
+                c.plausibility_p90 = Some(p.2);
             }
             if !nearest_ok {
                 // Measured before the gap closed was: the per-g minima at the tables' counts.
@@ -661,13 +669,15 @@ fn coverage_once(
             sizes.samples
         );
     }
+    let plaus = plausibility(kb, &evenly(&samples, sizes.plausibility_samples), views);
     let mut out = CoverageCache {
         samples: samples.len(),
         gt,
         prefixes: prefixes.clone(),
         coverage: Vec::new(),
         seconds: Vec::new(),
-        plausibility: plausibility(kb, &evenly(&samples, sizes.plausibility_samples), views),
+        plausibility: (plaus.0, plaus.1),
+        plausibility_p90: Some(plaus.2),
         spread: Some(spread_of(&samples)),
         nearest_at: sizes.at.clone(),
         nearest: Vec::new(),
@@ -825,7 +835,11 @@ fn run_result(
         prefixes: cov.prefixes.clone(),
         coverage: cov.coverage.clone(),
         coverage_seconds: cov.seconds.iter().map(|x| x.1).sum(),
-        plausibility: cov.plausibility,
+        plausibility: (
+            cov.plausibility.0,
+            cov.plausibility.1,
+            cov.plausibility_p90.unwrap_or(f64::NAN),
+        ),
         acceptance,
         steps_per_s: m["steps_per_s"].as_f64().unwrap_or(f64::NAN),
         seconds: m["elapsed_s"].as_f64().unwrap_or(f64::NAN),
