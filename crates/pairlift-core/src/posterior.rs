@@ -217,11 +217,7 @@ pub fn best_view<D: Dissimilarity>(
     grid: usize,
     tolerance: f64,
 ) -> Option<(View, f64)> {
-    let frame = LocalFrame::of(pair).ok()?;
-    let l_of = |v: View| {
-        let q = ic::Query::new(Likelihood::<D>::project(pair, &frame, v));
-        likelihood.best_match_from(&q, v, None).l
-    };
+    let l_of = view_score(likelihood, pair)?;
     let mut scored: Vec<(View, f64)> = sphere_views(grid)
         .into_iter()
         .map(|v| (v, l_of(v)))
@@ -235,6 +231,19 @@ pub fn best_view<D: Dissimilarity>(
         }
     }
     best.map(|(v, l)| (View::from_local_direction(v.local_direction()), l))
+}
+
+/// l(pair, v) as a function of the view: the best annotation's l for the pair's projection
+/// under v. `None` where the pair has no local frame.
+fn view_score<'a, D: Dissimilarity>(
+    likelihood: &'a Likelihood<'_, D>,
+    pair: &'a PosePair,
+) -> Option<impl Fn(View) -> f64 + 'a> {
+    let frame = LocalFrame::of(pair).ok()?;
+    Some(move |v: View| {
+        let q = ic::Query::new(Likelihood::<D>::project(pair, &frame, v));
+        likelihood.best_match_from(&q, v, None).l
+    })
 }
 
 /// Compass search for a higher `l_of` from `start` (its view and value): steps of 0.05 rad on
@@ -267,11 +276,7 @@ pub fn refine_view<D: Dissimilarity>(
     start: View,
     tolerance: f64,
 ) -> Option<(View, f64)> {
-    let frame = LocalFrame::of(pair).ok()?;
-    let l_of = |v: View| {
-        let q = ic::Query::new(Likelihood::<D>::project(pair, &frame, v));
-        likelihood.best_match_from(&q, v, None).l
-    };
+    let l_of = view_score(likelihood, pair)?;
     let (v, l) = compass(&l_of, (start, l_of(start)), tolerance);
     Some((View::from_local_direction(v.local_direction()), l))
 }

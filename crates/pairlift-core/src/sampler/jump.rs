@@ -259,69 +259,23 @@ mod tests {
     use crate::sampler::pair::chain_rng;
     use crate::view::ViewKde;
 
+    use crate::sampler::toy::{Toy, at};
+
     /// Two modes in x (coordinate 6): prior a mixture at -2 and +2 (sd 0.3); each view's
     /// l = -(x - phi)^2 / (2 0.1^2) ties a view to x; KDE one Gaussian about (0, 0), sd 3 in
     /// both angles (wide, so both modes have views). Local moves alone cannot cross between
     /// the modes; the jumps can. The x-marginal: prior(x) x N(x; 0, 9 + 0.01), whose modes
     /// have equal weight by symmetry.
-    struct TwoModes {
-        kde: ViewKde,
-    }
-
-    #[derive(Clone)]
-    struct Eval {
-        x: f64,
-        views: Vec<View>,
-        l: Vec<f64>,
-        log_views: f64,
-    }
-
-    impl TwoModes {
-        fn l(x: f64, v: View) -> f64 {
-            -(x - v.phi).powi(2) / (2.0 * 0.01)
-        }
-    }
-
-    impl Model for TwoModes {
-        type Eval = Eval;
-        fn evaluate(&self, theta: &Params, views: &[View], _: Option<&Eval>) -> Eval {
-            let x = theta.0[6];
-            Eval {
-                x,
-                views: views.to_vec(),
-                l: views.iter().map(|v| Self::l(x, *v)).collect(),
-                log_views: views.iter().map(|v| self.kde.log_density(*v)).sum(),
-            }
-        }
-        fn evaluate_view(&self, _: &Params, e: &Eval, i: usize, v: View) -> Eval {
-            let mut out = e.clone();
-            out.l[i] = Self::l(e.x, v);
-            out.log_views += self.kde.log_density(v) - self.kde.log_density(e.views[i]);
-            out.views[i] = v;
-            out
-        }
-        fn log_target(&self, e: &Eval) -> f64 {
-            let prior = crate::math::logsumexp([
-                -(e.x - 2.0).powi(2) / (2.0 * 0.09),
-                -(e.x + 2.0).powi(2) / (2.0 * 0.09),
-            ]);
-            prior + crate::math::logsumexp(e.l.iter().copied()) - (e.l.len() as f64).ln()
-                + e.log_views
-        }
-        fn kde(&self) -> &ViewKde {
-            &self.kde
-        }
-    }
-
-    impl DominantView for TwoModes {
-        fn dominant_view(&self, e: &Eval) -> Option<usize> {
-            let mut best: Option<usize> = None;
-            for (i, l) in e.l.iter().enumerate() {
-                if best.is_none_or(|b| *l > e.l[b]) {
-                    best = Some(i);
-                }
-            }
-            best
+    fn two_modes() -> Toy {
+        Toy {
+            kde: ViewKde::new(vec![View::new(0.0, 0.0)], 3.0).unwrap(),
+            log_prior: |x| {
+                crate::math::logsumexp([
+                    -(x - 2.0).powi(2) / (2.0 * 0.09),
+                    -(x + 2.0).powi(2) / (2.0 * 0.09),
+                ])
+            },
+            l: |x, v| -(x - v.phi).powi(2) / (2.0 * 0.01),
         }
     }
 
@@ -342,14 +296,7 @@ mod tests {
 
     /// The share of time at x > 0 and the mean of |x|.
     fn run(hastings: bool) -> (f64, f64, u64) {
-        let model = TwoModes {
-            kde: ViewKde::new(vec![View::new(0.0, 0.0)], 3.0).unwrap(),
-        };
-        let at = |x: f64| {
-            let mut t = Params([0.0; NP2]);
-            t.0[6] = x;
-            t
-        };
+        let model = two_modes();
         // An uneven pool: three entries near +2, one near -2 (the weights must not follow it).
         let pool = [2.1, 1.8, 2.3, -2.0]
             .map(|x| PoolEntry {

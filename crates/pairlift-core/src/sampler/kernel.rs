@@ -384,66 +384,17 @@ mod tests {
     use super::*;
     use crate::sampler::pair::chain_rng;
 
+    use crate::sampler::toy::Toy;
+
     /// A toy model with a known answer: theta's coordinate 6 is x, prior N(x; 0, 1); each view's
-    /// l = -(x - phi)^2 / (2 s^2); the KDE one Gaussian about (0, 1.5), sigma 0.5. The
-    /// x-marginal of prior x (1/m) sum exp(l_i) x prod p(v_i) is N(0,1) x N(1.5, 0.25 + s^2).
-    struct Toy {
-        kde: ViewKde,
-        s: f64,
-        /// A view-free target: -0.5 x^2 alone.
-        no_views: bool,
-    }
-
-    #[derive(Clone)]
-    struct ToyEval {
-        x: f64,
-        views: Vec<View>,
-        l: Vec<f64>,
-        log_views: f64,
-    }
-
-    impl Toy {
-        fn l(&self, x: f64, v: View) -> f64 {
-            -(x - v.phi).powi(2) / (2.0 * self.s * self.s)
-        }
-    }
-
-    impl Model for Toy {
-        type Eval = ToyEval;
-        fn evaluate(&self, theta: &Params, views: &[View], _: Option<&ToyEval>) -> ToyEval {
-            let x = theta.0[6];
-            ToyEval {
-                x,
-                views: views.to_vec(),
-                l: views.iter().map(|v| self.l(x, *v)).collect(),
-                log_views: views.iter().map(|v| self.kde.log_density(*v)).sum(),
-            }
-        }
-        fn evaluate_view(&self, _: &Params, e: &ToyEval, i: usize, v: View) -> ToyEval {
-            let mut out = e.clone();
-            out.l[i] = self.l(e.x, v);
-            out.log_views += self.kde.log_density(v) - self.kde.log_density(e.views[i]);
-            out.views[i] = v;
-            out
-        }
-        fn log_target(&self, e: &ToyEval) -> f64 {
-            if self.no_views {
-                return -0.5 * e.x * e.x;
-            }
-            -0.5 * e.x * e.x + crate::math::logsumexp(e.l.iter().copied()) - (e.l.len() as f64).ln()
-                + e.log_views
-        }
-        fn kde(&self) -> &ViewKde {
-            &self.kde
-        }
-    }
-
-    /// The log density the chain sees for view moves: views enter only through l and p(v).
-    fn toy(no_views: bool) -> Toy {
+    /// l = -(x - phi)^2 / (2 s^2), s = 0.1; the KDE one Gaussian about (0, 1.5), sigma 0.5. The
+    /// x-marginal of prior x (1/m) sum exp(l_i) x prod p(v_i) is N(0,1) x N(1.5, 0.25 + s^2);
+    /// with no views, N(0, 1).
+    fn toy() -> Toy {
         Toy {
             kde: ViewKde::new(vec![View::new(0.0, 1.5)], 0.5).unwrap(),
-            s: 0.1,
-            no_views,
+            log_prior: |x| -0.5 * x * x,
+            l: |x, v| -(x - v.phi).powi(2) / (2.0 * 0.01),
         }
     }
 
@@ -488,7 +439,7 @@ mod tests {
 
     #[test]
     fn a_state_dependent_diagonal_move_recovers_a_normal() {
-        let model = toy(true);
+        let model = toy();
         let (xs, _) = run(&model, &DiagonalMove::new(Widening), 0, 200_000);
         let (m, v) = moments(&xs);
         assert!(
@@ -499,7 +450,7 @@ mod tests {
 
     #[test]
     fn dropping_the_diagonal_hastings_term_is_wrong() {
-        let model = toy(true);
+        let model = toy();
         let mut k = DiagonalMove::new(Widening);
         k.hastings = false;
         let (xs, _) = run(&model, &k, 0, 200_000);
@@ -516,7 +467,7 @@ mod tests {
     }
 
     fn with_views(k_views: ViewMoves, m: usize, n: u64) -> (f64, f64, f64, f64) {
-        let model = toy(false);
+        let model = toy();
         let cycle = Cycle::new()
             .with(DiagonalMove::new(Widening), 1)
             .with(k_views, 1);

@@ -9,6 +9,8 @@ pub mod jump;
 pub mod kernel;
 pub mod pair;
 pub mod run;
+#[cfg(test)]
+mod toy;
 pub mod velocity;
 
 pub use kernel::{Cycle, DiagonalMove, Kernel, Model, MoveCount, Phase, State, ViewMoves, Widths};
