@@ -12,7 +12,7 @@
 //! Where the chosen direction has no frame (a clip's end), the chain stays (the other half of
 //! the mixture is all that can reach another state).
 
-use super::kernel::{Kernel, Model, MoveCount, Phase, State};
+use super::kernel::{Kernel, Model, MoveCount, Phase, State, log_q_diag};
 use super::velocity::{Perturbed, lift_motion};
 use crate::likelihood::Dissimilarity;
 use crate::pose::{NP2, Params};
@@ -88,18 +88,12 @@ impl<F> DriftMove<F> {
         }
     }
 
-    /// log q(to | from) up to the constant shared by all states, given `from`'s drifts.
-    fn log_q(&self, to: &Params, from: &Params, drifts: &[Option<[f64; NP2]>; 2], k: f64) -> f64 {
+    /// log q(to | from) up to the constant shared by all states, given `from`'s drifts: each
+    /// present drift a component of weight 1/2.
+    fn log_q(&self, to: &Params, from: &Params, drifts: &[Option<[f64; NP2]>; 2]) -> f64 {
         let terms = drifts.iter().flatten().map(|d| {
-            let mut s = 0.5f64.ln();
-            for (((t, f), di), sg) in to.0.iter().zip(&from.0).zip(d).zip(&self.sigma) {
-                let w = sg * k;
-                if w > 0.0 {
-                    let r = t - f - di;
-                    s += -r * r / (2.0 * w * w) - w.ln();
-                }
-            }
-            s
+            let mean = Params(std::array::from_fn(|i| from.0[i] + d[i]));
+            0.5f64.ln() + log_q_diag(to, &mean, &self.sigma)
         });
         crate::math::logsumexp(terms)
     }
@@ -119,7 +113,6 @@ impl<M: Model, F: Drift<M>> Kernel<M> for DriftMove<F> {
         _phase: Phase,
         counts: &mut [MoveCount],
     ) -> bool {
-        let k = 1.0;
         // Every draw is made whatever the outcome, so the stream does not depend on it.
         let dir = usize::from(rng.random::<f64>() < 0.5);
         let z: [f64; NP2] = std::array::from_fn(|_| rng.sample(StandardNormal));
@@ -130,9 +123,8 @@ impl<M: Model, F: Drift<M>> Kernel<M> for DriftMove<F> {
         };
         counts[0].proposed += 1;
         let mut y = s.theta;
-        for (((v, di), zi), sg) in y.0.iter_mut().zip(&d).zip(&z).zip(&self.sigma) {
-            let w = sg * k;
-            if w > 0.0 {
+        for (((v, di), zi), w) in y.0.iter_mut().zip(&d).zip(&z).zip(&self.sigma) {
+            if *w > 0.0 {
                 *v += di + w * zi;
             }
         }
@@ -144,7 +136,7 @@ impl<M: Model, F: Drift<M>> Kernel<M> for DriftMove<F> {
         let mut log_alpha = lt - s.log_target;
         if self.hastings {
             let back = self.drift.drifts(model, &y, &e);
-            log_alpha += self.log_q(&s.theta, &y, &back, k) - self.log_q(&y, &s.theta, &fwd, k);
+            log_alpha += self.log_q(&s.theta, &y, &back) - self.log_q(&y, &s.theta, &fwd);
         }
         if log_alpha.is_nan() {
             log_alpha = f64::NEG_INFINITY;

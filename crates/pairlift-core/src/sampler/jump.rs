@@ -12,7 +12,7 @@
 //! where the proposal is refused outright unless j is still the dominant view at (theta', V')
 //! (else the reverse move, which changes the dominant view, could not return).
 
-use super::kernel::{Kernel, Model, MoveCount, Phase, State};
+use super::kernel::{Kernel, Model, MoveCount, Phase, State, log_q_diag};
 use crate::pose::{NP2, Params};
 use crate::view::View;
 use rand::RngExt;
@@ -106,12 +106,7 @@ impl JumpMove {
     fn log_q(&self, theta: &Params, v: View) -> f64 {
         let sv2 = self.view_width * self.view_width;
         let terms = self.pool.iter().map(|p| {
-            let mut s = 0.0;
-            for ((a, b), w) in theta.0.iter().zip(&p.theta.0).zip(&self.sigma) {
-                if *w > 0.0 {
-                    s -= (a - b).powi(2) / (2.0 * w * w);
-                }
-            }
+            let s = log_q_diag(theta, &p.theta, &self.sigma);
             let dp = wrap(v.psi - p.view.psi);
             let df = v.phi - p.view.phi;
             s - (dp * dp + df * df) / (2.0 * sv2)

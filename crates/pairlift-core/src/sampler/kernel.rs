@@ -367,10 +367,8 @@ impl<M: Model> Kernel<M> for ViewMoves {
                 continue;
             }
             if u.ln() < lt - s.log_target + w.1 {
+                s.accept(s.theta, e, lt, None);
                 s.views[i] = w.0;
-                s.eval = e;
-                s.log_target = lt;
-                s.widths = None;
                 counts[kind].accepted += 1;
                 changed = true;
             }
