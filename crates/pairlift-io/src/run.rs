@@ -1,22 +1,24 @@
 //! The run folder: `samples.npy` (float32 [N, 34, 3], appended block by block), `samples.csv`
 //! (chain, step, accepted, log prior, log likelihood, log posterior), `run.json` and
-//! `checkpoint/` (each chain's resumable position).
+//! `checkpoint/commit.json` (what the run has committed: the sample count, both sample files'
+//! lengths and every chain's resumable position, in one file).
 //!
-//! Order of writes after each block: sample data, then the .npy header's count, then the
-//! checkpoints, then run.json (each JSON written whole to a temporary and renamed). The .npy is
-//! valid at any moment (its header never counts rows not yet written); after a kill, `--resume`
-//! cuts both sample files back to what the checkpoints recorded.
+//! Order of writes after each block: sample data, the .npy header's count, both files synced to
+//! disk, then the commit (written whole to a temporary, synced, renamed into place), then
+//! run.json. So a kill at any moment leaves the last commit intact and the sample files at or
+//! beyond it: `--resume` cuts them back to the commit's lengths, and refuses (saying why) files
+//! shorter than what was committed. The .npy header never counts rows not yet written.
 
 use pairlift_core::sampler::pair::{Checkpoint, Record};
 use pairlift_core::skeleton::NJ2;
+use serde::{Deserialize, Serialize};
 use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
-/// The run folder format this version writes: 2 (sampler v2: gauge-fixed samples, fixed
-/// skeletons, moving views, per-move statistics). Folders of format 1 can be read (view, lift,
-/// eval) but not resumed.
-pub const RUN_FORMAT_VERSION: u64 = 2;
+/// The run folder format this version writes: 3 (sampler v2's samples, with one commit file
+/// for all chains). Folders of formats 1 and 2 can be read (view, lift, eval) but not resumed.
+pub const RUN_FORMAT_VERSION: u64 = 3;
 
 /// The format version of a run folder's run.json (1 where it predates the field's meaning).
 pub fn run_format_version(meta: &serde_json::Value) -> u64 {
@@ -25,8 +27,12 @@ pub fn run_format_version(meta: &serde_json::Value) -> u64 {
 
 /// Size of the .npy header we write (a multiple of 64, room for any row count).
 pub const NPY_HEADER: usize = 128;
-const ROW_BYTES: u64 = (NJ2 * 3 * 4) as u64;
+/// Bytes of one sample in samples.npy (34 joints x 3 float32).
+pub const ROW_BYTES: u64 = (NJ2 * 3 * 4) as u64;
 const CSV_HEADER: &str = "chain,step,accepted,log_prior,log_likelihood,log_posterior\n";
+/// The commit file inside `checkpoint/`.
+pub const COMMIT_FILE: &str = "commit.json";
+const COMMIT_FORMAT: &str = "pairlift.commit";
 
 /// A run-folder error naming the file.
 #[derive(Debug, thiserror::Error)]
@@ -44,6 +50,90 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
     }
 }
 
+fn invalid(path: &Path, what: impl Into<String>) -> RunError {
+    RunError::Invalid {
+        path: path.to_path_buf(),
+        what: what.into(),
+    }
+}
+
+/// What a run has committed, written as one file after the samples it counts: resuming starts
+/// exactly here.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Commit {
+    /// Always "pairlift.commit".
+    pub format: String,
+    /// Rows of samples.npy and of samples.csv (its header not counted).
+    pub rows: u64,
+    /// Length of samples.npy at the commit, header included.
+    pub npy_bytes: u64,
+    /// Length of samples.csv at the commit, header included.
+    pub csv_bytes: u64,
+    /// Every chain's checkpoint, in chain order.
+    pub chains: Vec<Checkpoint>,
+}
+
+/// What a folder given as a run's `--out` holds.
+#[derive(Debug)]
+pub enum Found {
+    /// No folder, or an empty one.
+    Nothing,
+    /// A run that never committed a block (killed in its first block, or failed): nothing to
+    /// keep, it can be started over.
+    Uncommitted,
+    /// A run with committed samples.
+    Committed(Box<Commit>),
+    /// A run folder of an earlier format (per-chain checkpoint files).
+    Earlier,
+    /// Something else: these files are not a run's.
+    Other(String),
+}
+
+const RUN_FILES: [&str; 4] = ["samples.npy", "samples.csv", "run.json", "checkpoint"];
+
+/// Looks at what `dir` holds, to decide whether a run may be created or resumed there.
+pub fn inspect(dir: &Path) -> Result<Found, RunError> {
+    if !dir.exists() {
+        return Ok(Found::Nothing);
+    }
+    if !dir.is_dir() {
+        return Ok(Found::Other("is a file, not a folder".into()));
+    }
+    let names: Vec<String> = std::fs::read_dir(dir)
+        .map_err(io_err(dir))?
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    if names.is_empty() {
+        return Ok(Found::Nothing);
+    }
+    if dir.join("checkpoint").join(COMMIT_FILE).exists() {
+        return Ok(Found::Committed(Box::new(read_commit(dir)?)));
+    }
+    if dir.join("checkpoint").join("chain-000.json").exists() {
+        return Ok(Found::Earlier);
+    }
+    // A run killed before its first commit holds only our files (run.json may not be written
+    // yet, or be a temporary never renamed into place).
+    let ours = |n: &str| RUN_FILES.contains(&n) || n.starts_with("run.json.tmp");
+    let is_run = !dir.join("run.json").exists()
+        || read_run_json(dir).is_ok_and(|m| m["format"] == "pairlift.run");
+    if is_run && names.iter().all(|n| ours(n)) {
+        return Ok(Found::Uncommitted);
+    }
+    Ok(Found::Other(if dir.join("run.json").exists() && is_run {
+        format!(
+            "holds a run with no committed samples beside other files ({})",
+            names.join(", ")
+        )
+    } else {
+        format!(
+            "is not empty and holds no pairlift run ({} entries)",
+            names.len()
+        )
+    }))
+}
+
 /// The .npy v1.0 header for `rows` samples of 34 x 3 float32, padded to [`NPY_HEADER`] bytes.
 pub fn npy_header(rows: u64) -> [u8; NPY_HEADER] {
     let mut h = [b' '; NPY_HEADER];
@@ -58,22 +148,39 @@ pub fn npy_header(rows: u64) -> [u8; NPY_HEADER] {
     h
 }
 
-/// Reads the row count of a .npy file we wrote.
+/// Reads the row count of a .npy file we wrote, and checks that the file holds them all.
 pub fn npy_rows(path: &Path) -> Result<u64, RunError> {
     let mut f = File::open(path).map_err(io_err(path))?;
+    let len = f.metadata().map_err(io_err(path))?.len();
     let mut h = [0u8; NPY_HEADER];
-    f.read_exact(&mut h).map_err(io_err(path))?;
-    let bad = || RunError::Invalid {
-        path: path.into(),
-        what: "not a pairlift samples.npy".into(),
+    let bad = || {
+        invalid(
+            path,
+            "not a pairlift samples.npy (float32 [N, 34, 3], 128-byte header)",
+        )
     };
+    if len < NPY_HEADER as u64 {
+        return Err(bad());
+    }
+    f.read_exact(&mut h).map_err(io_err(path))?;
     if &h[..6] != b"\x93NUMPY" {
         return Err(bad());
     }
     let text = std::str::from_utf8(&h[10..]).map_err(|_| bad())?;
     let start = text.find("'shape': (").ok_or_else(bad)? + 10;
     let end = start + text[start..].find(',').ok_or_else(bad)?;
-    text[start..end].trim().parse().map_err(|_| bad())
+    let rows: u64 = text[start..end].trim().parse().map_err(|_| bad())?;
+    let complete = (len - NPY_HEADER as u64) / ROW_BYTES;
+    if complete < rows {
+        return Err(invalid(
+            path,
+            format!(
+                "the header counts {rows} samples but the file holds {complete} complete ones: \
+                 it was cut after it was written (restore it from a copy)"
+            ),
+        ));
+    }
+    Ok(rows)
 }
 
 /// An open run folder being written.
@@ -82,6 +189,7 @@ pub struct RunFolder {
     npy: File,
     csv: File,
     rows: u64,
+    csv_bytes: u64,
 }
 
 fn fmt_f(x: f64) -> String {
@@ -94,18 +202,54 @@ fn fmt_f(x: f64) -> String {
     }
 }
 
+/// Removes the files of a run that never committed anything (see [`Found::Uncommitted`]).
+fn remove_uncommitted(dir: &Path) -> Result<(), RunError> {
+    for e in std::fs::read_dir(dir).map_err(io_err(dir))?.flatten() {
+        let n = e.file_name().to_string_lossy().into_owned();
+        if n != "checkpoint" {
+            std::fs::remove_file(e.path()).map_err(io_err(&e.path()))?;
+        }
+    }
+    let cdir = dir.join("checkpoint");
+    if cdir.exists() {
+        std::fs::remove_dir_all(&cdir).map_err(io_err(&cdir))?;
+    }
+    Ok(())
+}
+
 impl RunFolder {
-    /// Creates a new run folder; refuses one that already holds a run.
+    /// Creates a new run folder: in a new or empty folder, or over a run that never committed
+    /// a block; refuses one that holds a run or other files.
     pub fn create(dir: &Path) -> Result<Self, RunError> {
+        match inspect(dir)? {
+            Found::Nothing => {}
+            Found::Uncommitted => remove_uncommitted(dir)?,
+            Found::Committed(c) => {
+                return Err(invalid(
+                    dir,
+                    format!(
+                        "holds a run already ({} samples): continue it with `pairlift sample \
+                         --resume {}`, or choose another --out",
+                        c.rows,
+                        dir.display()
+                    ),
+                ));
+            }
+            Found::Earlier => {
+                return Err(invalid(
+                    dir,
+                    "holds a run of an earlier pairlift already: choose another --out",
+                ));
+            }
+            Found::Other(what) => {
+                return Err(invalid(
+                    dir,
+                    format!("{what}: choose a new or empty folder for --out"),
+                ));
+            }
+        }
         std::fs::create_dir_all(dir.join("checkpoint")).map_err(io_err(dir))?;
         let npy_path = dir.join("samples.npy");
-        if npy_path.exists() {
-            return Err(RunError::Invalid {
-                path: dir.into(),
-                what: "holds a run already: continue it with --resume, or choose another --out"
-                    .into(),
-            });
-        }
         let mut npy = File::create(&npy_path).map_err(io_err(&npy_path))?;
         npy.write_all(&npy_header(0)).map_err(io_err(&npy_path))?;
         let csv_path = dir.join("samples.csv");
@@ -117,31 +261,36 @@ impl RunFolder {
             npy,
             csv,
             rows: 0,
+            csv_bytes: CSV_HEADER.len() as u64,
         })
     }
 
-    /// Reopens a run folder at `rows` samples, cutting off anything written after that.
-    pub fn reopen(dir: &Path, rows: u64) -> Result<Self, RunError> {
+    /// Reopens a run folder at its commit: checks both sample files against it, cuts off
+    /// anything written after it, and refuses files shorter than what was committed.
+    pub fn reopen(dir: &Path, commit: &Commit) -> Result<Self, RunError> {
+        let rows = commit.rows;
         let npy_path = dir.join("samples.npy");
         let have = npy_rows(&npy_path)?;
-        if have < rows {
-            return Err(RunError::Invalid {
-                path: npy_path,
-                what: format!("holds {have} samples but the checkpoints record {rows}"),
-            });
+        if have < rows || commit.npy_bytes != NPY_HEADER as u64 + rows * ROW_BYTES {
+            return Err(invalid(
+                &npy_path,
+                format!(
+                    "holds {have} samples but the run committed {rows}: the file was changed \
+                     after the run wrote it (restore it from a copy, or start a new run)"
+                ),
+            ));
         }
         let mut npy = OpenOptions::new()
             .read(true)
             .write(true)
             .open(&npy_path)
             .map_err(io_err(&npy_path))?;
-        npy.set_len(NPY_HEADER as u64 + rows * ROW_BYTES)
-            .map_err(io_err(&npy_path))?;
+        npy.set_len(commit.npy_bytes).map_err(io_err(&npy_path))?;
         npy.seek(SeekFrom::Start(0)).map_err(io_err(&npy_path))?;
         npy.write_all(&npy_header(rows))
             .map_err(io_err(&npy_path))?;
         npy.seek(SeekFrom::End(0)).map_err(io_err(&npy_path))?;
-        // Keep the CSV's header and its first `rows` lines.
+        // The CSV's header and first `rows` lines must be exactly the committed bytes.
         let csv_path = dir.join("samples.csv");
         let keep = {
             let f = File::open(&csv_path).map_err(io_err(&csv_path))?;
@@ -152,26 +301,41 @@ impl RunFolder {
                 line.clear();
                 let n = r.read_line(&mut line).map_err(io_err(&csv_path))?;
                 if n == 0 || !line.ends_with('\n') {
-                    return Err(RunError::Invalid {
-                        path: csv_path,
-                        what: format!("has fewer than {rows} complete rows"),
-                    });
+                    return Err(invalid(
+                        &csv_path,
+                        format!(
+                            "has fewer than the {rows} complete rows the run committed: the file \
+                             was changed after the run wrote it (restore it from a copy)"
+                        ),
+                    ));
                 }
                 off += n as u64;
             }
             off
         };
+        if keep != commit.csv_bytes {
+            return Err(invalid(
+                &csv_path,
+                format!(
+                    "its first {rows} rows are {keep} bytes, the run committed {}: the file was \
+                     changed after the run wrote it",
+                    commit.csv_bytes
+                ),
+            ));
+        }
         let mut csv = OpenOptions::new()
             .write(true)
             .open(&csv_path)
             .map_err(io_err(&csv_path))?;
         csv.set_len(keep).map_err(io_err(&csv_path))?;
         csv.seek(SeekFrom::End(0)).map_err(io_err(&csv_path))?;
+        remove_temporaries(&dir.join("checkpoint"));
         Ok(RunFolder {
             dir: dir.into(),
             npy,
             csv,
             rows,
+            csv_bytes: keep,
         })
     }
 
@@ -185,7 +349,8 @@ impl RunFolder {
         self.rows
     }
 
-    /// Appends a block of records (data first, then the header's count).
+    /// Appends a block of records (data first, then the header's count); [`RunFolder::commit`]
+    /// makes them part of the run.
     pub fn append(&mut self, records: &[Record]) -> Result<(), RunError> {
         let npy_path = self.dir.join("samples.npy");
         let csv_path = self.dir.join("samples.csv");
@@ -214,6 +379,7 @@ impl RunFolder {
         self.npy.flush().map_err(io_err(&npy_path))?;
         self.csv.flush().map_err(io_err(&csv_path))?;
         self.rows += records.len() as u64;
+        self.csv_bytes += text.len() as u64;
         self.npy
             .seek(SeekFrom::Start(0))
             .map_err(io_err(&npy_path))?;
@@ -224,16 +390,22 @@ impl RunFolder {
         Ok(())
     }
 
-    /// Writes every chain's checkpoint (each whole or not at all).
-    pub fn checkpoint(&self, cps: &[Checkpoint]) -> Result<(), RunError> {
-        for cp in cps {
-            let p = self
-                .dir
-                .join("checkpoint")
-                .join(format!("chain-{:03}.json", cp.chain));
-            write_json(&p, serde_json::to_string(cp))?;
-        }
-        Ok(())
+    /// Commits what has been appended together with every chain's checkpoint: the sample files
+    /// are synced to disk first, then the commit file replaces the last one whole.
+    pub fn commit(&mut self, cps: &[Checkpoint]) -> Result<(), RunError> {
+        let npy_path = self.dir.join("samples.npy");
+        let csv_path = self.dir.join("samples.csv");
+        self.npy.sync_data().map_err(io_err(&npy_path))?;
+        self.csv.sync_data().map_err(io_err(&csv_path))?;
+        let c = Commit {
+            format: COMMIT_FORMAT.into(),
+            rows: self.rows,
+            npy_bytes: NPY_HEADER as u64 + self.rows * ROW_BYTES,
+            csv_bytes: self.csv_bytes,
+            chains: cps.to_vec(),
+        };
+        let p = self.dir.join("checkpoint").join(COMMIT_FILE);
+        write_json(&p, serde_json::to_string(&c))
     }
 
     /// Writes run.json whole.
@@ -242,18 +414,55 @@ impl RunFolder {
     }
 }
 
-/// Writes serialised JSON whole or not at all, naming the file in any error.
-fn write_json(path: &Path, text: serde_json::Result<String>) -> Result<(), RunError> {
-    let invalid = |what: String| RunError::Invalid {
-        path: path.to_path_buf(),
-        what,
-    };
-    let text = text.map_err(|e| invalid(e.to_string()))?;
-    crate::json::write_atomic(path, text.as_bytes()).map_err(|e| invalid(e.to_string()))
+/// Removes the temporaries a kill left behind (a commit or run.json never renamed into place).
+fn remove_temporaries(dir: &Path) {
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().contains(".tmp") {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
 }
 
-/// Reads every chain's checkpoint of a run folder, in chain order.
+/// Writes serialised JSON whole or not at all, naming the file in any error.
+fn write_json(path: &Path, text: serde_json::Result<String>) -> Result<(), RunError> {
+    let text = text.map_err(|e| invalid(path, e.to_string()))?;
+    crate::json::write_atomic(path, text.as_bytes()).map_err(|e| invalid(path, e.to_string()))
+}
+
+/// Reads a run folder's commit (see [`Commit`]).
+pub fn read_commit(dir: &Path) -> Result<Commit, RunError> {
+    let p = dir.join("checkpoint").join(COMMIT_FILE);
+    if !p.exists() {
+        return Err(invalid(
+            dir,
+            if dir.join("run.json").exists() {
+                "the run committed no samples yet (killed or failed in its first block): start \
+                 it over with `pairlift sample --resume`, which begins it again from its run.json"
+            } else {
+                "not a pairlift run folder (a run folder holds run.json, samples.npy, samples.csv \
+                 and checkpoint/)"
+            },
+        ));
+    }
+    let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
+    let c: Commit = serde_json::from_str(&text).map_err(|e| invalid(&p, e.to_string()))?;
+    if c.format != COMMIT_FORMAT {
+        return Err(invalid(
+            &p,
+            format!("\"format\" must be \"{COMMIT_FORMAT}\""),
+        ));
+    }
+    Ok(c)
+}
+
+/// Reads every chain's checkpoint of a run folder, in chain order: from its commit, or from the
+/// per-chain files of the earlier formats (for reading only).
 pub fn read_checkpoints(dir: &Path) -> Result<Vec<Checkpoint>, RunError> {
+    if dir.join("checkpoint").join(COMMIT_FILE).exists() {
+        return Ok(read_commit(dir)?.chains);
+    }
     let cdir = dir.join("checkpoint");
     let mut out = Vec::new();
     for k in 0.. {
@@ -262,17 +471,11 @@ pub fn read_checkpoints(dir: &Path) -> Result<Vec<Checkpoint>, RunError> {
             break;
         }
         let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
-        let cp: Checkpoint = serde_json::from_str(&text).map_err(|e| RunError::Invalid {
-            path: p.clone(),
-            what: e.to_string(),
-        })?;
+        let cp: Checkpoint = serde_json::from_str(&text).map_err(|e| invalid(&p, e.to_string()))?;
         out.push(cp);
     }
     if out.is_empty() {
-        return Err(RunError::Invalid {
-            path: cdir,
-            what: "no checkpoints: not a pairlift run folder".into(),
-        });
+        return read_commit(dir).map(|c| c.chains);
     }
     Ok(out)
 }
@@ -281,10 +484,7 @@ pub fn read_checkpoints(dir: &Path) -> Result<Vec<Checkpoint>, RunError> {
 pub fn read_run_json(dir: &Path) -> Result<serde_json::Value, RunError> {
     let p = dir.join("run.json");
     let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
-    serde_json::from_str(&text).map_err(|e| RunError::Invalid {
-        path: p,
-        what: e.to_string(),
-    })
+    serde_json::from_str(&text).map_err(|e| invalid(&p, e.to_string()))
 }
 
 /// Streams the samples of a run folder: (chain, joints) for each row, in file order.
@@ -305,19 +505,13 @@ pub fn for_each_sample(
         npy.read_exact(&mut buf).map_err(io_err(&npy_path))?;
         let line = csv
             .next()
-            .ok_or_else(|| RunError::Invalid {
-                path: csv_path.clone(),
-                what: format!("row {r} missing"),
-            })?
+            .ok_or_else(|| invalid(&csv_path, format!("row {r} missing")))?
             .map_err(io_err(&csv_path))?;
         let chain: usize = line
             .split(',')
             .next()
             .and_then(|c| c.parse().ok())
-            .ok_or_else(|| RunError::Invalid {
-                path: csv_path.clone(),
-                what: format!("row {r}: bad chain"),
-            })?;
+            .ok_or_else(|| invalid(&csv_path, format!("row {r}: bad chain")))?;
         let mut j = [[0f32; 3]; NJ2];
         for (k, c) in buf.chunks_exact(4).enumerate() {
             j[k / 3][k % 3] = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);
@@ -354,12 +548,19 @@ mod tests {
         );
     }
 
-    #[test]
-    fn append_reopen_cuts_back() {
-        let dir = std::env::temp_dir().join(format!("pairlift-run-{}", std::process::id()));
+    fn temp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("pairlift-run-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    #[test]
+    fn reopen_cuts_back_to_the_commit() {
+        let dir = temp("cut");
         let mut f = RunFolder::create(&dir).unwrap();
         f.append(&[rec(0, 1), rec(1, 1)]).unwrap();
+        f.commit(&[]).unwrap();
+        // A block appended but never committed (the process was killed before its commit).
         f.append(&[rec(0, 2), rec(1, 2)]).unwrap();
         drop(f);
         assert!(
@@ -367,7 +568,12 @@ mod tests {
             "a run folder is not overwritten"
         );
         assert_eq!(npy_rows(&dir.join("samples.npy")).unwrap(), 4);
-        let f = RunFolder::reopen(&dir, 2).unwrap();
+        let c = read_commit(&dir).unwrap();
+        assert_eq!(
+            (c.rows, c.npy_bytes),
+            (2, NPY_HEADER as u64 + 2 * ROW_BYTES)
+        );
+        let f = RunFolder::reopen(&dir, &c).unwrap();
         assert_eq!(f.rows(), 2);
         drop(f);
         let mut seen = vec![];
@@ -377,8 +583,73 @@ mod tests {
         );
         assert_eq!(seen, vec![(0, 1.0), (1, 1.0)]);
         let csv = std::fs::read_to_string(dir.join("samples.csv")).unwrap();
+        assert_eq!(csv.len() as u64, c.csv_bytes);
         assert_eq!(csv.lines().count(), 3);
         assert!(csv.contains("0,1,0,-1.5,-inf,-3.25"));
-        assert!(RunFolder::reopen(&dir, 5).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn files_shorter_than_the_commit_are_refused() {
+        let dir = temp("short");
+        let mut f = RunFolder::create(&dir).unwrap();
+        f.append(&[rec(0, 1), rec(1, 1), rec(0, 2), rec(1, 2)])
+            .unwrap();
+        f.commit(&[]).unwrap();
+        drop(f);
+        let c = read_commit(&dir).unwrap();
+        // samples.npy cut inside its data: the header's count is no longer trusted.
+        let npy = dir.join("samples.npy");
+        let full = std::fs::read(&npy).unwrap();
+        std::fs::write(&npy, &full[..full.len() - 100]).unwrap();
+        let e = RunFolder::reopen(&dir, &c).err().unwrap().to_string();
+        assert!(e.contains("holds 3 complete ones"), "{e}");
+        assert!(npy_rows(&npy).is_err());
+        std::fs::write(&npy, &full).unwrap();
+        // samples.csv cut: fewer rows than committed.
+        let csv = dir.join("samples.csv");
+        let text = std::fs::read_to_string(&csv).unwrap();
+        std::fs::write(&csv, &text[..text.len() - 10]).unwrap();
+        let e = RunFolder::reopen(&dir, &c).err().unwrap().to_string();
+        assert!(e.contains("fewer than the 4 complete rows"), "{e}");
+        std::fs::write(&csv, &text).unwrap();
+        assert_eq!(RunFolder::reopen(&dir, &c).unwrap().rows(), 4);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn inspect_tells_what_a_folder_holds() {
+        let dir = temp("inspect");
+        assert!(matches!(inspect(&dir).unwrap(), Found::Nothing));
+        std::fs::create_dir_all(&dir).unwrap();
+        assert!(matches!(inspect(&dir).unwrap(), Found::Nothing));
+        // A run that wrote its run.json and died before its first commit.
+        let f = RunFolder::create(&dir).unwrap();
+        f.write_run_json(&serde_json::json!({"format": "pairlift.run"}))
+            .unwrap();
+        drop(f);
+        assert!(matches!(inspect(&dir).unwrap(), Found::Uncommitted));
+        let e = read_commit(&dir).err().unwrap().to_string();
+        assert!(e.contains("committed no samples yet"), "{e}");
+        // It can be started over.
+        let mut f = RunFolder::create(&dir).unwrap();
+        f.append(&[rec(0, 1)]).unwrap();
+        f.commit(&[]).unwrap();
+        drop(f);
+        assert!(matches!(inspect(&dir).unwrap(), Found::Committed(c) if c.rows == 1));
+        // Other files beside it, or a folder of someone else's files: not ours to write into.
+        let other = temp("other");
+        std::fs::create_dir_all(&other).unwrap();
+        std::fs::write(other.join("notes.txt"), "mine").unwrap();
+        assert!(matches!(inspect(&other).unwrap(), Found::Other(_)));
+        let e = RunFolder::create(&other).err().unwrap().to_string();
+        assert!(e.contains("not empty"), "{e}");
+        assert_eq!(
+            std::fs::read_to_string(other.join("notes.txt")).unwrap(),
+            "mine"
+        );
+        for d in [dir, other] {
+            let _ = std::fs::remove_dir_all(&d);
+        }
     }
 }

@@ -4,7 +4,7 @@
 use crate::sample::run_job;
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
-use pairlift::run::{Job, new_meta};
+use pairlift::run::{Job, Start, new_meta};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::sampler::run::SampleSettings;
@@ -109,32 +109,39 @@ pub fn run(a: Args) -> Result<()> {
             dir: dir.clone(),
             meta,
             settings: settings.clone(),
-            resume: None,
+            start: Start::New,
             seeds,
             annotations: ann_abs,
             interrupt_after_blocks: None,
         },
         true,
     )?;
+    if !outcome.complete {
+        return Err(crate::sample::Interrupted(dir).into());
+    }
 
     // The picture: per chain, samples at a third, two thirds and the end, each beside its three
     // nearest annotations under the chain's own view samples.
     let kb = KnowledgeBase::new(&seqs)?;
     let cps = read_checkpoints(&dir)?;
-    let per_chain = settings.steps;
-    let picks: Vec<u64> = (0..settings.chains as u64)
-        .flat_map(|c| [per_chain / 3, 2 * per_chain / 3, per_chain - 1].map(|s| c * per_chain + s))
-        .collect();
+    // Each chain's samples at a third, two thirds and the end of its run (rows of a run go
+    // step by step, chain by chain within a step: count each chain's own).
+    let per_chain = settings.steps / settings.thin;
+    let picks = [per_chain / 3, 2 * per_chain / 3, per_chain - 1];
     let mut chosen: Vec<(usize, PosePair)> = Vec::new();
-    let mut row = 0u64;
+    let mut seen = vec![0u64; settings.chains];
     for_each_sample(&dir, |chain, j| {
-        if picks.contains(&row) {
-            let pts: [DVec3; NJ2] =
-                std::array::from_fn(|k| DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64));
-            chosen.push((chain, PosePair(pts)));
+        if chain < seen.len() {
+            if picks.contains(&seen[chain]) {
+                let pts: [DVec3; NJ2] = std::array::from_fn(|k| {
+                    DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64)
+                });
+                chosen.push((chain, PosePair(pts)));
+            }
+            seen[chain] += 1;
         }
-        row += 1;
     })?;
+    chosen.sort_by_key(|(chain, _)| *chain);
     let rows: Vec<_> = chosen
         .iter()
         .filter_map(|(chain, pair)| nearest_row(&kb, pair, &cps[*chain].views, 3))

@@ -12,10 +12,12 @@ use pairlift_core::likelihood::{
 use pairlift_core::pose::{Params, Skeleton, fk, gauge_params};
 use pairlift_core::sampler::diagnostics::{bulk_ess, rank_rhat, split_rhat, tail_ess};
 use pairlift_core::sampler::pair::{Checkpoint, Record};
-use pairlift_core::sampler::run::{Progress, SampleSettings, Sink, run};
+use pairlift_core::sampler::run::{ChainSummary, Progress, SampleSettings, Sink, run};
 use pairlift_core::skeleton::{NJ, joint};
 use pairlift_core::view::{SIGMA_V, ViewKde};
-use pairlift_io::run::{RUN_FORMAT_VERSION, RunFolder, for_each_sample, read_checkpoints};
+use pairlift_io::run::{
+    Commit, Found, RUN_FORMAT_VERSION, RunFolder, for_each_sample, inspect, read_checkpoints,
+};
 use serde_json::{Value, json};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -49,7 +51,7 @@ impl FolderSink {
 impl Sink for FolderSink {
     fn block(&mut self, records: &[Record], cps: &[Checkpoint]) -> std::result::Result<(), String> {
         self.folder.append(records).map_err(|e| e.to_string())?;
-        self.folder.checkpoint(cps).map_err(|e| e.to_string())?;
+        self.folder.commit(cps).map_err(|e| e.to_string())?;
         let m = self.meta_with("running", cps);
         self.folder.write_run_json(&m).map_err(|e| e.to_string())
     }
@@ -141,12 +143,46 @@ pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) 
     Ok(Value::Object(out))
 }
 
+/// How a job begins.
+pub enum Start {
+    /// A new run from the user's seeds (gauge-fixed and written to run.json here).
+    New,
+    /// A run that committed nothing, begun again from its run.json (seeds already gauge-fixed).
+    Again,
+    /// A run continued from its commit.
+    Resume(Box<Commit>),
+}
+
+/// How to continue the run in `dir`: from its commit, or from the start where it committed
+/// nothing; an error says why neither can be done.
+pub fn continuation(dir: &Path) -> Result<Start> {
+    Ok(match inspect(dir)? {
+        Found::Committed(c) => Start::Resume(c),
+        Found::Uncommitted if !dir.join("run.json").exists() => anyhow::bail!(
+            "{}: the run stopped before it wrote its run.json, so there is nothing to continue: \
+             run the command that started it again (it starts over in this folder)",
+            dir.display()
+        ),
+        Found::Uncommitted => Start::Again,
+        Found::Nothing => anyhow::bail!(
+            "{}: no run here (a run folder holds run.json, samples.npy, samples.csv and \
+             checkpoint/)",
+            dir.display()
+        ),
+        Found::Earlier => anyhow::bail!(
+            "{}: a run folder of an earlier pairlift, which this version cannot continue",
+            dir.display()
+        ),
+        Found::Other(what) => anyhow::bail!("{}: {what}", dir.display()),
+    })
+}
+
 /// A sampling run to start or continue, however it was asked for (CLI, demo).
 pub struct Job {
     pub dir: PathBuf,
     pub meta: Value,
     pub settings: SampleSettings,
-    pub resume: Option<Vec<Checkpoint>>,
+    pub start: Start,
     pub seeds: Vec<PosePair>,
     pub annotations: PathBuf,
     pub interrupt_after_blocks: Option<u64>,
@@ -172,18 +208,120 @@ pub fn new_meta(
     })
 }
 
+/// R-hat above this on a diagnostic summary gets a warning (Vehtari et al. 2021).
+pub const RHAT_WARN: f64 = 1.1;
+
+/// What a user should know before trusting a run's samples: chains that never moved, chains
+/// that disagree (rank R-hat above [`RHAT_WARN`]), fewer effective draws than chains.
+pub fn warnings(summaries: &[ChainSummary], diagnostics: &Value) -> Vec<String> {
+    let mut out = Vec::new();
+    let stuck: Vec<String> = summaries
+        .iter()
+        .filter(|s| s.steps > 0 && s.accepted == 0)
+        .map(|s| s.chain.to_string())
+        .collect();
+    if !stuck.is_empty() {
+        out.push(format!(
+            "acceptance 0: chain {} accepted none of its pose moves, so its samples all repeat \
+             its seed (check that the seed matches the annotations and is in metres, or try a \
+             smaller --width-scale)",
+            stuck.join(", ")
+        ));
+    }
+    let chains = summaries.len();
+    let worst = |key: &str, max: bool| {
+        diagnostics
+            .as_object()
+            .into_iter()
+            .flatten()
+            .filter_map(|(n, d)| Some((n.clone(), d.get(key)?.as_f64()?)))
+            .filter(|(_, v)| v.is_finite())
+            .max_by(|a, b| {
+                let o = a.1.total_cmp(&b.1);
+                if max { o } else { o.reverse() }
+            })
+    };
+    if chains >= 2
+        && let Some((n, r)) = worst("rhat", true)
+        && r > RHAT_WARN
+    {
+        out.push(format!(
+            "R-hat {r:.3} on {n} (above {RHAT_WARN}): the chains have not mixed; run them longer \
+             (--resume --steps N) before trusting the samples"
+        ));
+    }
+    if let Some((n, e)) = worst("bulk_ess", false)
+        && e < chains as f64
+    {
+        out.push(format!(
+            "bulk ESS {e:.1} on {n}, fewer effective draws than the {chains} chains: the samples \
+             are close to one draw a chain; run longer"
+        ));
+    }
+    out
+}
+
+/// Refuses, before any work, an --out that holds a run or other files; says when it will start
+/// over a run that committed nothing.
+pub fn check_new_dir(dir: &Path) -> Result<()> {
+    match inspect(dir)? {
+        Found::Nothing => Ok(()),
+        Found::Uncommitted => {
+            eprintln!(
+                "{}: a run that committed no samples: starting over in it",
+                dir.display()
+            );
+            Ok(())
+        }
+        Found::Committed(c) => anyhow::bail!(
+            "{}: holds a run already ({} samples): continue it with `pairlift sample --resume \
+             {}` (add --steps N to extend it), or choose another --out",
+            dir.display(),
+            c.rows,
+            dir.display()
+        ),
+        Found::Earlier => anyhow::bail!(
+            "{}: holds a run of an earlier pairlift: choose another --out",
+            dir.display()
+        ),
+        Found::Other(what) => anyhow::bail!(
+            "{}: {what}: choose a new or empty folder for --out",
+            dir.display()
+        ),
+    }
+}
+
+/// Checks a commit against the run's settings: every chain there, all at one step, and the
+/// sample count they imply.
+fn check_commit(dir: &Path, c: &Commit, settings: &SampleSettings) -> Result<()> {
+    let at = || dir.join("checkpoint").join(pairlift_io::run::COMMIT_FILE);
+    if c.chains.len() != settings.chains || c.chains.iter().enumerate().any(|(k, cp)| cp.chain != k)
+    {
+        anyhow::bail!(
+            "{}: holds {} chains' checkpoints, run.json asks for chains 0..{}",
+            at().display(),
+            c.chains.len(),
+            settings.chains
+        );
+    }
+    let steps = c.chains[0].steps;
+    let rows = settings.chains as u64 * (steps / settings.thin);
+    if c.rows != rows {
+        anyhow::bail!(
+            "{}: counts {} samples, but {} chains at step {steps} with --thin {} make {rows}",
+            at().display(),
+            c.rows,
+            settings.chains,
+            settings.thin
+        );
+    }
+    Ok(())
+}
+
 /// Removes the files a new run folder was made with (and the folder, where that empties it).
 fn remove_new_run(dir: &Path) {
     for f in ["samples.npy", "samples.csv", "run.json"] {
         let _ = std::fs::remove_file(dir.join(f));
-    }
-    if let Ok(rd) = std::fs::read_dir(dir.join("checkpoint")) {
-        for e in rd.flatten() {
-            let name = e.file_name();
-            if name.to_string_lossy().starts_with("chain-") {
-                let _ = std::fs::remove_file(e.path());
-            }
-        }
     }
     let _ = std::fs::remove_dir(dir.join("checkpoint"));
     let _ = std::fs::remove_dir(dir);
@@ -191,6 +329,10 @@ fn remove_new_run(dir: &Path) {
 
 /// What a finished (or interrupted) run did.
 pub struct Outcome {
+    /// The run folder.
+    pub dir: PathBuf,
+    /// What says the samples are not to be trusted yet (also in run.json's "warnings").
+    pub warnings: Vec<String>,
     /// Steps of every chain together (warm-up not counted).
     pub steps: u64,
     pub accepted: u64,
@@ -242,7 +384,7 @@ fn run_loaded<D: Dissimilarity>(
         dir,
         meta,
         settings,
-        resume,
+        start,
         seeds,
         annotations: _,
         interrupt_after_blocks,
@@ -250,7 +392,7 @@ fn run_loaded<D: Dissimilarity>(
     // A new run writes its seeds in the gauge of its samples (person A's root frame), with the
     // skeleton each keeps; a resumed run reads them back and takes the same path to theta.
     let mut meta = meta;
-    let seeds: Vec<PosePair> = if resume.is_none() {
+    let seeds: Vec<PosePair> = if matches!(start, Start::New) {
         let fixed: Vec<PosePair> = seeds.iter().map(|p| fk(&gauge_params(p))).collect();
         meta["seed_pairs"] = json!(
             fixed
@@ -268,9 +410,16 @@ fn run_loaded<D: Dissimilarity>(
     };
     let akhter = meta["prior"]["akhter_black"].as_str().map(PathBuf::from);
     let prior = crate::prior_with(akhter.as_deref()).map_err(anyhow::Error::msg)?;
-    let folder = match &resume {
-        None => RunFolder::create(&dir)?,
-        Some(cps) => RunFolder::reopen(&dir, cps.iter().map(|c| c.steps / settings.thin).sum())?,
+    let resume: Option<Vec<Checkpoint>> = match &start {
+        Start::Resume(c) => {
+            check_commit(&dir, c, &settings)?;
+            Some(c.chains.clone())
+        }
+        _ => None,
+    };
+    let folder = match &start {
+        Start::Resume(c) => RunFolder::reopen(&dir, c)?,
+        _ => RunFolder::create(&dir)?,
     };
     let elapsed_before = meta["elapsed_s"].as_f64().unwrap_or(0.0);
     let mut sink = FolderSink {
@@ -322,8 +471,12 @@ fn run_loaded<D: Dissimilarity>(
     m["accepted_per_s"] = json!(accepted as f64 / elapsed.max(1e-9));
     m["diagnostics"] = diagnostics(&dir, settings.chains, &seeds, elapsed)?;
     m["jump_pool"] = json!(summaries.iter().map(|s| s.jump_pool).collect::<Vec<_>>());
+    let warnings = warnings(&summaries, &m["diagnostics"]);
+    m["warnings"] = json!(warnings);
     sink.folder.write_run_json(&m)?;
     Ok(Outcome {
+        dir,
+        warnings,
         steps: steps_done,
         accepted,
         samples: sink.folder.rows(),

@@ -2,13 +2,13 @@
 
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use pairlift::run::{Job, Outcome, new_meta, run_job_with};
+use pairlift::run::{Job, Outcome, Start, continuation, new_meta, run_job_with};
 use pairlift_core::PosePair;
 use pairlift_core::likelihood::DissimilarityKind;
 use pairlift_core::pose::{fk, gauge_params};
 use pairlift_core::sampler::gaussian::Widths;
 use pairlift_core::sampler::run::{ProposalKind, Reference, SampleSettings, ViewsMode};
-use pairlift_io::run::{RUN_FORMAT_VERSION, read_checkpoints, read_run_json, run_format_version};
+use pairlift_io::run::{RUN_FORMAT_VERSION, read_run_json, run_format_version};
 use serde_json::{Value, json};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -27,8 +27,9 @@ Each person keeps the seed's bone lengths (or --skeleton's) for the whole run; s
 written in person A's root frame (A's pelvis at the origin, A facing +z, up +y).
 The run folder holds samples.npy (float32 [N, 34, 3]), samples.csv, run.json and checkpoint/.")]
 pub struct Args {
-    /// Continue the run in this folder (all other options come from its run.json).
-    #[arg(long, conflicts_with_all = ["annotations", "out"])]
+    /// Continue the run in this folder (after Ctrl-C or a kill; every option comes from its
+    /// run.json); with --steps, extend a run to that many steps a chain.
+    #[arg(long, conflicts_with_all = RESUME_CONFLICTS)]
     resume: Option<PathBuf>,
     /// The 2D annotations (pairlift.annotations2d).
     #[arg(long, required_unless_present = "resume")]
@@ -51,9 +52,9 @@ pub struct Args {
     /// Chains, run in parallel.
     #[arg(long, default_value_t = 2)]
     chains: usize,
-    /// Steps a chain.
-    #[arg(long, default_value_t = 1000)]
-    steps: u64,
+    /// Steps a chain [default: 1000]; with --resume, extends the run to this many.
+    #[arg(long)]
+    steps: Option<u64>,
     /// Steps between writes and checkpoints.
     #[arg(long, default_value_t = 100)]
     block: u64,
@@ -143,6 +144,64 @@ pub struct Args {
     threads: Option<usize>,
 }
 
+/// Options a resumed run takes from its run.json, so they cannot be given with --resume.
+const RESUME_CONFLICTS: [&str; 30] = [
+    "annotations",
+    "out",
+    "seeds",
+    "bvh",
+    "frame",
+    "mapping",
+    "chains",
+    "block",
+    "warmup",
+    "thin",
+    "views",
+    "views_mode",
+    "reference",
+    "reference_margin",
+    "clip_every",
+    "clip_width_scale",
+    "jump_every",
+    "jump_pool",
+    "view_every",
+    "skeleton",
+    "bone_tolerance",
+    "seed",
+    "c",
+    "proposal",
+    "width_scale",
+    "sigma_l",
+    "velocity_scale",
+    "akhter_black",
+    "dissimilarity",
+    "prior_only",
+];
+
+/// Steps a chain when --steps is not given.
+const DEFAULT_STEPS: u64 = 1000;
+
+/// The exit code of a run that stopped before its end (Ctrl-C, SIGTERM): its folder is
+/// consistent and `--resume` continues it.
+pub const EXIT_INTERRUPTED: u8 = 130;
+
+/// A run stopped before its end; `main` exits with [`EXIT_INTERRUPTED`].
+#[derive(Debug)]
+pub struct Interrupted(pub PathBuf);
+
+impl std::fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "interrupted: {} is consistent; continue it with `pairlift sample --resume {}`",
+            self.0.display(),
+            self.0.display()
+        )
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
 pub fn load_seeds(a: &Args) -> Result<(Vec<PosePair>, Value)> {
     if let Some(p) = &a.seeds {
         let pairs = pairlift_io::json::read_posepairs(p)?;
@@ -180,52 +239,82 @@ pub fn run_cmd(a: Args) -> Result<()> {
             .build_global()
             .context("setting up threads")?;
     }
-    let (dir, meta, settings, resume, seeds, ann_path) = match &a.resume {
+    let (dir, meta, settings, start, seeds, ann_path) = match &a.resume {
         Some(dir) => {
-            let meta = read_run_json(dir)?;
+            let start = continuation(dir)?;
+            let run_json = dir.join("run.json");
+            let mut meta = read_run_json(dir)?;
             let version = run_format_version(&meta);
             if version != RUN_FORMAT_VERSION {
                 bail!(
-                    "{}: this run folder is of run format {version} (pairlift's sampler v1); this \
-                     pairlift writes format {RUN_FORMAT_VERSION} and cannot continue it. Its samples \
-                     still open in view, lift and eval; start a new run to sample further",
-                    dir.join("run.json").display()
+                    "{}: this run folder is of run format {version} (an earlier pairlift); this \
+                     pairlift writes format {RUN_FORMAT_VERSION} and cannot continue it. Its \
+                     samples still open in view, lift and eval; start a new run to sample further",
+                    run_json.display()
                 );
             }
-            let settings: SampleSettings = serde_json::from_value(meta["settings"].clone())
-                .with_context(|| {
-                    format!("{}: settings unreadable", dir.join("run.json").display())
-                })?;
-            if meta["status"] == "complete" {
-                bail!(
-                    "{}: the run is complete ({} samples); nothing to resume",
+            let mut settings: SampleSettings = serde_json::from_value(meta["settings"].clone())
+                .with_context(|| format!("{}: settings unreadable", run_json.display()))?;
+            let at = match &start {
+                Start::Resume(c) => c.chains.first().map_or(0, |cp| cp.steps),
+                _ => 0,
+            };
+            match a.steps {
+                Some(n) if n < at => bail!(
+                    "{}: the run is at step {at} a chain; --steps {n} would drop samples (give \
+                     --steps {at} or more to extend it)",
+                    dir.display()
+                ),
+                Some(n) => settings.steps = n,
+                None if at >= settings.steps && meta["status"] == "complete" => bail!(
+                    "{}: the run is complete ({} steps a chain, {} samples); to sample further, \
+                     extend it with --resume {} --steps N (N above {at})",
                     dir.display(),
-                    meta["samples"]
+                    settings.steps,
+                    meta["samples"],
+                    dir.display()
+                ),
+                None => {}
+            }
+            if settings.thin > settings.steps {
+                bail!(
+                    "--steps {} is below the run's --thin {}: no step would be recorded",
+                    settings.steps,
+                    settings.thin
                 );
             }
-            let cps = read_checkpoints(dir)?;
+            meta["settings"] = serde_json::to_value(&settings)?;
+            if matches!(start, Start::Again) {
+                eprintln!(
+                    "{}: the run committed no samples before it stopped; starting it again from \
+                     its run.json",
+                    dir.display()
+                );
+                meta["elapsed_s"] = json!(0.0);
+            }
             let seeds: Vec<PosePair> =
                 serde_json::from_value::<Vec<Vec<[f64; 3]>>>(meta["seed_pairs"].clone())
-                    .context("run.json: seed_pairs unreadable")?
+                    .with_context(|| format!("{}: seed_pairs unreadable", run_json.display()))?
                     .iter()
                     .map(|p| PosePair::from_rows(&std::array::from_fn(|k| p[k])))
                     .collect();
-            let ann = PathBuf::from(
-                meta["inputs"]["annotations"]
-                    .as_str()
-                    .context("run.json: inputs.annotations")?,
-            );
-            (dir.clone(), meta, settings, Some(cps), seeds, ann)
+            let ann =
+                PathBuf::from(meta["inputs"]["annotations"].as_str().with_context(|| {
+                    format!("{}: inputs.annotations missing", run_json.display())
+                })?);
+            (dir.clone(), meta, settings, start, seeds, ann)
         }
         None => {
             let out = a.out.clone().expect("clap requires --out");
             let ann = a.annotations.clone().expect("clap requires --annotations");
-            if a.chains == 0 || a.steps == 0 {
+            let steps = a.steps.unwrap_or(DEFAULT_STEPS);
+            if a.chains == 0 || steps == 0 {
                 bail!("--chains and --steps must be at least 1");
             }
             if !(a.c > 1.0 && a.width_scale > 0.0 && a.sigma_l > 0.0) {
                 bail!("--c must be above 1, --width-scale and --sigma-l above 0");
             }
+            pairlift::run::check_new_dir(&out)?;
             let (mut seeds, seed_src) = load_seeds(&a)?;
             if let Some(p) = &a.skeleton {
                 let sk = pairlift_io::json::read_skeleton(p)?;
@@ -247,7 +336,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
             }
             let mut settings = SampleSettings {
                 chains: a.chains,
-                steps: a.steps,
+                steps,
                 block: a.block.max(1),
                 thin: a.thin.max(1),
                 views: a.views.max(1),
@@ -299,7 +388,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
                 meta["prior"]["limits"] = json!("akhter-black");
                 meta["prior"]["akhter_black"] = json!(p);
             }
-            (out, meta, settings, None, seeds, ann_abs)
+            (out, meta, settings, Start::New, seeds, ann_abs)
         }
     };
     run_job(
@@ -307,14 +396,20 @@ pub fn run_cmd(a: Args) -> Result<()> {
             dir,
             meta,
             settings,
-            resume,
+            start,
             seeds,
             annotations: ann_path,
             interrupt_after_blocks: a.interrupt_after_blocks,
         },
         true,
     )
-    .map(|_| ())
+    .and_then(|o| {
+        if o.complete {
+            Ok(())
+        } else {
+            Err(Interrupted(o.dir).into())
+        }
+    })
 }
 
 /// A stop flag for Ctrl-C: the first press sets it (the job stops after its block) and prints
@@ -340,12 +435,16 @@ pub fn run_job(job: Job, verbose: bool) -> Result<Outcome> {
     run_job_until(job, &stop, verbose)
 }
 
-/// Runs a job until it ends or `stop` is set, with a progress bar on a terminal and (where
-/// `verbose`) the closing summary line.
+/// Seconds between progress lines where stderr is not a terminal (a log file, CI).
+const PROGRESS_EVERY_S: f64 = 30.0;
+
+/// Runs a job until it ends or `stop` is set, with a progress bar on a terminal (else a line
+/// every [`PROGRESS_EVERY_S`] seconds) and, where `verbose`, the closing summary and warnings.
 pub fn run_job_until(job: Job, stop: &AtomicBool, verbose: bool) -> Result<Outcome> {
     let (dir, chains) = (job.dir.clone(), job.settings.chains);
     let total = (job.settings.warmup + job.settings.steps) * chains as u64;
-    let bar = if std::io::stderr().is_terminal() {
+    let terminal = std::io::stderr().is_terminal();
+    let bar = if terminal {
         ProgressBar::new(total)
     } else {
         ProgressBar::hidden()
@@ -354,29 +453,39 @@ pub fn run_job_until(job: Job, stop: &AtomicBool, verbose: bool) -> Result<Outco
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps  {per_sec}  {msg}  eta {eta}")
             .expect("a valid template"),
     );
+    let started = std::time::Instant::now();
+    let mut last_line = 0.0;
     let o = run_job_with(job, stop, &mut |p| {
+        let acceptance = p.accepted as f64 / p.steps.max(1) as f64;
         bar.set_position(p.steps);
-        bar.set_message(format!(
-            "acceptance {:.3}",
-            p.accepted as f64 / p.steps.max(1) as f64
-        ));
+        bar.set_message(format!("acceptance {acceptance:.3}"));
+        let t = started.elapsed().as_secs_f64();
+        if !terminal && t - last_line >= PROGRESS_EVERY_S {
+            last_line = t;
+            eprintln!(
+                "{}: {}/{} steps ({:.0} %), acceptance {acceptance:.3}, {:.0} s",
+                dir.display(),
+                p.steps,
+                p.total,
+                100.0 * p.steps as f64 / p.total.max(1) as f64,
+                t
+            );
+        }
     })?;
     bar.finish_and_clear();
     if verbose {
         eprintln!(
-            "{}: {} samples from {chains} chains, {} steps in {:.1} s ({:.1} steps/s), acceptance {:.3}{}",
+            "{}: {} samples from {chains} chains, {} steps in {:.1} s ({:.1} steps/s), acceptance {:.3}",
             dir.display(),
             o.samples,
             o.steps,
             o.elapsed_s,
             o.steps as f64 / o.elapsed_s.max(1e-9),
             o.accepted as f64 / o.steps.max(1) as f64,
-            if o.complete {
-                ""
-            } else {
-                "; interrupted: continue with --resume"
-            }
         );
+        for w in &o.warnings {
+            eprintln!("warning: {w}");
+        }
     }
     Ok(o)
 }

@@ -49,6 +49,7 @@ fn demo_run(dir: &Path) -> (PathBuf, PathBuf) {
     let run_dir = dir.join("run");
     let mut f = RunFolder::create(&run_dir).unwrap();
     f.append(&records(240, 0)).unwrap();
+    f.commit(&[]).unwrap();
     drop(f);
     let ann = dir.join("ann.json");
     let clips = pairlift::demo_annotations(3);
@@ -142,7 +143,8 @@ fn lift_explains_every_frame_and_keeps_its_index() {
         "{msg}"
     );
     // More samples in the run: refused until rebuilt.
-    let mut f = RunFolder::reopen(&run_dir, 240).unwrap();
+    let commit = pairlift_io::run::read_commit(&run_dir).unwrap();
+    let mut f = RunFolder::reopen(&run_dir, &commit).unwrap();
     f.append(&records(10, 240)).unwrap();
     drop(f);
     let (ok, msg) = lift_to(&[]);

@@ -43,6 +43,14 @@ fn knowledge() -> Option<(PathBuf, PathBuf)> {
 }
 
 fn sample(ann: &Path, data: &Path, out: &Path, extra: &[&str]) -> (bool, String) {
+    let (code, err) = sample_status(ann, data, out, extra);
+    (code == Some(0), err)
+}
+
+/// The exit code of an interrupted run (documented in `pairlift sample --help`).
+const INTERRUPTED: Option<i32> = Some(130);
+
+fn sample_status(ann: &Path, data: &Path, out: &Path, extra: &[&str]) -> (Option<i32>, String) {
     let a = data.join("60/60_01_scaled.bvh");
     let b = data.join("61/61_01_scaled.bvh");
     let o = bin()
@@ -74,10 +82,7 @@ fn sample(ann: &Path, data: &Path, out: &Path, extra: &[&str]) -> (bool, String)
         .args(extra)
         .output()
         .unwrap();
-    (
-        o.status.success(),
-        String::from_utf8_lossy(&o.stderr).into(),
-    )
+    (o.status.code(), String::from_utf8_lossy(&o.stderr).into())
 }
 
 fn files(dir: &Path) -> (Vec<u8>, String) {
@@ -143,9 +148,12 @@ fn resume_equals_uninterrupted_even_after_a_kill() {
     };
     let (full, cut) = (tmp("full"), tmp("cut"));
     assert!(sample(&ann, &data, &full, &[]).0);
-    let (ok, err) = sample(&ann, &data, &cut, &["--interrupt-after-blocks", "3"]);
-    assert!(ok, "{err}");
-    assert!(err.contains("interrupted"), "{err}");
+    let (code, err) = sample_status(&ann, &data, &cut, &["--interrupt-after-blocks", "3"]);
+    assert_eq!(code, INTERRUPTED, "{err}");
+    assert!(
+        err.contains("interrupted") && err.contains("--resume"),
+        "{err}"
+    );
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(cut.join("run.json")).unwrap()).unwrap();
     assert_eq!(run["status"], "interrupted");
@@ -313,9 +321,10 @@ fn bones_stay_the_skeletons_in_every_state_and_sample() {
     // float32 positions of about a metre: a bone's length is exact to a few 1e-7 m.
     assert!(worst < 1e-6, "bone length off by {worst} m in samples.npy");
     // Every state (the checkpoints' theta, chain coordinates) carries the skeleton to 1e-9 m.
-    for e in std::fs::read_dir(dir.join("checkpoint")).unwrap() {
-        let cp: serde_json::Value =
-            serde_json::from_str(&std::fs::read_to_string(e.unwrap().path()).unwrap()).unwrap();
+    let commit: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("checkpoint/commit.json")).unwrap())
+            .unwrap();
+    for cp in commit["chains"].as_array().unwrap() {
         let theta: Vec<f64> = serde_json::from_value(cp["theta"].clone()).unwrap();
         for p in 0..2 {
             for c in 1..17 {
@@ -384,8 +393,8 @@ fn a_format_1_run_folder_is_refused_by_resume_with_the_reason() {
         return;
     };
     let dir = tmp("v1");
-    let (ok, err) = sample(&ann, &data, &dir, &["--interrupt-after-blocks", "3"]);
-    assert!(ok, "{err}");
+    let (code, err) = sample_status(&ann, &data, &dir, &["--interrupt-after-blocks", "3"]);
+    assert_eq!(code, INTERRUPTED, "{err}");
     let p = dir.join("run.json");
     let mut run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap();

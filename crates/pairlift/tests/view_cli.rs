@@ -298,7 +298,7 @@ fn path_traversal_is_refused() {
         "//etc/passwd",
         "/files//etc/passwd",
         "/files/%2Fetc%2Fpasswd",
-        "/files/checkpoint/chain-000.json",
+        "/files/checkpoint/commit.json",
         "/files/annotations.json",
         "/files/./run.json",
         "http://127.0.0.1/../etc/passwd",

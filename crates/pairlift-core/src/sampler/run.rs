@@ -1,5 +1,6 @@
 //! K chains from one or more seeds, advanced in parallel in blocks; each block's records reach a
-//! [`Sink`] in chain order, so the output is the same for any number of threads.
+//! [`Sink`] step by step, chain by chain within a step, so the output is the same for any
+//! number of threads and any block size.
 
 use super::clip::{ClipSettings, clip_move};
 use super::gaussian::{Gaussian, Widths};
@@ -179,7 +180,8 @@ pub struct Progress {
 
 /// Where a run's output goes (the run folder, in pairlift-io).
 pub trait Sink {
-    /// Receives one block: records in chain order, then every chain's checkpoint.
+    /// Receives one block: its records (by step, then chain), then every chain's checkpoint
+    /// after it; a sink that keeps the run commits the two together.
     fn block(&mut self, records: &[Record], checkpoints: &[Checkpoint]) -> Result<(), String>;
 }
 
@@ -358,6 +360,18 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
             kernel_for::<L, D>(settings, pool)
         })
         .collect();
+    if let Some(cps) = resume
+        && let Some(first) = cps.first()
+        && let Some(odd) = cps
+            .iter()
+            .find(|c| (c.steps, c.warmup) != (first.steps, first.warmup))
+    {
+        return Err(RunError::Resume(format!(
+            "chain {} is at step {} (warm-up {}), chain {} at step {} (warm-up {}): the \
+             checkpoints are not of one moment of the run",
+            first.chain, first.steps, first.warmup, odd.chain, odd.steps, odd.warmup
+        )));
+    }
     let mut chains: Vec<Chain<'_, L, D>> = Vec::with_capacity(settings.chains);
     for index in 0..settings.chains {
         let seed_index = index % seeds.len();
@@ -494,7 +508,13 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                     )
                 })
                 .collect();
-            blocks.into_iter().flatten().collect()
+            // Rows step by step, chain by chain within a step (the chains go in lockstep): so
+            // the files do not depend on --block, nor on where a run was interrupted, resumed
+            // or extended.
+            let per = blocks.first().map_or(0, Vec::len);
+            (0..per)
+                .flat_map(|i| blocks.iter().map(move |b| b[i].clone()))
+                .collect()
         };
         let cps: Vec<Checkpoint> = chains.iter().map(checkpoint_of).collect();
         sink.block(&records, &cps).map_err(RunError::Sink)?;

@@ -11,7 +11,7 @@ use crate::prepare;
 use crate::sample::run_job_until;
 use anyhow::{Context, Result, bail};
 use pairlift::reference::close;
-use pairlift::run::{Job, new_meta};
+use pairlift::run::{Job, Start, continuation, new_meta};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{Candidates, DissimilarityKind, Likelihood};
@@ -512,7 +512,7 @@ fn sample_once(
     stop: &AtomicBool,
 ) -> Result<()> {
     let settings = settings_of(a, sizes, d);
-    let mut resume = None;
+    let mut start = Start::New;
     let mut meta = None;
     if dir.join("run.json").is_file() {
         let have = read_run_json(dir)?;
@@ -525,7 +525,7 @@ fn sample_once(
         if have["status"] == "complete" {
             return Ok(());
         }
-        resume = Some(read_checkpoints(dir)?);
+        start = continuation(dir)?;
         meta = Some(have);
     } else if let Some(parent) = dir.parent() {
         std::fs::create_dir_all(parent)
@@ -547,7 +547,7 @@ fn sample_once(
             dir: dir.to_path_buf(),
             meta,
             settings,
-            resume,
+            start,
             seeds: vec![*seed],
             annotations: ann_abs,
             interrupt_after_blocks: None,

@@ -3,7 +3,7 @@
 
 use super::data::{Source, pair_of, restart_dir};
 use anyhow::{Context, Result, anyhow, bail};
-use pairlift::run::{Job, new_meta, run_job_with};
+use pairlift::run::{Job, Start, new_meta, run_job_with};
 use pairlift_core::sampler::run::SampleSettings;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
@@ -221,7 +221,7 @@ fn prepare(root: &Path, from: &From<'_>) -> Result<Job> {
         dir: PathBuf::new(),
         meta,
         settings,
-        resume: None,
+        start: Start::New,
         seeds: vec![seed],
         annotations: ann,
         interrupt_after_blocks: None,
