@@ -1,7 +1,7 @@
 //! `pairlift demo`: the built-in interaction rendered to 2D clips, one seed from it, a short
 //! sampling run, and a picture of samples beside the annotations that support them (Fig. 11).
 
-use crate::sample::run_job;
+use crate::sample::{Report, run_job};
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use pairlift::run::{Job, Start, new_meta};
@@ -114,7 +114,7 @@ pub fn run(a: Args) -> Result<()> {
             annotations: ann_abs,
             interrupt_after_blocks: None,
         },
-        true,
+        Report::default(),
     )?;
     if !outcome.complete {
         return Err(crate::sample::Interrupted(dir).into());

@@ -222,10 +222,13 @@ pub fn warnings(summaries: &[ChainSummary], diagnostics: &Value) -> Vec<String> 
         .collect();
     if !stuck.is_empty() {
         out.push(format!(
-            "acceptance 0: chain {} accepted none of its pose moves, so its samples all repeat \
-             its seed (check that the seed matches the annotations and is in metres, or try a \
+            "acceptance 0: {} {} accepted none of {} pose moves, so {} samples all repeat the \
+             seed (check that the seed matches the annotations and is in metres, or try a \
              smaller --width-scale)",
-            stuck.join(", ")
+            if stuck.len() > 1 { "chains" } else { "chain" },
+            stuck.join(", "),
+            if stuck.len() > 1 { "their" } else { "its" },
+            if stuck.len() > 1 { "their" } else { "its" },
         ));
     }
     let chains = summaries.len();

@@ -21,11 +21,15 @@ use std::sync::atomic::{AtomicBool, Ordering};
   pairlift sample --annotations ann.json --seeds seed.json --out run1 --chains 4 --steps 5000
   pairlift sample --annotations ann.json --bvh 60_01.bvh 61_01.bvh --frame 1200 --out run2
   pairlift sample --resume run1        # after Ctrl-C or a kill: continues bit-identically
+  pairlift sample --resume run1 --steps 20000   # extends a finished run to 20,000 steps a chain
   pairlift sample --annotations ann.json --seeds seed.json --skeleton body.json --out run3
 
 Each person keeps the seed's bone lengths (or --skeleton's) for the whole run; samples are
 written in person A's root frame (A's pelvis at the origin, A facing +z, up +y).
-The run folder holds samples.npy (float32 [N, 34, 3]), samples.csv, run.json and checkpoint/.")]
+The run folder holds samples.npy (float32 [N, 34, 3]; rows step by step, chain by chain within
+a step), samples.csv, run.json and checkpoint/commit.json (what the run has committed; a kill at
+any moment loses at most the block in progress).
+Exit codes: 0 done, 2 error, 130 interrupted (Ctrl-C, SIGTERM): --resume continues.")]
 pub struct Args {
     /// Continue the run in this folder (after Ctrl-C or a kill; every option comes from its
     /// run.json); with --steps, extend a run to that many steps a chain.
@@ -139,6 +143,10 @@ pub struct Args {
     /// For tests: behave as if Ctrl-C came after this many blocks.
     #[arg(long, hide = true)]
     interrupt_after_blocks: Option<u64>,
+    /// Seconds between progress lines on stderr when it is not a terminal (a log, CI); a
+    /// terminal gets a progress bar.
+    #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
+    progress_every: f64,
     /// Threads (default: all cores); the output does not depend on it.
     #[arg(long)]
     threads: Option<usize>,
@@ -233,6 +241,12 @@ pub fn load_seeds(a: &Args) -> Result<(Vec<PosePair>, Value)> {
 }
 
 pub fn run_cmd(a: Args) -> Result<()> {
+    if !(a.progress_every.is_finite() && a.progress_every > 0.0) {
+        bail!(
+            "--progress-every must be a number of seconds above 0, got {}",
+            a.progress_every
+        );
+    }
     if let Some(t) = a.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(t)
@@ -401,7 +415,10 @@ pub fn run_cmd(a: Args) -> Result<()> {
             annotations: ann_path,
             interrupt_after_blocks: a.interrupt_after_blocks,
         },
-        true,
+        Report {
+            summary: true,
+            progress_every_s: a.progress_every,
+        },
     )
     .and_then(|o| {
         if o.complete {
@@ -428,19 +445,35 @@ pub fn stop_on_ctrl_c(hint: &'static str) -> Result<Arc<AtomicBool>> {
 }
 
 /// Runs a job to its end or to an interruption (Ctrl-C), writing the run folder.
-pub fn run_job(job: Job, verbose: bool) -> Result<Outcome> {
+pub fn run_job(job: Job, report: Report) -> Result<Outcome> {
     let stop = stop_on_ctrl_c(
         "stopping after this block (press Ctrl-C again to quit at once; --resume continues)",
     )?;
-    run_job_until(job, &stop, verbose)
+    run_job_until(job, &stop, report)
 }
 
-/// Seconds between progress lines where stderr is not a terminal (a log file, CI).
-const PROGRESS_EVERY_S: f64 = 30.0;
+/// What a run prints on stderr.
+#[derive(Clone, Copy, Debug)]
+pub struct Report {
+    /// The closing summary line and the warnings.
+    pub summary: bool,
+    /// Seconds between progress lines where stderr is not a terminal (a log file, CI); on a
+    /// terminal a progress bar.
+    pub progress_every_s: f64,
+}
+
+impl Default for Report {
+    fn default() -> Self {
+        Report {
+            summary: true,
+            progress_every_s: 30.0,
+        }
+    }
+}
 
 /// Runs a job until it ends or `stop` is set, with a progress bar on a terminal (else a line
-/// every [`PROGRESS_EVERY_S`] seconds) and, where `verbose`, the closing summary and warnings.
-pub fn run_job_until(job: Job, stop: &AtomicBool, verbose: bool) -> Result<Outcome> {
+/// every `report.progress_every_s`) and, where asked, the closing summary and warnings.
+pub fn run_job_until(job: Job, stop: &AtomicBool, report: Report) -> Result<Outcome> {
     let (dir, chains) = (job.dir.clone(), job.settings.chains);
     let total = (job.settings.warmup + job.settings.steps) * chains as u64;
     let terminal = std::io::stderr().is_terminal();
@@ -460,7 +493,7 @@ pub fn run_job_until(job: Job, stop: &AtomicBool, verbose: bool) -> Result<Outco
         bar.set_position(p.steps);
         bar.set_message(format!("acceptance {acceptance:.3}"));
         let t = started.elapsed().as_secs_f64();
-        if !terminal && t - last_line >= PROGRESS_EVERY_S {
+        if !terminal && t - last_line >= report.progress_every_s {
             last_line = t;
             eprintln!(
                 "{}: {}/{} steps ({:.0} %), acceptance {acceptance:.3}, {:.0} s",
@@ -473,7 +506,7 @@ pub fn run_job_until(job: Job, stop: &AtomicBool, verbose: bool) -> Result<Outco
         }
     })?;
     bar.finish_and_clear();
-    if verbose {
+    if report.summary {
         eprintln!(
             "{}: {} samples from {chains} chains, {} steps in {:.1} s ({:.1} steps/s), acceptance {:.3}",
             dir.display(),

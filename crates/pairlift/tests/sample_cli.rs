@@ -62,23 +62,20 @@ fn sample_status(ann: &Path, data: &Path, out: &Path, extra: &[&str]) -> (Option
             a.to_str().unwrap(),
             b.to_str().unwrap(),
         ])
-        .args([
-            "--frame",
-            "1200",
-            "--out",
-            out.to_str().unwrap(),
-            "--chains",
-            "3",
-            "--steps",
-            "60",
-            "--block",
-            "20",
-            "--views",
-            "8",
-            // Two blocks of warm-up (not recorded), so a resume crosses into sampling.
-            "--warmup",
-            "40",
-        ])
+        .args(["--frame", "1200", "--out", out.to_str().unwrap()])
+        .args(
+            [
+                ["--chains", "3"],
+                ["--steps", "60"],
+                ["--block", "20"],
+                ["--views", "8"],
+                // Two blocks of warm-up (not recorded), so a resume crosses into sampling.
+                ["--warmup", "40"],
+            ]
+            .iter()
+            .filter(|d| !extra.contains(&d[0]))
+            .flatten(),
+        )
         .args(extra)
         .output()
         .unwrap();
@@ -459,4 +456,150 @@ fn every_move_type_runs_reports_and_is_deterministic_across_threads() {
     for d in [&one, &two] {
         let _ = std::fs::remove_dir_all(d);
     }
+}
+
+fn resume_with(dir: &Path, extra: &[&str]) -> (Option<i32>, String) {
+    let o = bin()
+        .args(["sample", "--resume", dir.to_str().unwrap()])
+        .args(extra)
+        .output()
+        .unwrap();
+    (o.status.code(), String::from_utf8_lossy(&o.stderr).into())
+}
+
+fn commit_of(dir: &Path) -> Vec<u8> {
+    std::fs::read(dir.join("checkpoint/commit.json")).unwrap()
+}
+
+#[test]
+fn a_finished_run_extends_to_the_run_asked_for_that_long() {
+    let Some((ann, data)) = knowledge() else {
+        return;
+    };
+    let (short, long) = (tmp("short"), tmp("long"));
+    assert!(sample(&ann, &data, &short, &[]).0);
+    let (ok, err) = sample(&ann, &data, &long, &["--steps", "100"]);
+    assert!(ok, "{err}");
+    // Complete: nothing to resume unless asked for more steps, and never fewer.
+    let (code, err) = resume_with(&short, &[]);
+    assert_eq!(code, Some(2));
+    assert!(
+        err.contains("complete") && err.contains("--steps N"),
+        "{err}"
+    );
+    let (code, err) = resume_with(&short, &["--steps", "50"]);
+    assert_eq!(code, Some(2));
+    assert!(err.contains("would drop samples"), "{err}");
+    let (code, err) = resume_with(&short, &["--steps", "100"]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(
+        files(&short),
+        files(&long),
+        "extended = asked for from the start"
+    );
+    assert_eq!(commit_of(&short), commit_of(&long));
+    let run = |d: &Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("run.json")).unwrap()).unwrap()
+    };
+    assert_eq!(run(&short)["settings"], run(&long)["settings"]);
+    assert_eq!(run(&short)["samples"], 300);
+    // Options that come from run.json are refused with --resume, not ignored.
+    for opt in [["--chains", "5"], ["--views", "3"], ["--seed", "4"]] {
+        let (code, err) = resume_with(&short, &opt);
+        assert_eq!(code, Some(2), "{opt:?}");
+        assert!(
+            err.contains(opt[0]) && err.contains("--resume"),
+            "{opt:?}: {err}"
+        );
+    }
+    for d in [short, long] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn a_run_that_committed_nothing_starts_over_and_cut_files_are_refused() {
+    let Some((ann, data)) = knowledge() else {
+        return;
+    };
+    let (full, dead) = (tmp("full2"), tmp("dead"));
+    assert!(sample(&ann, &data, &full, &[]).0);
+    // As if killed in its first block: run.json and sample headers, no commit.
+    let (code, err) = sample_status(&ann, &data, &dead, &["--interrupt-after-blocks", "1"]);
+    assert_eq!(code, INTERRUPTED, "{err}");
+    std::fs::remove_file(dead.join("checkpoint/commit.json")).unwrap();
+    let (code, err) = resume_with(&dead, &[]);
+    assert_eq!(code, Some(0), "{err}");
+    assert!(err.contains("committed no samples"), "{err}");
+    assert_eq!(files(&full), files(&dead));
+    assert_eq!(commit_of(&full), commit_of(&dead));
+    // A new run into such a folder starts over too (nothing in it to lose) ...
+    std::fs::remove_file(dead.join("checkpoint/commit.json")).unwrap();
+    let (ok, err) = sample(&ann, &data, &dead, &[]);
+    assert!(ok && err.contains("starting over"), "{err}");
+    assert_eq!(files(&full), files(&dead));
+    // ... but one into a folder holding a run is refused before any work.
+    let (ok, err) = sample(&ann, &data, &dead, &[]);
+    assert!(
+        !ok && err.contains("holds a run already") && err.contains("--resume"),
+        "{err}"
+    );
+    // samples.npy cut by 5,000 bytes after an interruption: refused with the reason, not
+    // zero-filled.
+    let cut = tmp("npycut");
+    let (code, err) = sample_status(&ann, &data, &cut, &["--interrupt-after-blocks", "4"]);
+    assert_eq!(code, INTERRUPTED, "{err}");
+    let npy = cut.join("samples.npy");
+    let bytes = std::fs::read(&npy).unwrap();
+    std::fs::write(&npy, &bytes[..bytes.len() - 5000]).unwrap();
+    let (code, err) = resume_with(&cut, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("samples.npy") && err.contains("was cut"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read(&npy).unwrap().len(),
+        bytes.len() - 5000,
+        "left as it was"
+    );
+    for d in [full, dead, cut] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn a_run_says_when_its_samples_are_not_to_be_trusted() {
+    let Some((ann, data)) = knowledge() else {
+        return;
+    };
+    let dir = tmp("warn");
+    let warnings = |extra: &[&str]| {
+        let _ = std::fs::remove_dir_all(&dir);
+        let (ok, err) = sample(&ann, &data, &dir, extra);
+        assert!(ok, "{err}");
+        let run: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("run.json")).unwrap()).unwrap();
+        let w: Vec<String> = serde_json::from_value(run["warnings"].clone()).unwrap();
+        for w in &w {
+            assert!(err.contains(&format!("warning: {w}")), "{err}");
+        }
+        (w, err)
+    };
+    // 3 chains of 60 steps have not mixed: the rank R-hat says so. Progress lines (stderr is
+    // not a terminal here) come at the rate asked for, none at the default 30 s.
+    let (w, err) = warnings(&["--progress-every", "0.000001"]);
+    assert!(w.iter().any(|w| w.starts_with("R-hat")), "{w:?}");
+    let lines = err.lines().filter(|l| l.contains(" steps (")).count();
+    assert!(lines >= 5, "one progress line a block: {err}");
+    let (_, err) = warnings(&[]);
+    assert!(!err.contains(" steps ("), "{err}");
+    // Proposals 40 times too wide and no warm-up to shrink them: no pose move is accepted.
+    let (w, _) = warnings(&["--width-scale", "40", "--warmup", "0"]);
+    assert!(
+        w.iter()
+            .any(|w| w.starts_with("acceptance 0: chains 0, 1, 2")),
+        "{w:?}"
+    );
+    let _ = std::fs::remove_dir_all(dir);
 }

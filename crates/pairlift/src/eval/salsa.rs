@@ -8,7 +8,7 @@
 use super::coverage::read_samples;
 use super::report::{self, Density, ProtocolResult, Results, RunResult};
 use crate::prepare;
-use crate::sample::run_job_until;
+use crate::sample::{Report, run_job_until};
 use anyhow::{Context, Result, bail};
 use pairlift::reference::close;
 use pairlift::run::{Job, Start, continuation, new_meta};
@@ -553,7 +553,7 @@ fn sample_once(
             interrupt_after_blocks: None,
         },
         stop,
-        true,
+        Report::default(),
     )?;
     if stop.load(Ordering::SeqCst) {
         bail!("interrupted: run the same command again to continue");
