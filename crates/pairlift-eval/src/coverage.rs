@@ -28,6 +28,14 @@ impl Metric {
             Metric::ShapeContext => "D_S",
         }
     }
+
+    /// The unit of the metric's values (and so of coverage under it).
+    pub fn unit(&self) -> &'static str {
+        match self {
+            Metric::Cartesian => "m",
+            Metric::InteractionCoordinates | Metric::ShapeContext => "unitless",
+        }
+    }
 }
 
 /// Poses prepared once for a metric, each distinct pose once: an MCMC run repeats its state at

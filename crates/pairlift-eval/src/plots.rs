@@ -24,9 +24,10 @@ pub struct Series {
     pub points: Vec<(f64, f64)>,
 }
 
-/// One panel: a title and its lines.
+/// One panel: a title, what its y axis measures (with unit), and its lines.
 pub struct Panel {
     pub title: String,
+    pub y_label: String,
     pub series: Vec<Series>,
 }
 
@@ -53,7 +54,14 @@ fn rgb(c: (u8, u8, u8)) -> RGBColor {
 }
 
 /// Draws `s` with its top-left corner at (x, y), each glyph pixel `scale` pixels wide.
-fn text(area: &Area, s: &str, x: i32, y: i32, scale: i32, c: RGBColor) -> Result<(), String> {
+pub(crate) fn text<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    s: &str,
+    x: i32,
+    y: i32,
+    scale: i32,
+    c: RGBColor,
+) -> Result<(), String> {
     for (i, ch) in s.chars().enumerate() {
         let glyph = font8x8::BASIC_FONTS.get(ch).unwrap_or([0; 8]);
         for (row, bits) in glyph.iter().enumerate() {
@@ -73,7 +81,23 @@ fn text(area: &Area, s: &str, x: i32, y: i32, scale: i32, c: RGBColor) -> Result
     Ok(())
 }
 
-fn text_width(s: &str, scale: i32) -> i32 {
+/// Draws `s` turned a quarter left (reading upwards), its first glyph's bottom-left at (x, y).
+fn text_up(area: &Area, s: &str, x: i32, y: i32, c: RGBColor) -> Result<(), String> {
+    for (i, ch) in s.chars().enumerate() {
+        let glyph = font8x8::BASIC_FONTS.get(ch).unwrap_or([0; 8]);
+        for (row, bits) in glyph.iter().enumerate() {
+            for col in 0..8 {
+                if bits & (1 << col) != 0 {
+                    area.draw_pixel((x + row as i32, y - i as i32 * 8 - col), &c)
+                        .map_err(|e| e.to_string())?;
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+pub(crate) fn text_width(s: &str, scale: i32) -> i32 {
     s.chars().count() as i32 * 8 * scale
 }
 
@@ -195,8 +219,8 @@ fn save(
     std::fs::rename(&tmp, path).map_err(|e| err(e.to_string()))
 }
 
-/// Coverage against the number of samples (log axis), one panel a metric, a legend in the
-/// first panel. Lower is better coverage.
+/// Coverage against the number of samples (log axis), one panel a metric, each with its y
+/// axis's label and unit and a legend. Lower is better coverage.
 pub fn write_coverage(path: &Path, panels: &[Panel], x_label: &str) -> Result<(), PlotError> {
     save(path, panels.len().max(1), |areas| {
         for (area, p) in areas.iter().zip(panels) {
@@ -233,6 +257,14 @@ pub fn write_coverage(path: &Path, panels: &[Panel], x_label: &str) -> Result<()
                 1,
                 grey,
             )?;
+            let y_mid = TOP + (H - TOP - BOTTOM) / 2;
+            text_up(
+                area,
+                &p.y_label,
+                4,
+                y_mid + text_width(&p.y_label, 1) / 2,
+                grey,
+            )?;
             for s in &p.series {
                 let line: Vec<(i32, i32)> =
                     s.points.iter().map(|(x, y)| frame.px(*x, *y)).collect();
@@ -264,7 +296,7 @@ pub fn write_coverage(path: &Path, panels: &[Panel], x_label: &str) -> Result<()
                 }
             }
         }
-        if let (Some(area), Some(p)) = (areas.first(), panels.first()) {
+        for (area, p) in areas.iter().zip(panels) {
             for (i, s) in p.series.iter().enumerate() {
                 let y = TOP + 8 + 13 * i as i32;
                 let c = rgb(s.colour);
@@ -355,6 +387,7 @@ mod tests {
     fn coverage_and_scatter_pictures_are_pngs_with_content() {
         let panels = vec![Panel {
             title: "D_I3".into(),
+            y_label: "coverage (unitless), lower is better".into(),
             series: vec![
                 Series {
                     label: "interaction".into(),
@@ -372,6 +405,12 @@ mod tests {
         }];
         let p = tmp("cov");
         write_coverage(&p, &panels, "samples").unwrap();
+        // The y axis's label, read upwards in the left margin.
+        let img = image::open(&p).unwrap().to_rgb8();
+        let label = (0..img.height())
+            .filter(|y| (4..12).any(|x| img.get_pixel(x, *y).0 == [40, 40, 40]))
+            .count();
+        assert!(label > 150, "y label drawn over {label} rows");
         assert!(has_colour(&p, (220, 30, 30)));
         assert!(has_colour(&p, (40, 40, 40)), "axes and labels");
         let empty = tmp("cov-empty");
@@ -379,6 +418,7 @@ mod tests {
             &empty,
             &[Panel {
                 title: "D_I3".into(),
+                y_label: "coverage (unitless), lower is better".into(),
                 series: vec![],
             }],
             "samples",

@@ -1,5 +1,6 @@
 //! A sheet of samples beside the 2D annotations that support them (the paper's Fig. 11), PNG.
 
+use crate::plots::text;
 use glam::DVec2;
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::ic::d_i;
@@ -10,16 +11,26 @@ use pairlift_core::view::View;
 use plotters::prelude::*;
 use std::path::Path;
 
-/// One row: a sample's projection, then the annotations nearest to it (normalised, y up).
+/// One row: a sample's projection, then the annotations nearest to it (normalised, y up), each
+/// with its d_I to the sample.
 pub struct Row {
+    /// Which sample this is, e.g. "chain 0, step 667".
+    pub label: String,
     pub sample: [DVec2; NJ2],
     pub annotations: Vec<[DVec2; NJ2]>,
+    pub d_i: Vec<f64>,
 }
 
 /// The row of a sample: its projection under the view (of `views`) where an annotation fits it
 /// best, then its `n` nearest distinct annotations in d_I over all those views (brute force:
 /// for a handful of pictured samples). `None` where the pair has no local frame.
-pub fn nearest_row(kb: &KnowledgeBase, pair: &PosePair, views: &[View], n: usize) -> Option<Row> {
+pub fn nearest_row(
+    kb: &KnowledgeBase,
+    pair: &PosePair,
+    views: &[View],
+    n: usize,
+    label: String,
+) -> Option<Row> {
     let frame = LocalFrame::of(pair).ok()?;
     let mut scored: Vec<(f64, usize, usize)> = Vec::new();
     for (vi, v) in views.iter().enumerate() {
@@ -41,8 +52,10 @@ pub fn nearest_row(kb: &KnowledgeBase, pair: &PosePair, views: &[View], n: usize
     let first = best.first()?;
     let q = Likelihood::<InteractionCoordinates>::project(pair, &frame, views[first.2]);
     Some(Row {
+        label,
         sample: q.pts,
         annotations: best.iter().map(|b| kb.entries()[b.1].ic.pts).collect(),
+        d_i: best.iter().map(|b| b.0).collect(),
     })
 }
 
@@ -55,6 +68,9 @@ pub struct SheetError {
 }
 
 const PANEL: u32 = 240;
+/// Height of the header strip naming the columns.
+const HEADER: u32 = 20;
+const INK: RGBColor = RGBColor(40, 40, 40);
 const PERSON: [RGBColor; 2] = [RGBColor(30, 90, 200), RGBColor(210, 50, 40)];
 
 fn draw_pair<DB: DrawingBackend>(
@@ -93,8 +109,10 @@ fn draw_pair<DB: DrawingBackend>(
     Ok(())
 }
 
-/// Draws the rows: each sample (white panel) then its annotations (grey panels); person A blue,
-/// person B red. Written to a temporary beside `path` and renamed, so no half picture is left.
+/// Draws the rows under a header naming the columns: each sample (white panel, labelled with its
+/// chain and step) then its annotations (grey panels, each with its d_I to the sample); person A
+/// blue, person B red. Written to a temporary beside `path` and renamed, so no half picture is
+/// left.
 pub fn write_sheet(path: &Path, rows: &[Row]) -> Result<(), SheetError> {
     let err = |what: String| SheetError {
         path: path.display().to_string(),
@@ -103,15 +121,30 @@ pub fn write_sheet(path: &Path, rows: &[Row]) -> Result<(), SheetError> {
     let cols = 1 + rows.iter().map(|r| r.annotations.len()).max().unwrap_or(0) as u32;
     let tmp = path.with_extension("tmp.png");
     {
-        let root = BitMapBackend::new(&tmp, (cols * PANEL, rows.len().max(1) as u32 * PANEL))
-            .into_drawing_area();
+        let size = (cols * PANEL, HEADER + rows.len().max(1) as u32 * PANEL);
+        let root = BitMapBackend::new(&tmp, size).into_drawing_area();
         root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-        let panels = root.split_evenly((rows.len().max(1), cols as usize));
+        let (header, body) = root.split_vertically(HEADER);
+        for c in 0..cols {
+            let name = if c == 0 {
+                "sample, its best view".to_string()
+            } else {
+                format!("nearest annotation {c}")
+            };
+            text(&header, &name, (c * PANEL) as i32 + 8, 6, 1, INK).map_err(err)?;
+        }
+        let panels = body.split_evenly((rows.len().max(1), cols as usize));
         for (r, row) in rows.iter().enumerate() {
             let c0 = r * cols as usize;
-            draw_pair(&panels[c0].margin(4, 4, 4, 4), &row.sample, false).map_err(err)?;
+            let area = panels[c0].margin(4, 4, 4, 4);
+            draw_pair(&area, &row.sample, false).map_err(err)?;
+            text(&area, &row.label, 4, 4, 1, INK).map_err(err)?;
             for (k, a) in row.annotations.iter().enumerate() {
-                draw_pair(&panels[c0 + 1 + k].margin(4, 4, 4, 4), a, true).map_err(err)?;
+                let area = panels[c0 + 1 + k].margin(4, 4, 4, 4);
+                draw_pair(&area, a, true).map_err(err)?;
+                if let Some(d) = row.d_i.get(k) {
+                    text(&area, &format!("d_I {d:.3}"), 4, 4, 1, INK).map_err(err)?;
+                }
             }
         }
         root.present().map_err(|e| err(e.to_string()))?;
@@ -129,12 +162,16 @@ mod tests {
             std::array::from_fn(|k| DVec2::new((k % 7) as f64, (k / 7) as f64 + (k / NJ) as f64));
         let rows = vec![
             Row {
+                label: "chain 0, step 10".into(),
                 sample: pair,
                 annotations: vec![pair, pair],
+                d_i: vec![0.1, 0.2],
             },
             Row {
+                label: "chain 1, step 10".into(),
                 sample: pair,
                 annotations: vec![pair],
+                d_i: vec![0.3],
             },
         ];
         let p = std::env::temp_dir().join(format!("pairlift-sheet-{}.png", std::process::id()));
@@ -142,5 +179,16 @@ mod tests {
         let bytes = std::fs::read(&p).unwrap();
         assert_eq!(&bytes[1..4], b"PNG");
         assert!(bytes.len() > 2000, "something was drawn");
+        // The header and the labels are written in ink.
+        let img = image::open(&p).unwrap().to_rgb8();
+        assert_eq!(img.height(), HEADER + 2 * PANEL);
+        let ink = |y0: u32, y1: u32| {
+            (y0..y1)
+                .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+                .filter(|&(x, y)| img.get_pixel(x, y).0 == [40, 40, 40])
+                .count()
+        };
+        assert!(ink(0, HEADER) > 100, "column headers");
+        assert!(ink(HEADER, HEADER + 20) > 100, "row and d_I labels");
     }
 }

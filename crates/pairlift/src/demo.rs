@@ -128,7 +128,7 @@ pub fn run(a: Args) -> Result<()> {
     // step by step, chain by chain within a step: count each chain's own).
     let per_chain = settings.steps / settings.thin;
     let picks = [per_chain / 3, 2 * per_chain / 3, per_chain - 1];
-    let mut chosen: Vec<(usize, PosePair)> = Vec::new();
+    let mut chosen: Vec<(usize, u64, PosePair)> = Vec::new();
     let mut seen = vec![0u64; settings.chains];
     for_each_sample(&dir, |chain, j| {
         if chain < seen.len() {
@@ -136,15 +136,19 @@ pub fn run(a: Args) -> Result<()> {
                 let pts: [DVec3; NJ2] = std::array::from_fn(|k| {
                     DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64)
                 });
-                chosen.push((chain, PosePair(pts)));
+                let step = (seen[chain] + 1) * settings.thin;
+                chosen.push((chain, step, PosePair(pts)));
             }
             seen[chain] += 1;
         }
     })?;
-    chosen.sort_by_key(|(chain, _)| *chain);
+    chosen.sort_by_key(|(chain, step, _)| (*chain, *step));
     let rows: Vec<_> = chosen
         .iter()
-        .filter_map(|(chain, pair)| nearest_row(&kb, pair, &cps[*chain].views, 3))
+        .filter_map(|(chain, step, pair)| {
+            let label = format!("chain {chain}, step {step}");
+            nearest_row(&kb, pair, &cps[*chain].views, 3, label)
+        })
         .collect();
     let png = a.out.join("samples.png");
     write_sheet(&png, &rows)?;

@@ -873,6 +873,7 @@ fn coverage_panels(p: &ProtocolResult) -> Vec<Panel> {
         .iter()
         .map(|m| Panel {
             title: m.name().to_string(),
+            y_label: format!("coverage ({}), lower is better", m.unit()),
             series: p
                 .runs
                 .iter()
@@ -986,6 +987,9 @@ fn sheet_picture(dir: &Path, png: &Path) -> Result<()> {
     let seqs = pairlift_io::json::read_annotations(&ann)?;
     let kb = KnowledgeBase::new(&seqs).with_context(|| ann.display().to_string())?;
     let cps = read_checkpoints(&run)?;
+    let thin = read_run_json(&run)?["settings"]["thin"]
+        .as_u64()
+        .unwrap_or(1);
     let mut per_chain: Vec<Vec<PosePair>> = vec![Vec::new(); cps.len()];
     pairlift_io::run::for_each_sample(&run, |c, j| {
         if let Some(v) = per_chain.get_mut(c) {
@@ -999,7 +1003,13 @@ fn sheet_picture(dir: &Path, png: &Path) -> Result<()> {
         let n = samples.len();
         for at in [n / 3, 2 * n / 3, n.saturating_sub(1)] {
             if let Some(p) = samples.get(at)
-                && let Some(r) = nearest_row(&kb, p, &cps[c].views, 3)
+                && let Some(r) = nearest_row(
+                    &kb,
+                    p,
+                    &cps[c].views,
+                    3,
+                    format!("chain {c}, step {}", (at as u64 + 1) * thin),
+                )
             {
                 rows.push(r);
             }
