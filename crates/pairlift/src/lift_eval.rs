@@ -40,6 +40,13 @@ const SWEEP: [usize; 7] = [16, 32, 64, 128, 256, 512, 1024];
 
 /// The held-out evaluation of lifting on salsa.
 #[derive(clap::Args)]
+#[command(after_help = "Examples:
+  pairlift lift eval --data ../shared/data/cmu-salsa --out lift-eval
+  pairlift lift eval --data ../shared/data/cmu-salsa --out lift-eval --report docs/results/lifting.md
+
+Builds a knowledge base from the knowledge-base takes, samples a run, lifts the held-out takes'
+annotations by retrieval and by lifting + IK, and reports PA-MPJPE (metres, lower is better)
+against their ground truth. Each run replaces the run folder and results in --out.")]
 pub struct Args {
     #[command(flatten)]
     split: Split,
@@ -397,6 +404,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     let mut folder = RunFolder::create(&run_dir)?;
     folder.append(&sink.records)?;
+    folder.commit(&[])?;
     folder.write_run_json(
         &json!({"pairlift": env!("CARGO_PKG_VERSION"), "made_by": "pairlift lift eval",
         "settings": {"chains": n_chains, "steps": steps, "seed": a.split.seed}, "chains": chains}),
@@ -599,6 +607,12 @@ pub fn run(a: Args) -> Result<()> {
 
 /// Retrieval speed and recall@1 against brute force on a database made from salsa mocap.
 #[derive(clap::Args)]
+#[command(after_help = "Examples:
+  pairlift lift bench --data ../shared/data/cmu-salsa --samples 100000
+  pairlift lift bench --data ../shared/data/cmu-salsa --samples 1000000 --queries 200
+
+Prints the index's build time, its query time against brute force and recall@1 at each
+shortlist size.")]
 pub struct BenchArgs {
     #[command(flatten)]
     split: Split,

@@ -117,6 +117,12 @@ struct LiftArgs {
 }
 
 #[derive(clap::Args)]
+#[command(after_help = "Examples:
+  pairlift lift index run1                     # 64 views in phi [pi/6, 7 pi/12], the defaults
+  pairlift lift index run1 --views 128 --phi-min 0.3 --phi-max 1.6
+
+Writes RUN/index/index.bin (the one place in a run folder `lift` writes); `pairlift lift` then
+uses it while the run and the views are unchanged.")]
 struct IndexArgs {
     /// The run folder.
     run: PathBuf,

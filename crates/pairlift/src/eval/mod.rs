@@ -10,6 +10,15 @@ use anyhow::Result;
 
 /// Evaluate runs against ground truth.
 #[derive(clap::Args)]
+#[command(after_help = "Examples:
+  pairlift eval coverage --ground-truth gt.json --run run1 --at 1000,10000 --metrics C
+  pairlift eval gap --run run1 --ground-truth gt.json --oracle oracle.json
+  pairlift eval salsa --out eval-salsa --report salsa.md   # the paper's sec. 6, both protocols
+  pairlift eval salsa --out eval-quick --quick             # the small version CI runs
+
+Coverage is a mean distance to the nearest sample (D_C in metres, D_I3 and D_S unitless): lower
+is better. The gap closed is 0 for the seed alone and 1 for perfect lifting: higher is better.
+`pairlift eval COMMAND --help` gives each one's options.")]
 pub struct Args {
     #[command(subcommand)]
     what: What,
