@@ -412,6 +412,11 @@ impl RunFolder {
     pub fn write_run_json(&self, v: &serde_json::Value) -> Result<(), RunError> {
         write_json(&self.dir.join("run.json"), serde_json::to_string_pretty(v))
     }
+
+    /// Writes the typed run.json whole.
+    pub fn write_meta(&self, m: &RunMeta) -> Result<(), RunError> {
+        write_meta(&self.dir, m)
+    }
 }
 
 /// Removes the temporaries a kill left behind (a commit or run.json never renamed into place).
@@ -478,6 +483,238 @@ pub fn read_checkpoints(dir: &Path) -> Result<Vec<Checkpoint>, RunError> {
         return read_commit(dir).map(|c| c.chains);
     }
     Ok(out)
+}
+
+/// A run's state as run.json names it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Status {
+    Running,
+    Interrupted,
+    Complete,
+}
+
+/// What a run was made from.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Inputs {
+    /// The 2D annotations (absolute path).
+    pub annotations: PathBuf,
+    /// Where the seeds came from (a file, a BVH pair and frame, a restart's parent, ...).
+    #[serde(default)]
+    pub seed_source: serde_json::Value,
+}
+
+/// The likelihood a run sampled.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct LikelihoodMeta {
+    /// "interaction-coordinates", "cartesian", "shape-context" or "none" (prior only).
+    pub dissimilarity: String,
+    pub candidates: String,
+    pub sigma_v: f64,
+}
+
+/// The prior a run sampled.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct PriorMeta {
+    /// "anatomical" or "akhter-black".
+    pub limits: String,
+    pub capsules: String,
+    pub alpha: f64,
+    pub sigma_p: f64,
+    pub max_invalid: u64,
+    /// The jointAngleModel_v2.mat a run with Akhter & Black's limits read.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub akhter_black: Option<PathBuf>,
+}
+
+/// One move type's statistics in run.json.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct MoveStats {
+    #[serde(rename = "move")]
+    pub name: String,
+    pub proposed: u64,
+    pub accepted: u64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub acceptance: f64,
+}
+
+/// One chain's statistics in run.json.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct ChainStats {
+    pub chain: usize,
+    pub steps: u64,
+    pub accepted: u64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub acceptance: f64,
+    #[serde(deserialize_with = "f64_or_nan")]
+    pub log_f0: f64,
+    #[serde(default)]
+    pub moves: Vec<MoveStats>,
+}
+
+impl ChainStats {
+    /// The statistics of a chain's checkpoint.
+    pub fn of(c: &Checkpoint) -> Self {
+        ChainStats {
+            chain: c.chain,
+            steps: c.steps,
+            accepted: c.accepted,
+            acceptance: if c.steps > 0 {
+                c.accepted as f64 / c.steps as f64
+            } else {
+                0.0
+            },
+            log_f0: c.log_f0,
+            moves: c
+                .moves
+                .iter()
+                .map(|m| MoveStats {
+                    name: m.name.clone(),
+                    proposed: m.proposed,
+                    accepted: m.accepted,
+                    acceptance: m.acceptance(),
+                })
+                .collect(),
+        }
+    }
+}
+
+/// Convergence diagnostics of one summary of the samples (NaN where undefined, null in JSON).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct SummaryDiagnostics {
+    /// The rank R-hat of Vehtari et al. (2021), ArviZ's default.
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub rhat: f64,
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub split_rhat: f64,
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub bulk_ess: f64,
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub tail_ess: f64,
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub ess_per_s: f64,
+}
+
+/// A chain's mean joint distance from its seed: at its last sample and at most.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize)]
+pub struct Travel {
+    pub last: f64,
+    pub max: f64,
+}
+
+/// The diagnostics over a run's samples.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Diagnostics {
+    /// Each chain's thinning of the series (1 below the diagnostics' cap).
+    #[serde(default)]
+    pub thinned_every: Vec<u64>,
+    #[serde(default)]
+    pub distance_from_seed_m: Vec<Travel>,
+    /// By summary name (root_distance, a_l_knee_angle, ...).
+    #[serde(flatten)]
+    pub summaries: std::collections::BTreeMap<String, SummaryDiagnostics>,
+}
+
+/// run.json: everything a run was asked for, what it has done, and how it went. Formats 1 and 2
+/// read with defaults for what they lack.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct RunMeta {
+    /// Always "pairlift.run".
+    pub format: String,
+    /// The run format ([`RUN_FORMAT_VERSION`] for what this pairlift writes).
+    #[serde(default = "format_one")]
+    pub version: u64,
+    /// The pairlift version that made the run.
+    pub pairlift: String,
+    /// The command line that started it.
+    #[serde(default)]
+    pub command: Vec<String>,
+    pub inputs: Inputs,
+    pub settings: pairlift_core::sampler::run::SampleSettings,
+    pub likelihood: LikelihoodMeta,
+    pub prior: PriorMeta,
+    /// The seeds in the samples' gauge, 34 joints each.
+    pub seed_pairs: Vec<Vec<[f64; 3]>>,
+    /// Each seed's skeleton (`pairlift.skeleton` objects).
+    #[serde(default)]
+    pub skeletons: Vec<serde_json::Value>,
+    #[serde(default)]
+    pub gauge: String,
+    pub status: Status,
+    pub samples: u64,
+    pub elapsed_s: f64,
+    #[serde(default)]
+    pub chains: Vec<ChainStats>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub steps_per_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub accepted_per_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub diagnostics: Option<Diagnostics>,
+    /// Each chain's jump-pool size (0 without jumps).
+    #[serde(default)]
+    pub jump_pool: Vec<usize>,
+    /// What says the samples are not to be trusted yet.
+    #[serde(default)]
+    pub warnings: Vec<String>,
+    /// The run and sample a viewer restart began from.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parent: Option<serde_json::Value>,
+}
+
+fn format_one() -> u64 {
+    1
+}
+
+fn nan() -> f64 {
+    f64::NAN
+}
+
+/// serde_json writes a non-finite f64 as null; read null back as NaN.
+fn f64_or_nan<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
+impl RunMeta {
+    /// The seeds as pose-pairs.
+    pub fn seeds(&self) -> Vec<pairlift_core::PosePair> {
+        self.seed_pairs
+            .iter()
+            .map(|p| {
+                pairlift_core::PosePair::from_rows(&std::array::from_fn(|k| {
+                    p.get(k).copied().unwrap_or([f64::NAN; 3])
+                }))
+            })
+            .collect()
+    }
+}
+
+/// Reads run.json, typed; an error names the file and the field.
+pub fn read_meta(dir: &Path) -> Result<RunMeta, RunError> {
+    let p = dir.join("run.json");
+    let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
+    let m: RunMeta = serde_json::from_str(&text).map_err(|e| invalid(&p, e.to_string()))?;
+    if m.format != "pairlift.run" {
+        return Err(invalid(
+            &p,
+            format!("\"format\" is \"{}\", not \"pairlift.run\"", m.format),
+        ));
+    }
+    if let Some(bad) = m.seed_pairs.iter().position(|s| s.len() != NJ2) {
+        return Err(invalid(
+            &p,
+            format!(
+                "seed_pairs[{bad}]: {} joints, {NJ2} expected",
+                m.seed_pairs[bad].len()
+            ),
+        ));
+    }
+    Ok(m)
+}
+
+/// Writes run.json whole.
+pub fn write_meta(dir: &Path, m: &RunMeta) -> Result<(), RunError> {
+    write_json(&dir.join("run.json"), serde_json::to_string_pretty(m))
 }
 
 /// Reads run.json.

@@ -11,7 +11,7 @@ use pairlift_core::sampler::run::SampleSettings;
 use pairlift_core::skeleton::NJ2;
 use pairlift_eval::sheet::{nearest_row, write_sheet};
 use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
-use pairlift_io::run::{for_each_sample, read_checkpoints, read_run_json};
+use pairlift_io::run::{for_each_sample, read_checkpoints, read_meta};
 use serde_json::json;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -153,8 +153,11 @@ pub fn run(a: Args) -> Result<()> {
     let png = a.out.join("samples.png");
     write_sheet(&png, &rows)?;
 
-    let m = read_run_json(&dir)?;
-    let d = &m["diagnostics"];
+    let m = read_meta(&dir)?;
+    let root = m
+        .diagnostics
+        .as_ref()
+        .and_then(|d| d.summaries.get("root_distance"));
     let summary = format!(
         "# pairlift demo\n\n{} annotations ({CLIPS} clips of {CLIP_LEN} frames, random views) of a procedural couple in dance hold;\n\
          seed: the couple at t = 4 s. {} chains x {} steps, m = {} views, seed {}.\n\n\
@@ -167,11 +170,11 @@ pub fn run(a: Args) -> Result<()> {
         settings.steps,
         settings.views,
         a.seed,
-        m["samples"],
+        m.samples,
         outcome.accepted as f64 / outcome.steps.max(1) as f64,
-        m["steps_per_s"].as_f64().unwrap_or(0.0),
-        d["root_distance"]["rhat"].as_f64().unwrap_or(f64::NAN),
-        d["root_distance"]["bulk_ess"].as_f64().unwrap_or(f64::NAN),
+        m.steps_per_s.unwrap_or(0.0),
+        root.map_or(f64::NAN, |d| d.rhat),
+        root.map_or(f64::NAN, |d| d.bulk_ess),
         t0.elapsed().as_secs_f64()
     );
     write_atomic(&a.out.join("summary.md"), summary.as_bytes())?;

@@ -16,9 +16,11 @@ use pairlift_core::sampler::run::{ChainSummary, Progress, SampleSettings, Sink, 
 use pairlift_core::skeleton::{NJ, joint};
 use pairlift_core::view::{SIGMA_V, ViewKde};
 use pairlift_io::run::{
-    Commit, Found, RUN_FORMAT_VERSION, RunFolder, for_each_sample, inspect, read_checkpoints,
+    ChainStats, Commit, Diagnostics, Found, Inputs, LikelihoodMeta, PriorMeta, RUN_FORMAT_VERSION,
+    RunFolder, RunMeta, Status, SummaryDiagnostics, Travel, for_each_sample, inspect,
+    read_checkpoints,
 };
-use serde_json::{Value, json};
+use serde_json::Value;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
@@ -26,25 +28,20 @@ use std::time::Instant;
 /// Writes each block to the run folder and keeps run.json current.
 struct FolderSink {
     folder: RunFolder,
-    meta: Value,
+    meta: RunMeta,
     started: Instant,
     elapsed_before: f64,
 }
 
 impl FolderSink {
-    fn meta_with(&self, status: &str, cps: &[Checkpoint]) -> Value {
-        let mut m = self.meta.clone();
-        m["status"] = json!(status);
-        m["samples"] = json!(self.folder.rows());
-        m["elapsed_s"] = json!(self.elapsed_before + self.started.elapsed().as_secs_f64());
-        m["chains"] = cps
-            .iter()
-            .map(|c| json!({"chain": c.chain, "steps": c.steps, "accepted": c.accepted,
-                "acceptance": if c.steps > 0 { c.accepted as f64 / c.steps as f64 } else { 0.0 }, "log_f0": c.log_f0,
-                "moves": c.moves.iter().map(|m| json!({"move": m.name, "proposed": m.proposed,
-                    "accepted": m.accepted, "acceptance": m.acceptance()})).collect::<Vec<_>>()}))
-            .collect();
-        m
+    fn meta_with(&self, status: Status, cps: &[Checkpoint]) -> RunMeta {
+        RunMeta {
+            status,
+            samples: self.folder.rows(),
+            elapsed_s: self.elapsed_before + self.started.elapsed().as_secs_f64(),
+            chains: cps.iter().map(ChainStats::of).collect(),
+            ..self.meta.clone()
+        }
     }
 }
 
@@ -52,8 +49,8 @@ impl Sink for FolderSink {
     fn block(&mut self, records: &[Record], cps: &[Checkpoint]) -> std::result::Result<(), String> {
         self.folder.append(records).map_err(|e| e.to_string())?;
         self.folder.commit(cps).map_err(|e| e.to_string())?;
-        let m = self.meta_with("running", cps);
-        self.folder.write_run_json(&m).map_err(|e| e.to_string())
+        let m = self.meta_with(Status::Running, cps);
+        self.folder.write_meta(&m).map_err(|e| e.to_string())
     }
 }
 
@@ -67,7 +64,12 @@ pub const DIAGNOSTIC_CAP: usize = 65_536;
 
 /// R-hat, ESS and distance from the seed over the run folder's samples (evenly thinned past
 /// [`DIAGNOSTIC_CAP`] samples a chain, so that memory does not grow with the run).
-pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) -> Result<Value> {
+pub fn diagnostics(
+    dir: &Path,
+    chains: usize,
+    seeds: &[PosePair],
+    elapsed: f64,
+) -> Result<Diagnostics> {
     let names = [
         "root_distance",
         "a_l_knee_angle",
@@ -123,24 +125,29 @@ pub fn diagnostics(dir: &Path, chains: usize, seeds: &[PosePair], elapsed: f64) 
         ));
         series[3][c].push(d(joint::HEAD, NJ + joint::HEAD));
     })?;
-    let mut out = serde_json::Map::new();
-    for (n, s) in names.iter().zip(&series) {
-        let ess = bulk_ess(s);
-        out.insert(
-            n.to_string(),
-            json!({"rhat": rank_rhat(s), "split_rhat": split_rhat(s), "bulk_ess": ess,
-                "tail_ess": tail_ess(s), "ess_per_s": ess / elapsed.max(1e-9)}),
-        );
-    }
-    out.insert("thinned_every".into(), json!(stride));
-    out.insert(
-        "distance_from_seed_m".into(),
-        travel
+    let summaries = names
+        .iter()
+        .zip(&series)
+        .map(|(n, s)| {
+            let ess = bulk_ess(s);
+            let d = SummaryDiagnostics {
+                rhat: rank_rhat(s),
+                split_rhat: split_rhat(s),
+                bulk_ess: ess,
+                tail_ess: tail_ess(s),
+                ess_per_s: ess / elapsed.max(1e-9),
+            };
+            (n.to_string(), d)
+        })
+        .collect();
+    Ok(Diagnostics {
+        thinned_every: stride,
+        distance_from_seed_m: travel
             .iter()
-            .map(|(last, max)| json!({"last": last, "max": max}))
+            .map(|&(last, max)| Travel { last, max })
             .collect(),
-    );
-    Ok(Value::Object(out))
+        summaries,
+    })
 }
 
 /// How a job begins.
@@ -180,7 +187,7 @@ pub fn continuation(dir: &Path) -> Result<Start> {
 /// A sampling run to start or continue, however it was asked for (CLI, demo).
 pub struct Job {
     pub dir: PathBuf,
-    pub meta: Value,
+    pub meta: RunMeta,
     pub settings: SampleSettings,
     pub start: Start,
     pub seeds: Vec<PosePair>,
@@ -194,18 +201,50 @@ pub fn new_meta(
     seed_source: Value,
     settings: &SampleSettings,
     seeds: &[PosePair],
-) -> Value {
-    json!({
-        "format": "pairlift.run", "version": RUN_FORMAT_VERSION, "pairlift": env!("CARGO_PKG_VERSION"),
-        "command": std::env::args().collect::<Vec<_>>(),
-        "inputs": {"annotations": annotations, "seed_source": seed_source},
-        "settings": settings,
-        "likelihood": {"dissimilarity": if settings.prior_only { "none" } else { settings.dissimilarity.name() },
-            "candidates": "exact", "sigma_v": SIGMA_V},
-        "prior": {"limits": "anatomical", "capsules": "one-bone-apart", "alpha": 10.0, "sigma_p": 0.05, "max_invalid": 8},
-        "seed_pairs": seeds.iter().map(|p| p.to_rows().to_vec()).collect::<Vec<_>>(),
-        "gauge": "person A's root frame: A's pelvis at the origin, A's left/up/forward along +x/+y/+z",
-    })
+) -> RunMeta {
+    RunMeta {
+        format: "pairlift.run".into(),
+        version: RUN_FORMAT_VERSION,
+        pairlift: env!("CARGO_PKG_VERSION").into(),
+        command: std::env::args().collect(),
+        inputs: Inputs {
+            annotations: annotations.to_path_buf(),
+            seed_source,
+        },
+        settings: settings.clone(),
+        likelihood: LikelihoodMeta {
+            dissimilarity: if settings.prior_only {
+                "none".into()
+            } else {
+                settings.dissimilarity.name().into()
+            },
+            candidates: "exact".into(),
+            sigma_v: SIGMA_V,
+        },
+        prior: PriorMeta {
+            limits: "anatomical".into(),
+            capsules: "one-bone-apart".into(),
+            alpha: 10.0,
+            sigma_p: 0.05,
+            max_invalid: 8,
+            akhter_black: None,
+        },
+        seed_pairs: seeds.iter().map(|p| p.to_rows().to_vec()).collect(),
+        skeletons: Vec::new(),
+        gauge: "person A's root frame: A's pelvis at the origin, A's left/up/forward along \
+                +x/+y/+z"
+            .into(),
+        status: Status::Running,
+        samples: 0,
+        elapsed_s: 0.0,
+        chains: Vec::new(),
+        steps_per_s: None,
+        accepted_per_s: None,
+        diagnostics: None,
+        jump_pool: Vec::new(),
+        warnings: Vec::new(),
+        parent: None,
+    }
 }
 
 /// R-hat above this on a diagnostic summary gets a warning (Vehtari et al. 2021).
@@ -213,7 +252,7 @@ pub const RHAT_WARN: f64 = 1.1;
 
 /// What a user should know before trusting a run's samples: chains that never moved, chains
 /// that disagree (rank R-hat above [`RHAT_WARN`]), fewer effective draws than chains.
-pub fn warnings(summaries: &[ChainSummary], diagnostics: &Value) -> Vec<String> {
+pub fn warnings(summaries: &[ChainSummary], diagnostics: &Diagnostics) -> Vec<String> {
     let mut out = Vec::new();
     let stuck: Vec<String> = summaries
         .iter()
@@ -232,12 +271,11 @@ pub fn warnings(summaries: &[ChainSummary], diagnostics: &Value) -> Vec<String> 
         ));
     }
     let chains = summaries.len();
-    let worst = |key: &str, max: bool| {
+    let worst = |key: fn(&SummaryDiagnostics) -> f64, max: bool| {
         diagnostics
-            .as_object()
-            .into_iter()
-            .flatten()
-            .filter_map(|(n, d)| Some((n.clone(), d.get(key)?.as_f64()?)))
+            .summaries
+            .iter()
+            .map(|(n, d)| (n.clone(), key(d)))
             .filter(|(_, v)| v.is_finite())
             .max_by(|a, b| {
                 let o = a.1.total_cmp(&b.1);
@@ -245,7 +283,7 @@ pub fn warnings(summaries: &[ChainSummary], diagnostics: &Value) -> Vec<String> 
             })
     };
     if chains >= 2
-        && let Some((n, r)) = worst("rhat", true)
+        && let Some((n, r)) = worst(|d| d.rhat, true)
         && r > RHAT_WARN
     {
         out.push(format!(
@@ -253,7 +291,7 @@ pub fn warnings(summaries: &[ChainSummary], diagnostics: &Value) -> Vec<String> 
              (--resume --steps N) before trusting the samples"
         ));
     }
-    if let Some((n, e)) = worst("bulk_ess", false)
+    if let Some((n, e)) = worst(|d| d.bulk_ess, false)
         && e < chains as f64
     {
         out.push(format!(
@@ -397,13 +435,8 @@ fn run_loaded<D: Dissimilarity>(
     let mut meta = meta;
     let seeds: Vec<PosePair> = if matches!(start, Start::New) {
         let fixed: Vec<PosePair> = seeds.iter().map(|p| fk(&gauge_params(p))).collect();
-        meta["seed_pairs"] = json!(
-            fixed
-                .iter()
-                .map(|p| p.to_rows().to_vec())
-                .collect::<Vec<_>>()
-        );
-        meta["skeletons"] = fixed
+        meta.seed_pairs = fixed.iter().map(|p| p.to_rows().to_vec()).collect();
+        meta.skeletons = fixed
             .iter()
             .map(|p| pairlift_io::json::skeleton_value(&Skeleton::of(&gauge_params(p))))
             .collect();
@@ -411,7 +444,7 @@ fn run_loaded<D: Dissimilarity>(
     } else {
         seeds
     };
-    let akhter = meta["prior"]["akhter_black"].as_str().map(PathBuf::from);
+    let akhter = meta.prior.akhter_black.clone();
     let prior = crate::prior_with(akhter.as_deref()).map_err(anyhow::Error::msg)?;
     let resume: Option<Vec<Checkpoint>> = match &start {
         Start::Resume(c) => {
@@ -424,7 +457,7 @@ fn run_loaded<D: Dissimilarity>(
         Start::Resume(c) => RunFolder::reopen(&dir, c)?,
         _ => RunFolder::create(&dir)?,
     };
-    let elapsed_before = meta["elapsed_s"].as_f64().unwrap_or(0.0);
+    let elapsed_before = meta.elapsed_s;
     let mut sink = FolderSink {
         folder,
         meta,
@@ -432,8 +465,9 @@ fn run_loaded<D: Dissimilarity>(
         elapsed_before,
     };
     // run.json exists from the start, so a folder is never without its settings.
-    let start_meta = sink.meta_with("running", resume.as_deref().unwrap_or(&[]));
-    sink.folder.write_run_json(&start_meta)?;
+    sink.meta.settings = settings.clone();
+    let start_meta = sink.meta_with(Status::Running, resume.as_deref().unwrap_or(&[]));
+    sink.folder.write_meta(&start_meta)?;
     let thetas: Vec<Params> = seeds.iter().map(gauge_params).collect();
     let interrupt_after = interrupt_after_blocks;
     let mut blocks_done = 0u64;
@@ -468,15 +502,23 @@ fn run_loaded<D: Dissimilarity>(
     let complete = summaries.iter().all(|s| s.steps >= settings.steps);
     let elapsed = sink.elapsed_before + sink.started.elapsed().as_secs_f64();
     let cps = read_checkpoints(&dir)?;
-    let mut m = sink.meta_with(if complete { "complete" } else { "interrupted" }, &cps);
-    m["steps_per_s"] = json!(steps_done as f64 / elapsed.max(1e-9));
+    let status = if complete {
+        Status::Complete
+    } else {
+        Status::Interrupted
+    };
     let accepted: u64 = summaries.iter().map(|s| s.accepted).sum();
-    m["accepted_per_s"] = json!(accepted as f64 / elapsed.max(1e-9));
-    m["diagnostics"] = diagnostics(&dir, settings.chains, &seeds, elapsed)?;
-    m["jump_pool"] = json!(summaries.iter().map(|s| s.jump_pool).collect::<Vec<_>>());
-    let warnings = warnings(&summaries, &m["diagnostics"]);
-    m["warnings"] = json!(warnings);
-    sink.folder.write_run_json(&m)?;
+    let diagnostics = diagnostics(&dir, settings.chains, &seeds, elapsed)?;
+    let warnings = warnings(&summaries, &diagnostics);
+    let m = RunMeta {
+        steps_per_s: Some(steps_done as f64 / elapsed.max(1e-9)),
+        accepted_per_s: Some(accepted as f64 / elapsed.max(1e-9)),
+        diagnostics: Some(diagnostics),
+        jump_pool: summaries.iter().map(|s| s.jump_pool).collect(),
+        warnings: warnings.clone(),
+        ..sink.meta_with(status, &cps)
+    };
+    sink.folder.write_meta(&m)?;
     Ok(Outcome {
         dir,
         warnings,

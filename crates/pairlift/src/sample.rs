@@ -8,7 +8,7 @@ use pairlift_core::likelihood::DissimilarityKind;
 use pairlift_core::pose::{fk, gauge_params};
 use pairlift_core::sampler::gaussian::Widths;
 use pairlift_core::sampler::run::{ProposalKind, Reference, SampleSettings, ViewsMode};
-use pairlift_io::run::{RUN_FORMAT_VERSION, read_run_json, run_format_version};
+use pairlift_io::run::{RUN_FORMAT_VERSION, Status, read_meta, read_run_json, run_format_version};
 use serde_json::{Value, json};
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -257,8 +257,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
         Some(dir) => {
             let start = continuation(dir)?;
             let run_json = dir.join("run.json");
-            let mut meta = read_run_json(dir)?;
-            let version = run_format_version(&meta);
+            let version = run_format_version(&read_run_json(dir)?);
             if version != RUN_FORMAT_VERSION {
                 bail!(
                     "{}: this run folder is of run format {version} (an earlier pairlift); this \
@@ -267,8 +266,8 @@ pub fn run_cmd(a: Args) -> Result<()> {
                     run_json.display()
                 );
             }
-            let mut settings: SampleSettings = serde_json::from_value(meta["settings"].clone())
-                .with_context(|| format!("{}: settings unreadable", run_json.display()))?;
+            let mut meta = read_meta(dir)?;
+            let mut settings = meta.settings.clone();
             let at = match &start {
                 Start::Resume(c) => c.chains.first().map_or(0, |cp| cp.steps),
                 _ => 0,
@@ -280,12 +279,12 @@ pub fn run_cmd(a: Args) -> Result<()> {
                     dir.display()
                 ),
                 Some(n) => settings.steps = n,
-                None if at >= settings.steps && meta["status"] == "complete" => bail!(
+                None if at >= settings.steps && meta.status == Status::Complete => bail!(
                     "{}: the run is complete ({} steps a chain, {} samples); to sample further, \
                      extend it with --resume {} --steps N (N above {at})",
                     dir.display(),
                     settings.steps,
-                    meta["samples"],
+                    meta.samples,
                     dir.display()
                 ),
                 None => {}
@@ -297,25 +296,17 @@ pub fn run_cmd(a: Args) -> Result<()> {
                     settings.thin
                 );
             }
-            meta["settings"] = serde_json::to_value(&settings)?;
+            meta.settings = settings.clone();
             if matches!(start, Start::Again) {
                 eprintln!(
                     "{}: the run committed no samples before it stopped; starting it again from \
                      its run.json",
                     dir.display()
                 );
-                meta["elapsed_s"] = json!(0.0);
+                meta.elapsed_s = 0.0;
             }
-            let seeds: Vec<PosePair> =
-                serde_json::from_value::<Vec<Vec<[f64; 3]>>>(meta["seed_pairs"].clone())
-                    .with_context(|| format!("{}: seed_pairs unreadable", run_json.display()))?
-                    .iter()
-                    .map(|p| PosePair::from_rows(&std::array::from_fn(|k| p[k])))
-                    .collect();
-            let ann =
-                PathBuf::from(meta["inputs"]["annotations"].as_str().with_context(|| {
-                    format!("{}: inputs.annotations missing", run_json.display())
-                })?);
+            let seeds = meta.seeds();
+            let ann = meta.inputs.annotations.clone();
             (dir.clone(), meta, settings, start, seeds, ann)
         }
         None => {
@@ -399,8 +390,8 @@ pub fn run_cmd(a: Args) -> Result<()> {
             let mut meta = new_meta(&ann_abs, seed_src, &settings, &seeds);
             if let Some(p) = &a.akhter_black {
                 let p = std::fs::canonicalize(p).with_context(|| p.display().to_string())?;
-                meta["prior"]["limits"] = json!("akhter-black");
-                meta["prior"]["akhter_black"] = json!(p);
+                meta.prior.limits = "akhter-black".into();
+                meta.prior.akhter_black = Some(p);
             }
             (out, meta, settings, Start::New, seeds, ann_abs)
         }
@@ -475,7 +466,8 @@ impl Default for Report {
 /// every `report.progress_every_s`) and, where asked, the closing summary and warnings.
 pub fn run_job_until(job: Job, stop: &AtomicBool, report: Report) -> Result<Outcome> {
     let (dir, chains) = (job.dir.clone(), job.settings.chains);
-    let total = (job.settings.warmup + job.settings.steps) * chains as u64;
+    let total =
+        (job.settings.warmup.saturating_add(job.settings.steps)).saturating_mul(chains as u64);
     let terminal = std::io::stderr().is_terminal();
     let bar = if terminal {
         ProgressBar::new(total)

@@ -462,7 +462,8 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
         };
         chains.push(chain);
     }
-    let total = (settings.warmup + settings.steps) * settings.chains as u64;
+    let total =
+        (settings.warmup.saturating_add(settings.steps)).saturating_mul(settings.chains as u64);
     let seed_of = |i: usize| i % seeds.len();
     loop {
         let (warm, done) = (chains[0].warm, chains[0].steps);

@@ -3,10 +3,8 @@
 use super::coverage::read_samples;
 use anyhow::{Context, Result, bail};
 use pairlift_core::PosePair;
-use pairlift_core::skeleton::NJ2;
 use pairlift_eval::coverage::{Metric, Set, minima};
 use pairlift_eval::gap::{LEVEL, REPLICATES, gap_closed};
-use pairlift_io::run::read_run_json;
 use serde_json::json;
 use std::path::{Path, PathBuf};
 
@@ -69,38 +67,19 @@ impl MetricArg {
 /// The seed pose-pairs a run started from (run.json's `seed_pairs`).
 fn run_seeds(dir: &Path) -> Result<Vec<PosePair>> {
     let file = dir.join("run.json");
-    let meta = read_run_json(dir).with_context(|| {
+    let meta = pairlift_io::run::read_meta(dir).with_context(|| {
         format!(
             "--run {}: not a run folder (no readable run.json); give a folder written by `pairlift sample`",
             dir.display()
         )
     })?;
-    let rows: Vec<Vec<[f64; 3]>> = serde_json::from_value(meta["seed_pairs"].clone())
-        .with_context(|| {
-            format!(
-                "{}: no readable seed_pairs (a list of pose-pairs of 34 points); is it a run folder written by `pairlift sample`?",
-                file.display()
-            )
-        })?;
-    if rows.is_empty() {
+    if meta.seed_pairs.is_empty() {
         bail!(
             "{}: seed_pairs is empty; the gap needs the run's seed",
             file.display()
         );
     }
-    rows.iter()
-        .enumerate()
-        .map(|(k, p)| {
-            let rows: &[[f64; 3]; NJ2] = p.as_slice().try_into().with_context(|| {
-                format!(
-                    "{}: seed pair #{k} has {} points, {NJ2} are needed",
-                    file.display(),
-                    p.len()
-                )
-            })?;
-            Ok(PosePair::from_rows(rows))
-        })
-        .collect()
+    Ok(meta.seeds())
 }
 
 /// Runs `pairlift eval gap`.

@@ -23,7 +23,7 @@ use pairlift_eval::metrics::{Prepared, d_c, d_i3};
 use pairlift_eval::plots::{Group, Panel, Series, write_coverage, write_scatter};
 use pairlift_eval::sheet::{nearest_row, write_sheet};
 use pairlift_io::json::write_atomic;
-use pairlift_io::run::{read_checkpoints, read_run_json};
+use pairlift_io::run::{Status, read_checkpoints, read_meta};
 use rand::SeedableRng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -515,14 +515,14 @@ fn sample_once(
     let mut start = Start::New;
     let mut meta = None;
     if dir.join("run.json").is_file() {
-        let have = read_run_json(dir)?;
-        if have["settings"] != serde_json::to_value(&settings)? {
+        let have = read_meta(dir)?;
+        if have.settings != settings {
             bail!(
                 "{}: a run with other settings; remove it or choose another --out",
                 dir.display()
             );
         }
-        if have["status"] == "complete" {
+        if have.status == Status::Complete {
             return Ok(());
         }
         start = continuation(dir)?;
@@ -822,14 +822,13 @@ fn run_result(
     refs: &[References],
     bootstrap: usize,
 ) -> Result<RunResult> {
-    let m = read_run_json(dir)?;
-    let diag = &m["diagnostics"];
-    let chains = m["chains"].as_array().cloned().unwrap_or_default();
-    let acceptance = chains
-        .iter()
-        .filter_map(|c| c["acceptance"].as_f64())
-        .sum::<f64>()
-        / chains.len().max(1) as f64;
+    let m = read_meta(dir)?;
+    let root = m
+        .diagnostics
+        .as_ref()
+        .and_then(|d| d.summaries.get("root_distance"));
+    let acceptance =
+        m.chains.iter().map(|c| c.acceptance).sum::<f64>() / m.chains.len().max(1) as f64;
     Ok(RunResult {
         density: *d,
         prefixes: cov.prefixes.clone(),
@@ -841,16 +840,17 @@ fn run_result(
             cov.plausibility_p90.unwrap_or(f64::NAN),
         ),
         acceptance,
-        steps_per_s: m["steps_per_s"].as_f64().unwrap_or(f64::NAN),
-        seconds: m["elapsed_s"].as_f64().unwrap_or(f64::NAN),
+        steps_per_s: m.steps_per_s.unwrap_or(f64::NAN),
+        seconds: m.elapsed_s,
         // Rank R-hat (ArviZ's default); runs of format 1 recorded the split R-hat alone.
-        rhat: diag["root_distance"]["rhat"]
-            .as_f64()
-            .or(diag["root_distance"]["split_rhat"].as_f64())
-            .unwrap_or(f64::NAN),
-        ess: diag["root_distance"]["bulk_ess"]
-            .as_f64()
-            .unwrap_or(f64::NAN),
+        rhat: root.map_or(f64::NAN, |d| {
+            if d.rhat.is_nan() {
+                d.split_rhat
+            } else {
+                d.rhat
+            }
+        }),
+        ess: root.map_or(f64::NAN, |d| d.bulk_ess),
         spread: cov.spread.unwrap_or((f64::NAN, f64::NAN)),
         gap_at: cov.nearest_at.clone(),
         gap: refs
@@ -987,9 +987,7 @@ fn sheet_picture(dir: &Path, png: &Path) -> Result<()> {
     let seqs = pairlift_io::json::read_annotations(&ann)?;
     let kb = KnowledgeBase::new(&seqs).with_context(|| ann.display().to_string())?;
     let cps = read_checkpoints(&run)?;
-    let thin = read_run_json(&run)?["settings"]["thin"]
-        .as_u64()
-        .unwrap_or(1);
+    let thin = read_meta(&run)?.settings.thin;
     let mut per_chain: Vec<Vec<PosePair>> = vec![Vec::new(); cps.len()];
     pairlift_io::run::for_each_sample(&run, |c, j| {
         if let Some(v) = per_chain.get_mut(c) {

@@ -10,7 +10,9 @@ use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{InteractionCoordinates, Likelihood};
 use pairlift_core::skeleton::NJ2;
 use pairlift_core::view::View;
-use pairlift_io::run::{NPY_HEADER, npy_rows, read_checkpoints, read_run_json};
+use pairlift_io::run::{
+    NPY_HEADER, RunMeta, Status, npy_rows, read_checkpoints, read_meta, read_run_json,
+};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -37,7 +39,7 @@ pub struct Source {
     /// 0 for the run, n for `restarts/NNN`.
     pub id: usize,
     pub dir: PathBuf,
-    pub meta: Value,
+    pub meta: RunMeta,
     pub rows: Vec<RowMeta>,
     /// Global row numbers of each chain's samples, in step order.
     pub chains: Vec<Vec<usize>>,
@@ -82,14 +84,15 @@ impl Source {
                 dir.join("run").display()
             );
         }
-        let meta = read_run_json(dir)?;
-        if meta["format"] != "pairlift.run" {
+        let raw = read_run_json(dir)?;
+        if raw["format"] != "pairlift.run" {
             bail!(
                 "{}: not a pairlift run (format is {}, not \"pairlift.run\")",
                 dir.join("run.json").display(),
-                meta["format"]
+                raw["format"]
             );
         }
+        let meta = read_meta(dir)?;
         let npy = dir.join("samples.npy");
         let n = npy_rows(&npy)?;
         let len = std::fs::metadata(&npy)
@@ -123,7 +126,7 @@ impl Source {
             })?;
             rows.push(row);
         }
-        let declared = meta["settings"]["chains"].as_u64().unwrap_or(0) as usize;
+        let declared = meta.settings.chains;
         let nchains = rows
             .iter()
             .map(|r| r.chain + 1)
@@ -182,7 +185,7 @@ impl Source {
 
     /// The run's status as run.json says it ("running", "complete", "interrupted").
     pub fn status(&self) -> &str {
-        self.meta["status"].as_str().unwrap_or("unknown")
+        status_name(self.meta.status)
     }
 
     /// A summary for the page: chains with their sample counts and acceptance.
@@ -203,11 +206,20 @@ impl Source {
             "dir": self.dir,
             "status": self.status(),
             "samples": self.rows.len(),
-            "steps": self.meta["settings"]["steps"],
-            "thin": self.meta["settings"]["thin"],
-            "parent": self.meta.get("parent").cloned().unwrap_or(Value::Null),
+            "steps": self.meta.settings.steps,
+            "thin": self.meta.settings.thin,
+            "parent": self.meta.parent.clone().unwrap_or(Value::Null),
             "chains": chains,
         })
+    }
+}
+
+/// run.json's name of a status.
+pub fn status_name(s: Status) -> &'static str {
+    match s {
+        Status::Running => "running",
+        Status::Interrupted => "interrupted",
+        Status::Complete => "complete",
     }
 }
 
@@ -344,7 +356,7 @@ impl Sources {
             let rows = npy_rows(&dir.join("samples.npy")).ok();
             let fresh = rows == Some(s.rows.len() as u64)
                 && (s.status() == "complete"
-                    || read_run_json(&dir).is_ok_and(|m| m["status"] == s.meta["status"]));
+                    || read_meta(&dir).is_ok_and(|m| m.status == s.meta.status));
             if fresh {
                 *used = now;
                 return Ok(s.clone());
@@ -394,11 +406,9 @@ impl Sources {
             return Ok(k.clone());
         }
         let run = self.get(0)?;
-        let path = run.meta["inputs"]["annotations"]
-            .as_str()
-            .ok_or_else(|| anyhow!("{}: no inputs.annotations", run.dir.display()))?;
-        let seqs = pairlift_io::json::read_annotations(Path::new(path))?;
-        let k = Arc::new(KnowledgeBase::new(&seqs).with_context(|| path.to_string())?);
+        let path = &run.meta.inputs.annotations;
+        let seqs = pairlift_io::json::read_annotations(path)?;
+        let k = Arc::new(KnowledgeBase::new(&seqs).with_context(|| path.display().to_string())?);
         *kb = Some(k.clone());
         Ok(k)
     }

@@ -199,12 +199,12 @@ impl App {
                 }
                 // A restart that has not written its first block yet: its run.json only.
                 Err(_) if self.restarts.state(id) == Some(State::Running) => {
-                    let m = pairlift_io::run::read_run_json(&self.sources.dir(id))
-                        .unwrap_or(Value::Null);
+                    let m = pairlift_io::run::read_meta(&self.sources.dir(id)).ok();
+                    let m = m.as_ref();
                     sources.push(json!({"id": id, "label": format!("restart {id:03}"),
                         "dir": self.sources.dir(id), "status": "running", "samples": 0,
-                        "steps": m["settings"]["steps"], "thin": m["settings"]["thin"],
-                        "parent": m.get("parent").cloned().unwrap_or(Value::Null),
+                        "steps": m.map(|m| m.settings.steps), "thin": m.map(|m| m.settings.thin),
+                        "parent": m.and_then(|m| m.parent.clone()),
                         "chains": [{"chain": 0, "samples": 0, "acceptance": 0.0}],
                         "state": {"status": "running"}}));
                 }
@@ -219,8 +219,8 @@ impl App {
             &json!({
                 "dir": self.sources.root(),
                 "name": self.sources.root().file_name().map(|n| n.to_string_lossy().to_string()),
-                "settings": run.meta["settings"],
-                "annotations": run.meta["inputs"]["annotations"],
+                "settings": run.meta.settings,
+                "annotations": run.meta.inputs.annotations,
                 "annotations_count": kb.as_ref().map(|k| k.len()).ok(),
                 "annotations_error": kb.as_ref().err().map(|e| format!("{e:#}")),
                 "bones": bones().map(|(p, c)| [p, c]).collect::<Vec<_>>(),

@@ -128,19 +128,13 @@ impl Restarts {
         let (id, dir) = claim_dir(root)?;
         let mut job = job;
         job.dir = dir.clone();
-        job.meta["settings"]["seed"] = json!(job.settings.seed.wrapping_add(id as u64));
         job.settings.seed = job.settings.seed.wrapping_add(id as u64);
-        let mut first = job.meta.clone();
-        first["status"] = json!("running");
-        first["samples"] = json!(0);
-        pairlift_io::json::write_atomic(
-            &dir.join("run.json"),
-            serde_json::to_string_pretty(&first)?.as_bytes(),
-        )?;
+        job.meta.settings.seed = job.settings.seed;
+        pairlift_io::run::write_meta(&dir, &job.meta)?;
         let state = Arc::new(Mutex::new(State::Running));
         let stop = Arc::new(AtomicBool::new(false));
         let handle = {
-            let (state, stop, dir) = (state.clone(), stop.clone(), dir.clone());
+            let (state, stop) = (state.clone(), stop.clone());
             std::thread::Builder::new()
                 .name(format!("restart-{id:03}"))
                 .spawn(move || {
@@ -151,16 +145,9 @@ impl Restarts {
                     let s = match r {
                         Ok(Ok(o)) if o.steps >= steps => State::Complete,
                         Ok(Ok(_)) => State::Stopped,
-                        // Stopped before its first block: no checkpoint, nothing to resume.
-                        Ok(Err(_)) if stop.load(Ordering::SeqCst) => {
-                            first["status"] = json!("stopped");
-                            first["note"] = json!("stopped before its first block");
-                            let _ = pairlift_io::json::write_atomic(
-                                &dir.join("run.json"),
-                                first.to_string().as_bytes(),
-                            );
-                            State::Stopped
-                        }
+                        // Stopped before its first block: nothing committed, nothing to resume
+                        // (a new run that fails so removes its files).
+                        Ok(Err(_)) if stop.load(Ordering::SeqCst) => State::Stopped,
                         Ok(Err(e)) => State::Failed(format!("{e:#}")),
                         Err(_) => State::Failed("the sampler panicked".into()),
                     };
@@ -185,13 +172,7 @@ fn prepare(root: &Path, from: &From<'_>) -> Result<Job> {
         .rows
         .get(from.row)
         .ok_or_else(|| anyhow!("row {} is not a sample of this run", from.row))?;
-    let mut settings: SampleSettings = serde_json::from_value(src.meta["settings"].clone())
-        .with_context(|| {
-            format!(
-                "{}: settings unreadable",
-                src.dir.join("run.json").display()
-            )
-        })?;
+    let mut settings: SampleSettings = src.meta.settings.clone();
     settings.chains = 1;
     if let Some(s) = from.steps {
         if s == 0 || s > MAX_STEPS {
@@ -199,10 +180,7 @@ fn prepare(root: &Path, from: &From<'_>) -> Result<Job> {
         }
         settings.steps = s;
     }
-    let ann = src.meta["inputs"]["annotations"]
-        .as_str()
-        .map(PathBuf::from)
-        .ok_or_else(|| anyhow!("{}: no inputs.annotations", src.dir.display()))?;
+    let ann = src.meta.inputs.annotations.clone();
     if !ann.is_file() {
         bail!(
             "{}: the run's annotations are gone, so it cannot be restarted",
@@ -214,9 +192,11 @@ fn prepare(root: &Path, from: &From<'_>) -> Result<Job> {
     let parent_dir = std::fs::canonicalize(&src.dir).unwrap_or_else(|_| src.dir.clone());
     let source = json!({"restart_of": parent_dir, "row": from.row});
     let mut meta = new_meta(&ann, source, &settings, &[seed]);
-    meta["prior"] = src.meta["prior"].clone();
-    meta["parent"] = json!({"run": parent_dir, "row": from.row, "chain": m.chain, "step": m.step,
-                           "source": src.id, "root": root});
+    meta.prior = src.meta.prior.clone();
+    meta.parent = Some(
+        json!({"run": parent_dir, "row": from.row, "chain": m.chain, "step": m.step,
+                           "source": src.id, "root": root}),
+    );
     Ok(Job {
         dir: PathBuf::new(),
         meta,
