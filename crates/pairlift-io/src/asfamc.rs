@@ -743,7 +743,7 @@ impl Amc {
 }
 
 fn read_text(path: &Path) -> Result<String, AsfError> {
-    std::fs::read_to_string(path).map_err(|error| AsfError::Io {
+    crate::read_text(path, "an ASF or AMC text file").map_err(|error| AsfError::Io {
         path: path.to_owned(),
         error,
     })

@@ -543,7 +543,7 @@ pub fn parse(text: &str) -> Result<Bvh, BvhError> {
 /// Reads and parses a BVH file; errors name the file.
 pub fn read(path: impl AsRef<Path>) -> Result<Bvh, BvhError> {
     let path = path.as_ref();
-    let text = std::fs::read_to_string(path).map_err(|error| BvhError::Io {
+    let text = crate::read_text(path, "a BVH file").map_err(|error| BvhError::Io {
         path: path.to_owned(),
         error,
     })?;
@@ -805,9 +805,11 @@ impl JointMapping {
     /// Reads a mapping file: JSON if it ends in `.json`, TOML otherwise; errors name the file.
     pub fn read(path: impl AsRef<Path>) -> Result<Self, BvhError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|error| BvhError::Io {
-            path: path.to_owned(),
-            error,
+        let text = crate::read_text(path, "a joint mapping (.toml or .json)").map_err(|error| {
+            BvhError::Io {
+                path: path.to_owned(),
+                error,
+            }
         })?;
         let json = path.extension().is_some_and(|e| e == "json");
         let m = if json {

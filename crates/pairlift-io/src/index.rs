@@ -23,12 +23,32 @@ pub enum IndexFileError {
     Io { path: PathBuf, err: std::io::Error },
     #[error("{path}: {what}")]
     Invalid { path: PathBuf, what: String },
-    #[error("{path}: stale index: {what}; rebuild it with `pairlift lift index {run}`")]
+    #[error("{path}: stale index: {what}; {advice}")]
     Stale {
         path: PathBuf,
-        run: PathBuf,
         what: String,
+        /// What to do: the command that rebuilds it so that the same lift then works.
+        advice: String,
     },
+    /// The run's samples could not be read (the message names the file).
+    #[error("{0}")]
+    Samples(String),
+}
+
+/// The `pairlift lift index` command line that builds an index over `views`.
+fn rebuild(run: &Path, views: Option<&ViewSetSpec>) -> String {
+    match views {
+        None => format!("rebuild it with `pairlift lift index {}`", run.display()),
+        Some(v) => format!(
+            "rebuild it over the views asked for with `pairlift lift index {} --views {} \
+             --phi-min {} --phi-max {}` (then lift with the same options), or lift without \
+             --views, --phi-min and --phi-max to use the index as it was built",
+            run.display(),
+            v.count,
+            v.phi_min,
+            v.phi_max
+        ),
+    }
 }
 
 /// Where a run folder's index lives.
@@ -53,13 +73,21 @@ pub fn read_samples(run: &Path) -> Result<(Vec<Sample>, u64), IndexFileError> {
         path: path.clone(),
         what,
     };
-    if !run.is_dir() {
-        return Err(IndexFileError::Invalid {
-            path: run.into(),
-            what: "not a run folder (no such directory)".into(),
-        });
+    const RUN: &str = "a run folder, written by `pairlift sample`, holds run.json and samples.npy";
+    let not_run = |why: &str| IndexFileError::Invalid {
+        path: run.into(),
+        what: format!("not a run folder: {why} ({RUN})"),
+    };
+    if run.is_file() {
+        return Err(not_run("a file, not a folder"));
     }
-    let rows = npy_rows(&path).map_err(|e| invalid(e.to_string()))? as usize;
+    if !run.is_dir() {
+        return Err(not_run("no such folder"));
+    }
+    if !path.is_file() {
+        return Err(not_run("it has no samples.npy"));
+    }
+    let rows = npy_rows(&path).map_err(|e| IndexFileError::Samples(e.to_string()))? as usize;
     let bytes = std::fs::read(&path).map_err(|err| IndexFileError::Io {
         path: path.clone(),
         err,
@@ -333,8 +361,8 @@ pub fn read_index(
     let (h, index) = parse_index(&path, &bytes)?;
     let stale = |what: String| IndexFileError::Stale {
         path: path.clone(),
-        run: run.into(),
         what,
+        advice: rebuild(run, None),
     };
     if h.n_samples != n_samples as u64 {
         return Err(stale(format!(
@@ -348,10 +376,14 @@ pub fn read_index(
         ));
     }
     if let Some(v) = views.filter(|v| **v != h.views) {
-        return Err(stale(format!(
-            "built over {} views in phi [{}, {}], asked for {} in [{}, {}]",
-            h.views.count, h.views.phi_min, h.views.phi_max, v.count, v.phi_min, v.phi_max
-        )));
+        return Err(IndexFileError::Stale {
+            path: path.clone(),
+            what: format!(
+                "built over {} views in phi [{}, {}], asked for {} in [{}, {}]",
+                h.views.count, h.views.phi_min, h.views.phi_max, v.count, v.phi_min, v.phi_max
+            ),
+            advice: rebuild(run, Some(v)),
+        });
     }
     Ok(index)
 }

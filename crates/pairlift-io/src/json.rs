@@ -33,12 +33,17 @@ pub(crate) fn invalid(path: &Path, at: impl Into<String>, what: impl Into<String
     }
 }
 
-/// Reads and parses a JSON file; errors name it.
-pub(crate) fn read_json(path: &Path) -> Result<Value, FormatError> {
-    let text = std::fs::read_to_string(path).map_err(|e| FormatError::Io {
+/// Reads a text file whole (see [`crate::read_text`]); errors name it.
+fn read_text(path: &Path, expected: &str) -> Result<String, FormatError> {
+    crate::read_text(path, expected).map_err(|e| FormatError::Io {
         path: path.into(),
         err: e,
-    })?;
+    })
+}
+
+/// Reads and parses a JSON file; errors name it.
+pub(crate) fn read_json(path: &Path) -> Result<Value, FormatError> {
+    let text = read_text(path, "a JSON file")?;
     serde_json::from_str(&text).map_err(|e| FormatError::Json {
         path: path.into(),
         err: e,
@@ -46,23 +51,29 @@ pub(crate) fn read_json(path: &Path) -> Result<Value, FormatError> {
 }
 
 fn check_header(path: &Path, v: &Value, format: &str) -> Result<(), FormatError> {
-    let got = v.get("format").and_then(Value::as_str);
-    if got != Some(format) {
+    let got = v.get("format");
+    if got.and_then(Value::as_str) != Some(format) {
+        let found = match got {
+            None if !v.is_object() => "the file is not a JSON object".to_string(),
+            None => "the file has no \"format\" member".to_string(),
+            Some(g) => format!("found {g}"),
+        };
         return Err(invalid(
             path,
             "top level",
-            format!("\"format\" must be {format:?}, found {got:?}"),
+            format!("not a {format} file: \"format\" must be {format:?}; {found}"),
         ));
     }
     if v.get("version").and_then(Value::as_u64) != Some(1) {
         return Err(invalid(path, "top level", "\"version\" must be 1"));
     }
-    let sk = v.get("skeleton").and_then(Value::as_str);
-    if sk != Some("h36m17") {
+    let sk = v.get("skeleton");
+    if sk.and_then(Value::as_str) != Some("h36m17") {
+        let found = sk.map_or("none".to_string(), Value::to_string);
         return Err(invalid(
             path,
             "top level",
-            format!("\"skeleton\" must be \"h36m17\", found {sk:?}"),
+            format!("\"skeleton\" must be \"h36m17\", found {found}"),
         ));
     }
     Ok(())
@@ -91,10 +102,7 @@ fn point<const D: usize>(v: &Value) -> Result<[f64; D], String> {
 /// as one `serde_json::Value` tree took about eight times the file's size (664 MB peak for the
 /// 80 MB file of 60,000 annotations).
 pub fn read_annotations(path: &Path) -> Result<Vec<Sequence>, FormatError> {
-    let text = std::fs::read_to_string(path).map_err(|e| FormatError::Io {
-        path: path.into(),
-        err: e,
-    })?;
+    let text = read_text(path, "pairlift.annotations2d JSON")?;
     let mut de = serde_json::Deserializer::from_str(&text);
     let mut top = Top {
         path,
@@ -112,8 +120,24 @@ pub fn read_annotations(path: &Path) -> Result<Vec<Sequence>, FormatError> {
     if let Some(e) = top.error {
         return Err(e);
     }
-    top.sequences
-        .ok_or_else(|| invalid(path, "top level", "\"sequences\" must be a list"))
+    let seqs = top
+        .sequences
+        .ok_or_else(|| invalid(path, "top level", "\"sequences\" must be a list"))?;
+    let mut names: std::collections::HashMap<&str, usize> = std::collections::HashMap::new();
+    for (k, s) in seqs.iter().enumerate() {
+        if let Some(first) = names.insert(&s.name, k) {
+            return Err(invalid(
+                path,
+                format!("sequence #{k}"),
+                format!(
+                    "the name {:?} is also sequence #{first}'s: sequence names must be unique \
+                     (frames of two clips would be read as one clip)",
+                    s.name
+                ),
+            ));
+        }
+    }
+    Ok(seqs)
 }
 
 /// The top level of an annotations file: small members kept as values, `sequences` streamed.
@@ -324,6 +348,13 @@ fn sequence_from_value(path: &Path, si: usize, s: &Value) -> Result<Sequence, Fo
                 pp[pi][j] = DVec2::new(x, y);
             }
         }
+        if pp[0] == pp[1] {
+            return Err(invalid(
+                path,
+                &at,
+                "persons A and B have the same 17 points: two different persons are needed",
+            ));
+        }
         fs.push(Frame {
             frame: n,
             persons: pp,
@@ -336,8 +367,25 @@ fn sequence_from_value(path: &Path, si: usize, s: &Value) -> Result<Sequence, Fo
 pub fn read_posepairs(path: &Path) -> Result<Vec<PosePair>, FormatError> {
     let v = read_json(path)?;
     check_header(path, &v, "pairlift.posepairs3d")?;
+    if v.get("pairs").is_none() {
+        let other = if v.get("sequences").is_some() {
+            " (it has \"sequences\": 2D annotations, pairlift.annotations2d?)"
+        } else {
+            ""
+        };
+        return Err(invalid(
+            path,
+            "top level",
+            format!("not pose-pairs: no \"pairs\" list{other}"),
+        ));
+    }
     if v.get("units").and_then(Value::as_str) != Some("m") {
-        return Err(invalid(path, "top level", "\"units\" must be \"m\""));
+        let found = v.get("units").map_or("none".to_string(), Value::to_string);
+        return Err(invalid(
+            path,
+            "top level",
+            format!("\"units\" must be \"m\" (coordinates in metres), found {found}"),
+        ));
     }
     let pairs = v
         .get("pairs")
@@ -498,10 +546,15 @@ mod tests {
             ),
             (
                 format!(
-                    r#"{{"frame": 41, "persons": [{0}, {0}]}}, {{"frame": 40, "persons": [{0}, {0}]}}"#,
-                    person(0.0)
+                    r#"{{"frame": 41, "persons": [{0}, {1}]}}, {{"frame": 40, "persons": [{0}, {1}]}}"#,
+                    person(0.0),
+                    person(1.0)
                 ),
                 "time order",
+            ),
+            (
+                format!(r#"{{"frame": 41, "persons": [{0}, {0}]}}"#, person(0.0)),
+                "persons A and B have the same 17 points",
             ),
         ];
         for (frames, want) in cases {

@@ -124,6 +124,15 @@ pub enum Reason {
         /// The absent track id.
         track: i64,
     },
+    /// One of the chosen tracks is held by several persons of the frame.
+    TrackShared {
+        /// The track id.
+        track: i64,
+        /// Persons holding it.
+        count: usize,
+    },
+    /// --tracks was given, but no person of the frame has a track id.
+    NoTracks,
     /// A used keypoint is not labelled (confidence 0).
     Missing {
         /// 0 = A, 1 = B.
@@ -147,10 +156,14 @@ pub enum Reason {
 }
 
 impl Reason {
-    /// The reason's class, for counts: `persons`, `missing joint`, `low confidence`, `degenerate`.
+    /// The reason's class, for counts: `wrong person count`, `track ids`, `missing joint`,
+    /// `low confidence`, `degenerate`.
     pub fn class(&self) -> &'static str {
         match self {
-            Reason::Persons { .. } | Reason::TrackAbsent { .. } => "persons",
+            Reason::Persons { .. } => "wrong person count",
+            Reason::TrackAbsent { .. } | Reason::TrackShared { .. } | Reason::NoTracks => {
+                "track ids"
+            }
             Reason::Missing { .. } => "missing joint",
             Reason::LowConfidence { .. } => "low confidence",
             Reason::Degenerate(_) => "degenerate",
@@ -171,6 +184,14 @@ impl fmt::Display for Reason {
                 Ok(())
             }
             Reason::TrackAbsent { track } => write!(f, "track {track} is not in the frame"),
+            Reason::TrackShared { track, count } => write!(
+                f,
+                "{count} persons have track {track}: track ids must be unique in a frame"
+            ),
+            Reason::NoTracks => write!(
+                f,
+                "no person has a track id; --tracks needs PoseTrack track_id or OpenPose person_id"
+            ),
             Reason::Missing { person, keypoint } => {
                 write!(f, "person {}: {keypoint} is missing", ab(person))
             }
@@ -367,13 +388,19 @@ fn convert(frames: Vec<RawFrame>, layout: Layout, opts: &KeypointOptions) -> Con
             reason,
         };
         let chosen: Result<[&RawPerson; 2], Reason> = match &f.tracks {
+            Ok(Some(_)) if f.persons.iter().all(|p| p.track.is_none()) => Err(Reason::NoTracks),
             Ok(Some(t)) => t
                 .iter()
                 .map(|&id| {
-                    f.persons
-                        .iter()
-                        .find(|p| p.track == Some(id))
-                        .ok_or(Reason::TrackAbsent { track: id })
+                    let mut with = f.persons.iter().filter(|p| p.track == Some(id));
+                    match (with.next(), with.count()) {
+                        (None, _) => Err(Reason::TrackAbsent { track: id }),
+                        (Some(p), 0) => Ok(p),
+                        (Some(_), more) => Err(Reason::TrackShared {
+                            track: id,
+                            count: more + 1,
+                        }),
+                    }
                 })
                 .collect::<Result<Vec<_>, _>>()
                 .map(|v| [v[0], v[1]]),
@@ -695,7 +722,8 @@ pub fn openpose_from_value(v: &Value, path: &Path) -> Result<Vec<RawPerson>, For
                     path,
                     &at,
                     format!(
-                        "has {} numbers: 75 (BODY_25) or 54 (COCO-18) are supported",
+                        "has {} numbers: OpenPose writes 75 (BODY_25) or 54 (COCO-18) a person, \
+                         the ones supported; is this file cut short?",
                         kv.as_array().map_or(0, Vec::len)
                     ),
                 ));
@@ -755,15 +783,31 @@ pub fn read_openpose_dir(dir: &Path, opts: &KeypointOptions) -> Result<Conversio
         .unwrap_or("openpose")
         .to_owned();
     let mut frames = Vec::with_capacity(files.len());
+    // Every file is read, so that all bad ones are named, not only the first in frame order.
+    let mut errors = Vec::new();
     for (n, p) in files {
-        frames.push(RawFrame {
-            sequence: name.clone(),
-            frame: n,
-            persons: read_openpose_file(&p)?,
-            tracks: Ok(opts.tracks),
-        });
+        match read_openpose_file(&p) {
+            Ok(persons) => frames.push(RawFrame {
+                sequence: name.clone(),
+                frame: n,
+                persons,
+                tracks: Ok(opts.tracks),
+            }),
+            Err(e) => errors.push(e),
+        }
     }
-    Ok(convert(frames, Layout::Coco, opts))
+    match errors.len() {
+        0 => Ok(convert(frames, Layout::Coco, opts)),
+        1 => Err(errors.remove(0)),
+        k => {
+            let list: Vec<String> = errors.iter().map(|e| format!("\n  {e}")).collect();
+            Err(bad(
+                dir,
+                "folder",
+                format!("{k} files cannot be read:{}", list.concat()),
+            ))
+        }
+    }
 }
 
 #[cfg(test)]

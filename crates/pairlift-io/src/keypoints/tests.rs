@@ -144,7 +144,9 @@ fn coco_frames_kept_and_left_out_with_reasons() {
     );
     let rep = c.report();
     assert!(
-        rep.starts_with("kept 1 frames in 1 sequences; left out 3 (1 low confidence, 2 persons)"),
+        rep.starts_with(
+            "kept 1 frames in 1 sequences; left out 3 (1 low confidence, 2 wrong person count)"
+        ),
         "{rep}"
     );
     assert_eq!(c.report_json()["left_out"][2]["class"], "low confidence");
@@ -350,7 +352,7 @@ fn openpose_folders() {
     let e = read_openpose_dir(&dir, &KeypointOptions::default())
         .unwrap_err()
         .to_string();
-    assert!(e.ends_with("clip_000000000002.json: people[0].pose_keypoints_2d: has 2 numbers: 75 (BODY_25) or 54 (COCO-18) are supported"), "{e}");
+    assert!(e.ends_with("clip_000000000002.json: people[0].pose_keypoints_2d: has 2 numbers: OpenPose writes 75 (BODY_25) or 54 (COCO-18) a person, the ones supported; is this file cut short?"), "{e}");
     std::fs::remove_dir_all(dir.parent().unwrap()).unwrap();
     assert_eq!(
         openpose_frame("video_000000000042_keypoints.json"),
@@ -392,4 +394,49 @@ proptest! {
             let _ = coco_from_value(&v, Path::new("f.json"), &opts);
         }
     }
+}
+
+#[test]
+fn tracks_missing_or_shared_are_named() {
+    let pt = json!({"id": 1, "file_name": "v/000000.jpg", "vid_id": "v", "frame_id": 0});
+    let opts = KeypointOptions {
+        tracks: Some([3, 10]),
+        ..Default::default()
+    };
+    let reason = |anns: Vec<Value>| {
+        let c = coco_from_value(
+            &coco_file(vec![pt.clone()], anns),
+            Path::new("p.json"),
+            &opts,
+        )
+        .unwrap();
+        assert_eq!(c.kept(), 0);
+        (c.left_out[0].reason.to_string(), c.report())
+    };
+    // No track ids at all (pt-notrack).
+    let (why, report) = reason(vec![
+        ann(1, &coco_person(0.0, 1.0)),
+        ann(1, &coco_person(300.0, 1.0)),
+    ]);
+    assert!(why.contains("no person has a track id"), "{why}");
+    assert!(report.contains("(1 track ids)"), "{report}");
+    // Two persons share track 10 (pt-dup10, pt-duptrack).
+    let tr = |t: i64, x: f64| json!({"image_id": 1, "track_id": t, "keypoints": flat(&coco_person(x, 1.0))});
+    let (why, _) = reason(vec![tr(3, 0.0), tr(10, 300.0), tr(10, 600.0)]);
+    assert_eq!(
+        why,
+        "2 persons have track 10: track ids must be unique in a frame"
+    );
+    // A frame of one person: the class is not "(1 persons)" (op-nopeople).
+    let c = coco_from_value(
+        &coco_file(vec![pt.clone()], vec![ann(1, &coco_person(0.0, 1.0))]),
+        Path::new("p.json"),
+        &KeypointOptions::default(),
+    )
+    .unwrap();
+    assert!(
+        c.report().contains("(1 wrong person count)"),
+        "{}",
+        c.report()
+    );
 }
