@@ -36,13 +36,13 @@ pub struct Args {
     #[arg(long)]
     quick: bool,
     /// Steps a chain in the step and run figures.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = crate::cli_args::count::<u64>)]
     steps: u64,
     /// Repeats of each timing (the median is reported).
-    #[arg(long, default_value_t = 3)]
+    #[arg(long, default_value_t = 3, value_parser = crate::cli_args::count::<usize>)]
     repeat: usize,
     /// Also measure knowledge bases this many times larger (comma-separated, e.g. 10,100).
-    #[arg(long, value_delimiter = ',')]
+    #[arg(long, value_delimiter = ',', value_parser = crate::cli_args::count::<usize>)]
     scale: Vec<usize>,
     /// Write the figures as JSON here too.
     #[arg(long)]

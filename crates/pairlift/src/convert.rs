@@ -4,8 +4,8 @@ use anyhow::{Context, Result, bail};
 use pairlift_core::knowledge::{KnowledgeBase, Sequence};
 use pairlift_core::skeleton::{Person, PosePair};
 use pairlift_io::asfamc;
-use pairlift_io::bvh::{self, JointMapping, pair_takes};
-use pairlift_io::bvh_write::{BvhExport, export_mapping, pairs_bvh, pairs_bvh_split};
+use pairlift_io::bvh::{JointMapping, pair_takes};
+use pairlift_io::bvh_write::{BvhExport, pairs_bvh, pairs_bvh_split};
 use pairlift_io::json::{
     annotations_json, posepairs_json, read_annotations, read_posepairs, write_atomic,
 };
@@ -51,8 +51,8 @@ pub struct Args {
     to: Option<OutFormat>,
     /// BVH input joints: `pairlift` (the names this program writes), `salsa` (SPEC 9), or a
     /// mapping file (.toml or .json: scale, and the BVH joint(s) of each of the 17 joints).
-    #[arg(long, default_value = "pairlift")]
-    mapping: String,
+    #[arg(long, default_value = "pairlift", value_parser = crate::mapping::parse)]
+    mapping: crate::mapping::Mapping,
     /// ASF/AMC bones: a mapping file (bone ends, `root` for the root); default SPEC 9's CMU one.
     #[arg(long)]
     asf_mapping: Option<PathBuf>,
@@ -60,10 +60,10 @@ pub struct Args {
     #[arg(long, default_value = "cm")]
     bvh_unit: String,
     /// Frames a second of a BVH output (default: the input BVH's, else 30).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::fps)]
     fps: Option<f64>,
     /// Keypoints: least confidence (COCO visibility, detector score) of a usable keypoint.
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, default_value_t = 0.3, value_parser = crate::cli_args::non_negative)]
     min_confidence: f64,
     /// Keypoints: the track ids of persons A and B (PoseTrack track_id, OpenPose person_id).
     #[arg(long, value_delimiter = ',', num_args = 1)]
@@ -74,6 +74,9 @@ pub struct Args {
     /// Keypoints: write the frames left out, and why, to this JSON file.
     #[arg(long)]
     report: Option<PathBuf>,
+    /// Replace an existing output file.
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, clap::ValueEnum)]
@@ -96,6 +99,8 @@ enum InFormat {
     Posetrack,
     /// An OpenPose --write_json folder.
     Openpose,
+    /// A `pairlift sample` run folder: its samples.npy.
+    Run,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, clap::ValueEnum)]
@@ -157,18 +162,46 @@ fn sniff_json(path: &Path) -> Result<InFormat> {
     })
 }
 
+/// What a folder given to `convert` is, by what it holds (docs/formats.md): a run folder
+/// (run.json and samples.npy: its samples are read), an OpenPose folder (`*_keypoints.json`
+/// files), or neither, refused.
+fn folder_kind(p: &Path) -> Result<InFormat> {
+    if crate::output::is_run_folder(p) {
+        return Ok(InFormat::Run);
+    }
+    let entries = std::fs::read_dir(p).with_context(|| format!("cannot read {}", p.display()))?;
+    let openpose = entries.filter_map(|e| e.ok()).any(|e| {
+        e.file_name()
+            .to_str()
+            .is_some_and(|n| n.ends_with("_keypoints.json"))
+    });
+    if openpose {
+        return Ok(InFormat::Openpose);
+    }
+    bail!(
+        "{}: a folder that is neither a run folder (run.json and samples.npy) nor an OpenPose \
+         folder (*_keypoints.json files); give a file, or say --from openpose",
+        p.display()
+    )
+}
+
 fn kind_of(p: &Path, from: Option<InFormat>) -> Result<InFormat> {
     if let Some(f) = from {
         return Ok(f);
     }
     if p.is_dir() {
-        return Ok(InFormat::Openpose);
+        return folder_kind(p);
     }
     Ok(match ext(p).as_str() {
         "npy" => InFormat::Npy,
         "npz" => InFormat::Npz,
         "bvh" => InFormat::Bvh,
         "asf" => InFormat::Asf,
+        "amc" => bail!(
+            "{}: an .amc file (motion) comes after its .asf (skeleton): give `SKELETON.asf {}`",
+            p.display(),
+            p.display()
+        ),
         "json" => sniff_json(p)?,
         e => bail!(
             "{}: cannot tell the format from the extension {e:?}; say it with --from",
@@ -187,33 +220,7 @@ fn units_per_metre(unit: &str) -> Result<f64> {
     })
 }
 
-/// The persons of a BVH file under --mapping: one, or two for a pairlift two-character file.
-fn bvh_persons(path: &Path, a: &Args) -> Result<(Vec<Vec<Person>>, f64)> {
-    let b = bvh::read(path)?;
-    let units = units_per_metre(&a.bvh_unit)?;
-    let persons = match a.mapping.as_str() {
-        "pairlift" if b.joint_index("A_pelvis").is_some() => vec![
-            b.persons(&export_mapping("A_", units)?)?,
-            b.persons(&export_mapping("B_", units)?)?,
-        ],
-        "pairlift" if b.joint_index("pelvis").is_some() => {
-            vec![b.persons(&export_mapping("", units)?)?]
-        }
-        "pairlift" => bail!(
-            "{}: not a BVH that pairlift wrote (no `pelvis` or `A_pelvis` joint); give its joints \
-             with --mapping salsa or --mapping FILE",
-            path.display()
-        ),
-        "salsa" => vec![b.persons(&JointMapping::cmu_salsa())?],
-        file => vec![b.persons(&JointMapping::read(file)?)?],
-    };
-    Ok((persons, b.frame_time()))
-}
-
 fn keypoint_options(a: &Args) -> Result<KeypointOptions> {
-    if !(a.min_confidence.is_finite() && a.min_confidence >= 0.0) {
-        bail!("--min-confidence must be a number >= 0");
-    }
     let tracks = match a.tracks.as_slice() {
         [] => None,
         &[x, y] if x != y => Some([x, y]),
@@ -248,9 +255,14 @@ fn load(a: &Args) -> Result<Data> {
         match kind {
             InFormat::Posepairs => add_pairs(read_posepairs(p)?)?,
             InFormat::Npy => add_pairs(npy::read_pairs_npy(p)?)?,
+            InFormat::Run => add_pairs(npy::read_pairs_npy(&p.join("samples.npy"))?)?,
             InFormat::Npz => add_pairs(npy::read_pairs_npz(p)?)?,
             InFormat::Bvh => {
-                let (ps, ft) = bvh_persons(p, a)?;
+                let (ps, ft) = crate::mapping::bvh_persons(
+                    p,
+                    Some(&a.mapping),
+                    units_per_metre(&a.bvh_unit)?,
+                )?;
                 frame_time.get_or_insert(ft);
                 if let [pa, pb] = ps.as_slice() {
                     add_pairs(pair_takes(pa, pb)?)?;
@@ -333,8 +345,21 @@ pub fn run(a: Args) -> Result<()> {
     if a.out.len() > 2 || (a.out.len() == 2 && kind != OutFormat::Bvh) {
         bail!("one output file, or two .bvh files (one character each)");
     }
+    let inputs: Vec<(&str, &Path)> = a.inputs.iter().map(|p| ("input", p.as_path())).collect();
+    for o in a.out.iter().chain(&a.report) {
+        crate::output::check("-o", o, &inputs, a.force)?;
+    }
+    if let [oa, ob] = a.out.as_slice()
+        && oa == ob
+    {
+        bail!(
+            "-o {}: given twice; the two characters need two files",
+            oa.display()
+        );
+    }
     match load(&a)? {
         Data::Pairs { pairs, frame_time } => {
+            crate::pair_check::check("the input pose-pairs", &pairs)?;
             let out = &a.out[0];
             match kind {
                 OutFormat::Json => write_atomic(out, posepairs_json(&pairs).as_bytes())?,
@@ -342,8 +367,7 @@ pub fn run(a: Args) -> Result<()> {
                 OutFormat::Npz => npy::write_pairs_npz(out, &pairs)?,
                 OutFormat::Bvh => {
                     let frame_time = match a.fps {
-                        Some(f) if f.is_finite() && f > 0.0 => 1.0 / f,
-                        Some(f) => bail!("--fps {f}: must be a positive number"),
+                        Some(f) => 1.0 / f,
                         None => frame_time.filter(|t| *t > 0.0).unwrap_or(1.0 / 30.0),
                     };
                     let opts = BvhExport {

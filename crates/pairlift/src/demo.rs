@@ -27,10 +27,10 @@ pub struct Args {
     #[arg(long, default_value = "pairlift-demo")]
     out: PathBuf,
     /// Chains.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = crate::cli_args::count::<usize>)]
     chains: usize,
     /// Steps a chain.
-    #[arg(long, default_value_t = 2000)]
+    #[arg(long, default_value_t = 2000, value_parser = crate::cli_args::count::<u64>)]
     steps: u64,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
@@ -45,6 +45,8 @@ const CLIP_LEN: usize = 30;
 
 pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
+    // A sample run folder is never a demo's place, not even with --force.
+    crate::output::check_dir("--out", &a.out, &[], true)?;
     if a.out.join("run").exists() {
         if !a.force {
             bail!(
@@ -82,8 +84,8 @@ pub fn run(a: Args) -> Result<()> {
     )?;
 
     let settings = SampleSettings {
-        chains: a.chains.max(1),
-        steps: a.steps.max(1),
+        chains: a.chains,
+        steps: a.steps,
         block: 100,
         views: 8,
         seed: a.seed,

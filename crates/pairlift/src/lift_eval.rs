@@ -53,19 +53,19 @@ pub struct Args {
     #[arg(long)]
     quick: bool,
     /// Knowledge-base clips of 20 frames (default 75; 15 with --quick).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
     clips: Option<usize>,
     /// Steps a chain (default 750; 150 with --quick).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::count::<u64>)]
     steps: Option<u64>,
     /// Chains, each from its own seed (default 8; 4 with --quick).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
     chains: Option<usize>,
     /// Test frames (default 200; 20 with --quick).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
     test: Option<usize>,
     /// Views of the retrieval databases (default 64; 16 with --quick).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
     views: Option<usize>,
 }
 
@@ -604,19 +604,19 @@ pub struct BenchArgs {
     split: Split,
     /// Samples in the database: close frames of the knowledge-base takes, then Gaussian
     /// perturbations of them (as `lift eval`'s (b)) while more are asked for.
-    #[arg(long, default_value_t = 100_000)]
+    #[arg(long, default_value_t = 100_000, value_parser = crate::cli_args::count::<usize>)]
     samples: usize,
     /// Views a sample.
-    #[arg(long, default_value_t = 64)]
+    #[arg(long, default_value_t = 64, value_parser = crate::cli_args::count::<usize>)]
     views: usize,
     /// Queries: close frames of the test takes under random realistic views.
-    #[arg(long, default_value_t = 40)]
+    #[arg(long, default_value_t = 40, value_parser = crate::cli_args::count::<usize>)]
     queries: usize,
     /// Probes (coarse lists scanned) to try.
-    #[arg(long, value_delimiter = ',', default_value = "4,8,16")]
+    #[arg(long, value_delimiter = ',', default_value = "4,8,16", value_parser = crate::cli_args::count::<usize>)]
     probes: Vec<usize>,
     /// Shortlists to try.
-    #[arg(long, value_delimiter = ',', default_value = "64,256,1024")]
+    #[arg(long, value_delimiter = ',', default_value = "64,256,1024", value_parser = crate::cli_args::count::<usize>)]
     shortlists: Vec<usize>,
     /// Write the markdown table here.
     #[arg(long)]

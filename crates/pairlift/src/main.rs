@@ -1,10 +1,15 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
 mod bench;
+mod cli_args;
 mod convert;
 mod demo;
 mod eval;
 mod lift_eval;
+mod mapping;
+mod memory;
+mod output;
+mod pair_check;
 mod prepare;
 mod retrieve;
 mod sample;

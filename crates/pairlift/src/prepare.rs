@@ -37,19 +37,19 @@ pub struct Args {
     #[arg(long)]
     pub(crate) out: PathBuf,
     /// Ground-truth pose-pairs, uniformly subsampled.
-    #[arg(long, default_value_t = 6000)]
+    #[arg(long, default_value_t = 6000, value_parser = crate::cli_args::count::<usize>)]
     pub(crate) gt: usize,
     /// Knowledge-base clips.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 300, value_parser = crate::cli_args::count::<usize>)]
     pub(crate) clips: usize,
     /// Frames a clip.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 20, value_parser = crate::cli_args::count::<usize>)]
     pub(crate) clip_len: usize,
     /// Mocap frames between video frames (120 fps / 4 = 30 fps).
-    #[arg(long, default_value_t = 4)]
+    #[arg(long, default_value_t = 4, value_parser = crate::cli_args::count::<usize>)]
     pub(crate) stride: usize,
     /// Close interaction: pelvises closer than this, metres.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::cli_args::positive)]
     pub(crate) max_pelvis: f64,
     /// Takes for the knowledge base (comma-separated; default all).
     #[arg(long, value_delimiter = ',')]
@@ -60,7 +60,26 @@ pub struct Args {
     /// Random seed for clip starts and views.
     #[arg(long, default_value_t = 1)]
     pub(crate) seed: u64,
+    /// Replace the files of an earlier `prepare` in --out.
+    #[arg(long)]
+    pub(crate) force: bool,
 }
+
+/// The files `prepare salsa` writes into --out.
+const OUTPUTS: [&str; 5] = [
+    "ground_truth.json",
+    "annotations.json",
+    "oracle.json",
+    "views.json",
+    "prepare.json",
+];
+
+/// Bytes an annotated frame of the knowledge base takes while it is made (its 2D points,
+/// its view record, its oracle pair and their JSON text), measured as the slope of the peak
+/// resident memory of `prepare salsa --clips 300` and `--clips 3000` (13.7 kB a frame at
+/// --clip-len 20), rounded up; the takes themselves take about 0.1 GB.
+const FRAME_BYTES: f64 = 15_000.0;
+const TAKES_BYTES: f64 = 0.2e9;
 
 fn takes_or_all(t: &[String]) -> Result<Vec<String>> {
     if t.is_empty() {
@@ -90,9 +109,11 @@ pub fn run(a: Args) -> Result<()> {
             a.data.display()
         );
     }
-    if a.clip_len == 0 || a.stride == 0 {
-        bail!("--clip-len and --stride must be at least 1");
-    }
+    crate::output::check_dir("--out", &a.out, &OUTPUTS, a.force)?;
+    crate::memory::check(
+        &format!("--clips {} x --clip-len {}", a.clips, a.clip_len),
+        TAKES_BYTES + a.clips as f64 * a.clip_len as f64 * FRAME_BYTES,
+    )?;
     let kb_takes = takes_or_all(&a.kb_takes)?;
     let gt_takes = takes_or_all(&a.gt_takes)?;
     let mut all: Vec<String> = kb_takes.iter().chain(&gt_takes).cloned().collect();
@@ -107,10 +128,20 @@ pub fn run(a: Args) -> Result<()> {
         .flat_map(|t| take(t).pairs.iter())
         .filter(|p| close(p, a.max_pelvis))
         .collect();
+    if eligible.is_empty() {
+        bail!(
+            "no frame of takes {} has the pelvises closer than --max-pelvis {} m; the dancers' \
+             pelvises are about 0.3 to 1 m apart: ask for a larger --max-pelvis (default 1)",
+            gt_takes.join(","),
+            a.max_pelvis
+        );
+    }
     if eligible.len() < a.gt {
         bail!(
-            "only {} close frames in takes {}; ask for fewer with --gt",
+            "only {} close frames (pelvises closer than --max-pelvis {} m) in takes {}; ask for \
+             fewer with --gt, or a larger --max-pelvis",
             eligible.len(),
+            a.max_pelvis,
             gt_takes.join(",")
         );
     }

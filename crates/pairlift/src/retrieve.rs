@@ -50,13 +50,13 @@ enum Action {
 #[derive(clap::Args, Clone, Copy)]
 pub struct ViewArgs {
     /// Views a sample is projected under.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
     views: Option<usize>,
     /// Their smallest phi, radians (0 is straight above the pair).
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli_args::phi)]
     phi_min: Option<f64>,
     /// Their largest phi, radians.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli_args::phi)]
     phi_max: Option<f64>,
 }
 
@@ -72,12 +72,12 @@ impl ViewArgs {
             phi_min: self.phi_min.unwrap_or(d.phi_min),
             phi_max: self.phi_max.unwrap_or(d.phi_max),
         };
-        let pi = std::f64::consts::PI;
-        if s.count == 0
-            || !(0.0..=pi).contains(&s.phi_min)
-            || !(s.phi_min..=pi).contains(&s.phi_max)
-        {
-            bail!("views: need --views >= 1 and 0 <= --phi-min <= --phi-max <= pi");
+        if s.phi_min > s.phi_max {
+            bail!(
+                "--phi-min {} is above --phi-max {}: need 0 <= --phi-min <= --phi-max <= pi",
+                s.phi_min,
+                s.phi_max
+            );
         }
         Ok(Some(s))
     }
@@ -95,25 +95,28 @@ struct LiftArgs {
     #[arg(long, required = true)]
     out: Option<PathBuf>,
     /// Explanations a frame, each differing from every better one by at least --distinct.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = crate::cli_args::count::<usize>)]
     top: usize,
     /// How far apart in 3D two explanations must be: D_C (SPEC 8), metres.
-    #[arg(long, default_value_t = 0.10)]
+    #[arg(long, default_value_t = 0.10, value_parser = crate::cli_args::non_negative)]
     distinct: f64,
     /// Also write each sequence's best explanations as DIR/<sequence>.bvh (both persons).
     #[arg(long)]
     bvh_out: Option<PathBuf>,
     /// Candidates re-ranked by exact d_I.
-    #[arg(long, default_value_t = SearchSettings::default().shortlist)]
+    #[arg(long, default_value_t = SearchSettings::default().shortlist, value_parser = crate::cli_args::count::<usize>)]
     shortlist: usize,
     /// Coarse lists scanned.
-    #[arg(long, default_value_t = SearchSettings::default().probe)]
+    #[arg(long, default_value_t = SearchSettings::default().probe, value_parser = crate::cli_args::count::<usize>)]
     probe: usize,
     /// Best hits whose view is refined off the grid (a compass search on d_I) before choosing.
     #[arg(long, default_value_t = 4)]
     refine: usize,
     #[command(flatten)]
     views: ViewArgs,
+    /// Replace an existing --out file (and BVH files in --bvh-out).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(clap::Args)]
@@ -123,7 +126,7 @@ struct IndexArgs {
     #[command(flatten)]
     views: ViewArgs,
     /// Coarse lists (default: sqrt(entries / 100), 1 to 1024).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
     lists: Option<usize>,
 }
 
@@ -169,17 +172,20 @@ fn run_lift(a: LiftArgs) -> Result<()> {
         a.annotations.expect("clap requires --annotations"),
         a.out.expect("clap requires --out"),
     );
-    if a.top == 0 {
-        bail!("--top must be at least 1");
-    }
-    if !(a.distinct >= 0.0 && a.distinct.is_finite()) {
-        bail!("--distinct must be a distance in metres, at least 0");
-    }
     let search = SearchSettings {
-        probe: a.probe.max(1),
-        shortlist: a.shortlist.max(1),
+        probe: a.probe,
+        shortlist: a.shortlist,
         exact: 1,
     };
+    crate::output::check(
+        "--out",
+        &out,
+        &[("--annotations", &ann), ("--run", &run)],
+        a.force,
+    )?;
+    if let Some(dir) = &a.bvh_out {
+        crate::output::check_dir("--bvh-out", dir, &[], a.force)?;
+    }
     let seqs = read_annotations(&ann)?;
     let frames: Vec<(&str, i64, Ic)> = seqs
         .iter()
@@ -199,6 +205,12 @@ fn run_lift(a: LiftArgs) -> Result<()> {
     if frames.is_empty() {
         bail!("{}: no annotated frames", ann.display());
     }
+    // Every frame keeps room for --top explanations until all are written.
+    crate::memory::check(
+        &format!("--top {} over {} frames", a.top, frames.len()),
+        (frames.len() * std::mem::size_of::<pairlift::lifting::Explanation>()) as f64
+            * a.top as f64,
+    )?;
     let (db, opened) = open(&run, a.views.spec()?)?;
     if let Opened::Built(s) = opened {
         eprintln!(

@@ -42,29 +42,31 @@ pub struct Args {
     /// The frame of the BVH takes to seed from.
     #[arg(long, requires = "bvh")]
     frame: Option<usize>,
-    /// Joint mapping for --bvh (TOML or JSON; default: the CMU salsa mapping).
-    #[arg(long, requires = "bvh")]
-    mapping: Option<PathBuf>,
+    /// Joint mapping for --bvh: `pairlift` (the names `pairlift convert` writes, centimetres),
+    /// `salsa` (SPEC 9), or a mapping file (.toml or .json). Default: `pairlift` for files
+    /// with pairlift's joint names, else `salsa`.
+    #[arg(long, requires = "bvh", value_parser = crate::mapping::parse)]
+    mapping: Option<crate::mapping::Mapping>,
     /// The run folder to create.
     #[arg(long, required_unless_present = "resume")]
     out: Option<PathBuf>,
     /// Chains, run in parallel.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = crate::cli_args::count::<usize>)]
     chains: usize,
     /// Steps a chain.
-    #[arg(long, default_value_t = 1000)]
+    #[arg(long, default_value_t = 1000, value_parser = crate::cli_args::count::<u64>)]
     steps: u64,
     /// Steps between writes and checkpoints.
-    #[arg(long, default_value_t = 100)]
+    #[arg(long, default_value_t = 100, value_parser = crate::cli_args::count::<u64>)]
     block: u64,
     /// Warm-up steps a chain before sampling: the proposal scale adapts, nothing is recorded.
     #[arg(long, default_value_t = 500)]
     warmup: u64,
     /// Keep every N-th step.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = crate::cli_args::count::<u64>)]
     thin: u64,
     /// View samples m a likelihood (auxiliary variables of each chain).
-    #[arg(long, default_value_t = 16)]
+    #[arg(long, default_value_t = 16, value_parser = crate::cli_args::count::<usize>)]
     views: usize,
     /// auxiliary: the views move with the chain (the paper's view-marginalised posterior);
     /// frozen: drawn once a chain and kept (pairlift 0.1).
@@ -77,14 +79,16 @@ pub struct Args {
     reference: String,
     /// With --reference best-view: how much worse than the seed's best view (in d_I) a
     /// sample's best view may match at the reference level log f0.
-    #[arg(long, default_value_t = pairlift_core::sampler::run::REFERENCE_MARGIN)]
+    #[arg(long, default_value_t = pairlift_core::sampler::run::REFERENCE_MARGIN,
+        value_parser = crate::cli_args::non_negative)]
     reference_margin: f64,
     /// A clip-following move every N steps (0: none, the default): from the annotation the
     /// state matches best, towards its clip's next or previous frame.
     #[arg(long, default_value_t = 0)]
     clip_every: u64,
     /// The clip move's Gaussian widths as a fraction of the Gaussian proposal's.
-    #[arg(long, default_value_t = pairlift_core::sampler::clip::CLIP_WIDTH_SCALE)]
+    #[arg(long, default_value_t = pairlift_core::sampler::clip::CLIP_WIDTH_SCALE,
+        value_parser = crate::cli_args::positive)]
     clip_width_scale: f64,
     /// A data-driven jump every N steps (0: none, the default): to a pose lifted from one of
     /// --jump-pool annotations, refit to the run's skeleton, with the view it was annotated
@@ -92,7 +96,7 @@ pub struct Args {
     #[arg(long, default_value_t = 0)]
     jump_every: u64,
     /// Annotations lifted for the jump pool (spread evenly over the knowledge base).
-    #[arg(long, default_value_t = 200)]
+    #[arg(long, default_value_t = 200, value_parser = crate::cli_args::count::<usize>)]
     jump_pool: usize,
     /// A sweep of view moves every N steps.
     #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
@@ -103,26 +107,26 @@ pub struct Args {
     skeleton: Option<PathBuf>,
     /// Let bone lengths move (the paper's translation along the bone) within this many
     /// metres of the skeleton's. Default: fixed.
-    #[arg(long, value_name = "METRES")]
+    #[arg(long, value_name = "METRES", value_parser = crate::cli_args::positive)]
     bone_tolerance: Option<f64>,
     /// Random seed; with the chain index it fixes every random stream.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Truncation constant c of eq. 11.
-    #[arg(long, default_value_t = 100.0)]
+    #[arg(long, default_value_t = 100.0, value_parser = crate::cli_args::above_one)]
     c: f64,
     /// Proposal: velocity (eq. 12) or gaussian.
     #[arg(long, default_value = "velocity", value_parser = ["velocity", "gaussian"])]
     proposal: String,
     /// Scale the proposal widths sigma_0.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::cli_args::positive)]
     width_scale: f64,
     /// The likelihood bandwidth sigma_l (the paper's and SPEC 6's is 0.01).
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = 0.01, value_parser = crate::cli_args::positive)]
     sigma_l: f64,
     /// Scale of the lifted annotated motion in the velocity-biased proposal (1 = eq. 12 as
     /// written, which stalls: see docs/sampler.md).
-    #[arg(long, default_value_t = 0.1)]
+    #[arg(long, default_value_t = 0.1, value_parser = crate::cli_args::non_negative)]
     velocity_scale: f64,
     /// Use Akhter & Black's joint-angle limits from this jointAngleModel_v2.mat (your copy).
     #[arg(long, value_name = "MAT")]
@@ -139,8 +143,46 @@ pub struct Args {
     #[arg(long, hide = true)]
     interrupt_after_blocks: Option<u64>,
     /// Threads (default: all cores); the output does not depend on it.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
     threads: Option<usize>,
+}
+
+/// The pose-pairs of a BVH pair of takes, person A's file then person B's, each one person.
+fn bvh_seed_pairs(
+    a: &std::path::Path,
+    b: &std::path::Path,
+    mapping: Option<&crate::mapping::Mapping>,
+) -> Result<Vec<PosePair>> {
+    // pairlift writes BVH in centimetres unless told otherwise (convert --bvh-unit).
+    let one = |p: &std::path::Path| -> Result<Vec<pairlift_core::skeleton::Person>> {
+        let (mut persons, _) = crate::mapping::bvh_persons(p, mapping, 100.0)?;
+        if persons.len() != 1 {
+            bail!(
+                "{}: holds {} persons; --bvh takes one file a person (convert -o A.bvh -o B.bvh \
+                 writes them so)",
+                p.display(),
+                persons.len()
+            );
+        }
+        Ok(persons.remove(0))
+    };
+    let (pa, pb) = (one(a)?, one(b)?);
+    pairlift_io::bvh::pair_takes(&pa, &pb).with_context(|| {
+        format!(
+            "pairing {} (person A) with {} (person B)",
+            a.display(),
+            b.display()
+        )
+    })
+}
+
+/// How run.json names a mapping.
+fn mapping_name(m: &crate::mapping::Mapping) -> Value {
+    match m {
+        crate::mapping::Mapping::Pairlift => json!("pairlift"),
+        crate::mapping::Mapping::Salsa => json!("salsa"),
+        crate::mapping::Mapping::File(p) => json!(p),
+    }
 }
 
 pub fn load_seeds(a: &Args) -> Result<(Vec<PosePair>, Value)> {
@@ -149,15 +191,12 @@ pub fn load_seeds(a: &Args) -> Result<(Vec<PosePair>, Value)> {
         if pairs.is_empty() {
             bail!("{}: no pose-pairs to seed from", p.display());
         }
+        crate::pair_check::check(&p.display().to_string(), &pairs)?;
         return Ok((pairs, json!({"seeds": p})));
     }
     if a.bvh.len() == 2 {
         let frame = a.frame.context("--bvh needs --frame F")?;
-        let m = match &a.mapping {
-            Some(p) => pairlift_io::bvh::JointMapping::read(p)?,
-            None => pairlift_io::bvh::JointMapping::cmu_salsa(),
-        };
-        let pairs = pairlift_io::bvh::load_pair(&a.bvh[0], &a.bvh[1], &m)?;
+        let pairs = bvh_seed_pairs(&a.bvh[0], &a.bvh[1], a.mapping.as_ref())?;
         let pair = *pairs.get(frame).with_context(|| {
             format!(
                 "{}: frame {frame} asked for, the takes have {} frames",
@@ -165,12 +204,58 @@ pub fn load_seeds(a: &Args) -> Result<(Vec<PosePair>, Value)> {
                 pairs.len()
             )
         })?;
+        crate::pair_check::check(&format!("{} frame {frame}", a.bvh[0].display()), &[pair])?;
         return Ok((
             vec![pair],
-            json!({"bvh": a.bvh, "frame": frame, "mapping": a.mapping}),
+            json!({"bvh": a.bvh, "frame": frame, "mapping": a.mapping.as_ref().map(mapping_name)}),
         ));
     }
     bail!("no seed: give --seeds PAIRS.json, or --bvh A.bvh B.bvh --frame F")
+}
+
+/// Bytes a chain takes, and each of its view samples, measured as the slope of the peak
+/// resident memory of `sample --steps 1 --warmup 0` over 20,000 to 40,000 chains (10.5 kB a
+/// chain at --views 1) and views (2.2 kB a view at --chains 1), rounded up.
+const CHAIN_BYTES: f64 = 11_000.0;
+const VIEW_BYTES: f64 = 2_400.0;
+
+/// The memory a new run of `a` needs: its chains with their view samples, and one block of
+/// records in memory before it is written.
+fn run_bytes(a: &Args) -> f64 {
+    let per_block = a.block.min(a.steps) / a.thin + 1;
+    let record = std::mem::size_of::<pairlift_core::sampler::pair::Record>() as f64;
+    a.chains as f64 * (CHAIN_BYTES + a.views as f64 * VIEW_BYTES + per_block as f64 * record)
+}
+
+/// What a new run is refused for before anything is read or written: options that do nothing,
+/// --thin above --steps, a request that does not fit in memory, a place it cannot be written.
+fn check_new_run(a: &Args, out: &std::path::Path, ann: &std::path::Path) -> Result<()> {
+    if a.bvh.is_empty() && (a.frame.is_some() || a.mapping.is_some()) {
+        bail!(
+            "--frame and --mapping choose the seed of --bvh A.bvh B.bvh; without --bvh they do nothing"
+        );
+    }
+    if a.thin > a.steps {
+        bail!(
+            "--thin {} keeps every {}-th step of --steps {}: no sample would be written; ask for \
+             --thin at most --steps",
+            a.thin,
+            a.thin,
+            a.steps
+        );
+    }
+    crate::memory::check(
+        &format!("--chains {} with --views {}", a.chains, a.views),
+        run_bytes(a),
+    )?;
+    if !ann.is_file() {
+        bail!("--annotations {}: no such file", ann.display());
+    }
+    // An existing run folder is the run code's to judge (it points to --resume).
+    if crate::output::is_run_folder(out) {
+        return Ok(());
+    }
+    crate::output::check_dir("--out", out, &[], false)
 }
 
 pub fn run_cmd(a: Args) -> Result<()> {
@@ -220,12 +305,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
         None => {
             let out = a.out.clone().expect("clap requires --out");
             let ann = a.annotations.clone().expect("clap requires --annotations");
-            if a.chains == 0 || a.steps == 0 {
-                bail!("--chains and --steps must be at least 1");
-            }
-            if !(a.c > 1.0 && a.width_scale > 0.0 && a.sigma_l > 0.0) {
-                bail!("--c must be above 1, --width-scale and --sigma-l above 0");
-            }
+            check_new_run(&a, &out, &ann)?;
             let (mut seeds, seed_src) = load_seeds(&a)?;
             if let Some(p) = &a.skeleton {
                 let sk = pairlift_io::json::read_skeleton(p)?;
@@ -234,23 +314,17 @@ pub fn run_cmd(a: Args) -> Result<()> {
                     .map(|s| fk(&sk.refit(&gauge_params(s))))
                     .collect();
             }
-            if !(a.reference_margin.is_finite() && a.reference_margin >= 0.0) {
-                bail!(
-                    "--reference-margin must be a finite number >= 0, got {}",
-                    a.reference_margin
-                );
-            }
             if let Some(t) = a.bone_tolerance
-                && !(t.is_finite() && t > 0.0 && t <= 0.2)
+                && t > 0.2
             {
                 bail!("--bone-tolerance must be above 0 and at most 0.2 m, got {t}");
             }
             let mut settings = SampleSettings {
                 chains: a.chains,
                 steps: a.steps,
-                block: a.block.max(1),
-                thin: a.thin.max(1),
-                views: a.views.max(1),
+                block: a.block,
+                thin: a.thin,
+                views: a.views,
                 seed: a.seed,
                 c: a.c,
                 proposal: if a.proposal == "gaussian" {
@@ -281,12 +355,6 @@ pub fn run_cmd(a: Args) -> Result<()> {
             settings.clip.every = a.clip_every;
             settings.jump.every = a.jump_every;
             settings.jump.pool = a.jump_pool;
-            if !(a.clip_width_scale.is_finite() && a.clip_width_scale > 0.0) {
-                bail!(
-                    "--clip-width-scale must be above 0, got {}",
-                    a.clip_width_scale
-                );
-            }
             settings.clip.sigma = Widths::DEFAULT.scaled(a.clip_width_scale);
             settings.widths = settings.widths.scaled(a.width_scale);
             settings.velocity.sigma0 = settings.velocity.sigma0.scaled(a.width_scale);

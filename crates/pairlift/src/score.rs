@@ -46,7 +46,7 @@ fn parse_view(s: &str) -> std::result::Result<View, String> {
             .filter(|x| x.is_finite())
             .ok_or_else(|| format!("{t:?} is not a finite number"))
     };
-    Ok(View::new(num(a)?, num(b)?))
+    Ok(View::new(num(a)?, crate::cli_args::check_phi(num(b)?)?))
 }
 
 fn finite_or_null(x: f64) -> Value {
@@ -60,6 +60,7 @@ pub fn run(a: Args) -> Result<()> {
     if pairs.is_empty() {
         bail!("{}: no pose-pairs to score", a.pairs.display());
     }
+    crate::pair_check::check(&a.pairs.display().to_string(), &pairs)?;
     let cands = if a.exact {
         Candidates::Exact
     } else {
@@ -70,7 +71,8 @@ pub fn run(a: Args) -> Result<()> {
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut matches: Vec<ViewMatch> = Vec::with_capacity(a.views.len());
-    for pair in &pairs {
+    let mut zero = Vec::new();
+    for (k, pair) in pairs.iter().enumerate() {
         let pe = prior.evaluate(pair, &ik(pair));
         let ll = lik.log_likelihood(pair, &a.views, &mut matches);
         let mut obj = json!({
@@ -91,6 +93,7 @@ pub fn run(a: Args) -> Result<()> {
                     .collect();
             }
             Err(e) => {
+                zero.push(format!("pair #{k}: {e}"));
                 obj["log_likelihood"] = Value::Null;
                 obj["views"] = json!([]);
                 obj["error"] = json!(format!("density zero: {e}"));
@@ -99,5 +102,12 @@ pub fn run(a: Args) -> Result<()> {
         writeln!(out, "{obj}")?;
     }
     out.flush()?;
+    if let Some(first) = zero.first() {
+        bail!(
+            "{} of {} pairs have density zero (their lines say \"error\"); the first: {first}",
+            zero.len(),
+            pairs.len()
+        );
+    }
     Ok(())
 }

@@ -26,17 +26,26 @@ pub struct Args {
     #[arg(long, requires = "sequence")]
     frame: Option<i64>,
     /// Lift this many annotations spread over the file and keep the best fit that is valid.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
     best: Option<usize>,
     /// Where to write the seed (pairlift.posepairs3d).
     #[arg(long)]
     out: PathBuf,
     /// The largest interpenetration a seed may keep, metres.
-    #[arg(long, default_value_t = 0.05)]
+    #[arg(long, default_value_t = 0.05, value_parser = crate::cli_args::non_negative)]
     max_penetration: f64,
+    /// Replace an existing output file.
+    #[arg(long)]
+    force: bool,
 }
 
 pub fn run(a: Args) -> Result<()> {
+    crate::output::check(
+        "--out",
+        &a.out,
+        &[("--annotations", &a.annotations)],
+        a.force,
+    )?;
     let seqs = pairlift_io::json::read_annotations(&a.annotations)?;
     let all: Vec<(String, i64, _)> = seqs
         .iter()
@@ -62,7 +71,7 @@ pub fn run(a: Args) -> Result<()> {
                 })?;
             vec![k]
         }
-        (_, _, Some(n)) if n > 0 => (0..n.min(all.len()))
+        (_, _, Some(n)) => (0..n.min(all.len()))
             .map(|k| k * all.len() / n.min(all.len()))
             .collect(),
         _ => bail!("choose the annotation with --sequence S --frame F, or ask for --best N"),

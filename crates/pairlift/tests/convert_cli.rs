@@ -99,7 +99,7 @@ fn pose_pairs_through_every_format() {
     for f in ["c.npy", "c.npz"] {
         let (ok, out) = pairlift(&["convert", s(&src), "-o", s(&j(f))]);
         assert!(ok, "{out}");
-        assert!(pairlift(&["convert", s(&j(f)), "-o", s(&j("c.json"))]).0);
+        assert!(pairlift(&["convert", s(&j(f)), "-o", s(&j("c.json")), "--force"]).0);
         assert!(max_err(&src, &j("c.json")) < 1e-6, "{f}");
     }
     // --to where the extension says nothing.
@@ -180,12 +180,12 @@ fn salsa_and_asf_amc_takes() {
         s(&d.join("m.npz")),
     ]);
     assert!(ok, "{msg}");
-    let (ok, msg) = pairlift(&["convert", s(&asf), s(&b), "-o", s(&d.join("m.npz"))]);
+    let (ok, msg) = pairlift(&["convert", s(&asf), s(&b), "-o", s(&d.join("none.npz"))]);
     assert!(
         !ok && msg.contains("an .asf input must be followed by its .amc"),
         "{msg}"
     );
-    let (ok, msg) = pairlift(&["convert", s(&asf), s(&amc), "-o", s(&d.join("m.npz"))]);
+    let (ok, msg) = pairlift(&["convert", s(&asf), s(&amc), "-o", s(&d.join("none.npz"))]);
     assert!(!ok && msg.contains("holds one person"), "{msg}");
 }
 
@@ -200,7 +200,7 @@ fn posetrack_frames_left_out_are_reported() {
     let (ok, msg) = pairlift(&["convert", s(&f), "-o", s(&out)]);
     assert!(!ok);
     assert!(
-        msg.contains("left out 3 (1 missing joint, 2 persons)"),
+        msg.contains("left out 3 (1 missing joint, 2 wrong person count)"),
         "{msg}"
     );
     assert!(
@@ -227,7 +227,14 @@ fn posetrack_frames_left_out_are_reported() {
         serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(r["kept"], 1);
     assert_eq!(r["left_out"].as_array().unwrap().len(), 2);
-    let (ok, msg) = pairlift(&["convert", s(&f), "-o", s(&out), "--tracks", "3"]);
+    let (ok, msg) = pairlift(&[
+        "convert",
+        s(&f),
+        "-o",
+        s(&d.join("t.json")),
+        "--tracks",
+        "3",
+    ]);
     assert!(
         !ok && msg.contains("--tracks takes two different ids"),
         "{msg}"
@@ -309,7 +316,7 @@ fn openpose_folder_to_annotations() {
         "convert",
         s(&clip.join("clip_000000000000_keypoints.json")),
         "-o",
-        s(&out),
+        s(&d.join("single.json")),
     ]);
     assert!(
         !ok && msg.contains("an OpenPose file; convert its folder"),
@@ -354,7 +361,7 @@ fn bad_inputs_fail_cleanly_and_write_nothing() {
         ),
         (
             vec![s(&src).into(), "--mapping".into(), "nothing.toml".into()],
-            "pose-pairs come from one file".into(),
+            "nor a mapping file that exists".into(),
         ),
     ];
     std::fs::write(d.join("a.txt"), "x").unwrap();

@@ -132,7 +132,7 @@ fn lift_explains_every_frame_and_keeps_its_index() {
     // Other views than the index's: refused, and named.
     let lift_to = |extra: &[&str]| {
         let mut args = vec!["lift", "--run", s(&run_dir), "--annotations", s(&ann)];
-        args.extend_from_slice(&["--out", s(&out2)]);
+        args.extend_from_slice(&["--out", s(&out2), "--force"]);
         args.extend_from_slice(extra);
         run(&args)
     };

@@ -131,11 +131,11 @@ fn prepare_refuses_bad_inputs_by_name() {
         ),
         (
             &["--gt-takes", "01", "--kb-takes", "01", "--gt", "100000"],
-            "close frames in takes 01; ask for fewer with --gt",
+            "close frames (pelvises closer than --max-pelvis 1 m) in takes 01; ask for fewer with --gt",
         ),
         (
             &["--clip-len", "0"],
-            "--clip-len and --stride must be at least 1",
+            "invalid value '0' for '--clip-len <CLIP_LEN>': must be at least 1",
         ),
         (
             &[

@@ -194,7 +194,7 @@ fn a_seed_of_density_zero_is_refused_and_leaves_no_folder() {
         pairlift::io::json::annotations_json(&pairlift::demo_annotations(1)),
     )
     .unwrap();
-    // Every joint on one spot: more than 8 invalid joints, and no local frame.
+    // Every joint on one spot: refused as no pose-pair at all, before any sampling.
     let seed = dir.join("seed.json");
     let zero = pairlift::core::PosePair([glam::DVec3::ZERO; 34]);
     std::fs::write(&seed, pairlift::io::json::posepairs_json(&[zero])).unwrap();
@@ -212,9 +212,7 @@ fn a_seed_of_density_zero_is_refused_and_leaves_no_folder() {
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        !o.status.success()
-            && err.contains("density zero")
-            && err.contains("joints break their limits"),
+        !o.status.success() && err.contains("pair #0") && err.contains("all at one point"),
         "{err}"
     );
     assert!(!err.contains("panicked"));

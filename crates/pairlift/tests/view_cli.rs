@@ -337,28 +337,30 @@ fn broken(dir: &Path) -> (u16, String, u16, String) {
 
 #[test]
 fn a_missing_or_malformed_run_folder_gives_a_clear_page() {
+    // No run folder at all (missing, a demo folder, an empty folder): refused at once, no server.
+    let refused = |dir: &Path| -> String {
+        let o = Command::new(BIN)
+            .args(["view", dir.to_str().unwrap(), "--port", "0"])
+            .output()
+            .unwrap();
+        assert!(!o.status.success() && o.stdout.is_empty(), "{o:?}");
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
     let missing = tmp("missing");
-    let (code, page, api, err) = broken(&missing);
-    assert_eq!((code, api), (500, 500));
+    let err = refused(&missing);
     assert!(
-        page.contains("cannot show this run folder") && page.contains("no such folder"),
-        "{page}"
-    );
-    assert!(err.contains(missing.to_str().unwrap()), "{err}");
-
-    let good = demo("broken");
-    let (_, page, _, err) = broken(good.parent().unwrap());
-    assert!(
-        err.contains("this is a demo folder") && page.contains("demo folder"),
+        err.contains("no such folder") && err.contains(missing.to_str().unwrap()),
         "{err}"
     );
+    let good = demo("broken");
+    let err = refused(good.parent().unwrap());
+    assert!(err.contains("this is a demo folder"), "{err}");
     let empty = tmp("empty");
     std::fs::create_dir_all(&empty).unwrap();
-    let (_, page, _, err) = broken(&empty);
-    assert!(
-        page.contains("run.json") && err.contains("run.json"),
-        "{err}"
-    );
+    let err = refused(&empty);
+    assert!(err.contains("run.json"), "{err}");
+
+    // A run folder with damaged files: served, the error on the page.
 
     let copy = |name: &str| -> PathBuf {
         let d = tmp(name);
@@ -411,7 +413,8 @@ fn a_missing_or_malformed_run_folder_gives_a_clear_page() {
     );
 
     // The error page quotes file names and messages safely.
-    let d = tmp("<script>");
+    let d = copy("<script>");
+    std::fs::write(d.join("run.json"), "{not json").unwrap();
     let (_, page, _, _) = broken(&d);
     assert!(!page.contains("<script>") && page.contains("&lt;script&gt;"));
     for name in [
@@ -422,6 +425,7 @@ fn a_missing_or_malformed_run_folder_gives_a_clear_page() {
         "not-npy",
         "short-csv",
         "bad-csv",
+        "<script>",
     ] {
         let _ = std::fs::remove_dir_all(tmp(name));
     }

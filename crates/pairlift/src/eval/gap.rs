@@ -38,7 +38,7 @@ pub struct GapArgs {
     #[arg(long, value_enum, value_delimiter = ',', default_value = "dc,di3")]
     metric: Vec<MetricArg>,
     /// Sample counts N (comma-separated; clamped to the run's samples).
-    #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000")]
+    #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000", value_parser = crate::cli_args::count::<usize>)]
     at: Vec<usize>,
     /// Bootstrap replicates (0: no interval).
     #[arg(long, default_value_t = REPLICATES)]
@@ -46,6 +46,9 @@ pub struct GapArgs {
     /// Also write the figures here as JSON.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Replace an existing --json file.
+    #[arg(long)]
+    force: bool,
 }
 
 /// A metric as named on the command line.
@@ -105,6 +108,14 @@ fn run_seeds(dir: &Path) -> Result<Vec<PosePair>> {
 
 /// Runs `pairlift eval gap`.
 pub fn run(a: GapArgs) -> Result<()> {
+    if let Some(p) = &a.json {
+        crate::output::check(
+            "--json",
+            p,
+            &[("--ground-truth", &a.ground_truth), ("--oracle", &a.oracle)],
+            a.force,
+        )?;
+    }
     let gt = pairlift_io::json::read_posepairs(&a.ground_truth).context(
         "--ground-truth: give the ground_truth.json that `pairlift prepare salsa` writes",
     )?;

@@ -166,6 +166,17 @@ fn serve(server: &tiny_http::Server, app: &App, port: u16) {
 
 /// Runs `pairlift view` until Ctrl-C (or SIGTERM), then stops a running restart cleanly.
 pub fn run(a: Args) -> Result<()> {
+    // A folder that is no run folder at all (missing, or without run.json) is refused at once;
+    // one whose files are damaged or still being written is served, with its error on the page.
+    if !a.run.join("run.json").is_file() {
+        let sources = data::Sources::new(std::fs::canonicalize(&a.run).unwrap_or(a.run.clone()));
+        if let Err(e) = sources.get(0) {
+            anyhow::bail!(
+                "{}: not a run folder ({e:#}); give a folder written by `pairlift sample`",
+                a.run.display()
+            );
+        }
+    }
     let viewer = Viewer::start(a.run.clone(), a.port)?;
     println!(
         "pairlift view: {} (run folder {}; Ctrl-C to stop)",

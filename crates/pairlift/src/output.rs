@@ -1,0 +1,130 @@
+//! The one check every command makes of the files and folders it is about to write: an output
+//! is never one of the command's inputs, an existing file is replaced only with `--force`, a run
+//! folder is never written into, and the place must be writable, all before any work is done.
+
+use anyhow::{Context, Result, bail};
+use std::path::{Path, PathBuf};
+
+/// Whether `dir` is a sample run folder (it holds run.json and samples.npy).
+pub fn is_run_folder(dir: &Path) -> bool {
+    dir.join("run.json").is_file() && dir.join("samples.npy").is_file()
+}
+
+/// The path `p` will have once written: its parent resolved through links, then its name.
+/// `None` where the parent does not exist (then nothing there can be an input either).
+fn resolved(p: &Path) -> Option<PathBuf> {
+    if let Ok(c) = std::fs::canonicalize(p) {
+        return Some(c);
+    }
+    let parent = match p.parent() {
+        Some(q) if !q.as_os_str().is_empty() => q,
+        _ => Path::new("."),
+    };
+    Some(std::fs::canonicalize(parent).ok()?.join(p.file_name()?))
+}
+
+/// The folder an output file goes into.
+fn parent_of(p: &Path) -> &Path {
+    match p.parent() {
+        Some(q) if !q.as_os_str().is_empty() => q,
+        _ => Path::new("."),
+    }
+}
+
+/// Checks an output file `out` before the command reads or computes anything: not one of
+/// `inputs` (each `(flag, path)`, compared after resolving links), not inside a run folder,
+/// not an existing file unless `force`, not a folder, and in a folder that exists and can be
+/// written.
+pub fn check(flag: &str, out: &Path, inputs: &[(&str, &Path)], force: bool) -> Result<()> {
+    let target = resolved(out);
+    for (name, input) in inputs {
+        if let (Some(t), Ok(i)) = (&target, std::fs::canonicalize(input))
+            && *t == i
+        {
+            bail!(
+                "{flag} {}: this is the command's input ({name} {}); writing it would destroy \
+                 the input: choose another {flag}",
+                out.display(),
+                input.display()
+            );
+        }
+    }
+    if out.is_dir() {
+        bail!("{flag} {}: is a folder; give a file name", out.display());
+    }
+    let dir = parent_of(out);
+    if is_run_folder(dir) {
+        bail!(
+            "{flag} {}: inside the run folder {}; pairlift does not write into run folders: \
+             choose a place outside it",
+            out.display(),
+            dir.display()
+        );
+    }
+    if out.exists() && !force {
+        bail!(
+            "{flag} {}: exists already; pass --force to replace it, or choose another {flag}",
+            out.display()
+        );
+    }
+    writable(flag, dir)
+}
+
+/// Checks an output folder `out` that a command creates or fills: never a run folder (not even
+/// with `force`: its samples would be mixed with other files), and a folder that already holds
+/// any of `names` only with `force`.
+pub fn check_dir(flag: &str, out: &Path, names: &[&str], force: bool) -> Result<()> {
+    if out.exists() && !out.is_dir() {
+        bail!("{flag} {}: is a file, not a folder", out.display());
+    }
+    if is_run_folder(out) {
+        bail!(
+            "{flag} {}: is a sample run folder (run.json, samples.npy); pairlift does not write \
+             into run folders, not even with --force: choose another {flag}",
+            out.display()
+        );
+    }
+    if out.is_dir() {
+        let there: Vec<&str> = names
+            .iter()
+            .copied()
+            .filter(|n| out.join(n).exists())
+            .collect();
+        if !there.is_empty() && !force {
+            bail!(
+                "{flag} {}: holds {} already; pass --force to replace them, or choose another {flag}",
+                out.display(),
+                there.join(", ")
+            );
+        }
+        return writable(flag, out);
+    }
+    let mut up = parent_of(out);
+    while !up.exists() {
+        up = parent_of(up);
+    }
+    if is_run_folder(up) {
+        bail!(
+            "{flag} {}: inside the run folder {}; choose a place outside it",
+            out.display(),
+            up.display()
+        );
+    }
+    writable(flag, up)
+}
+
+/// Whether a file can be created in `dir`: tried with a small file, removed at once (a
+/// read-only file system or a folder without write permission is found before any work).
+fn writable(flag: &str, dir: &Path) -> Result<()> {
+    if !dir.is_dir() {
+        bail!(
+            "{flag}: the folder {} does not exist; create it first",
+            dir.display()
+        );
+    }
+    let probe = dir.join(format!(".pairlift-write-test-{}", std::process::id()));
+    std::fs::write(&probe, b"")
+        .with_context(|| format!("{flag}: cannot write in {}", dir.display()))?;
+    let _ = std::fs::remove_file(&probe);
+    Ok(())
+}
