@@ -112,7 +112,7 @@ pub struct Args {
     /// Random seed; with the chain index it fixes every random stream.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Truncation constant c of eq. 11.
+    /// Truncation constant c of eq. 11 (above 1; inf: no truncation).
     #[arg(long, default_value_t = 100.0, value_parser = crate::cli_args::above_one)]
     c: f64,
     /// Proposal: velocity (eq. 12) or gaussian.
