@@ -359,6 +359,9 @@ fn print_table(r: &Value) {
 }
 
 pub fn run_cmd(a: Args) -> Result<()> {
+    if let Some(p) = &a.json {
+        crate::output::check_report("--json", p)?;
+    }
     let data = match &a.data {
         Some(d) => d.clone(),
         None => salsa_dir().context(

@@ -313,6 +313,9 @@ fn top1(
 }
 
 pub fn run(a: Args) -> Result<()> {
+    if let Some(p) = &a.report {
+        crate::output::check_report("--report", p)?;
+    }
     let t0 = Instant::now();
     let q = a.quick;
     let clips = a.clips.unwrap_or(if q { 15 } else { 75 });
@@ -624,13 +627,8 @@ pub struct BenchArgs {
 }
 
 pub fn run_bench(a: BenchArgs) -> Result<()> {
-    if a.samples == 0
-        || a.views == 0
-        || a.queries == 0
-        || a.probes.contains(&0)
-        || a.shortlists.contains(&0)
-    {
-        bail!("--samples, --views, --queries, --probes and --shortlists must be at least 1");
+    if let Some(p) = &a.report {
+        crate::output::check_report("--report", p)?;
     }
     let takes = takes(&a.split.data, &a.split.kb_takes, &a.split.test_takes)?;
     let base = close_frames(&takes, &a.split.kb_takes, a.samples);

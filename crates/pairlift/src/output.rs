@@ -70,6 +70,28 @@ pub fn check(flag: &str, out: &Path, inputs: &[(&str, &Path)], force: bool) -> R
     writable(flag, dir)
 }
 
+/// Checks a report or measurement file (`--report` of the evaluations, `bench --json`) before
+/// the long computation. These are rewritten in place by design (the README's recipes
+/// regenerate docs/results/*.md), so no `--force`; but never inside a run folder, and writable
+/// where their folder exists already (the command may create it, as its `--out`).
+pub fn check_report(flag: &str, out: &Path) -> Result<()> {
+    if out.is_dir() {
+        bail!("{flag} {}: is a folder; give a file name", out.display());
+    }
+    let dir = parent_of(out);
+    if is_run_folder(dir) {
+        bail!(
+            "{flag} {}: inside the run folder {}; choose a place outside it",
+            out.display(),
+            dir.display()
+        );
+    }
+    if dir.is_dir() {
+        writable(flag, dir)?;
+    }
+    Ok(())
+}
+
 /// Checks an output folder `out` that a command creates or fills: never a run folder (not even
 /// with `force`: its samples would be mixed with other files), and a folder that already holds
 /// any of `names` only with `force`.

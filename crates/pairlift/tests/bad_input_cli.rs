@@ -274,6 +274,8 @@ fn every_audit_row_is_a_clear_error() {
         ("demo-chains0", vec!["demo", "--out", "dm", "--chains", "0"], vec!["--chains", "at least 1"]),
         ("demo-force-run", vec!["demo", "--out", "run", "--force", "--steps", "10"], vec!["sample run folder", "not even with --force"]),
         ("demo-into-run", vec!["demo", "--out", "run", "--steps", "10"], vec!["sample run folder"]),
+        ("report-into-run", vec!["bench", "--json", "run/bench.json"], vec!["inside the run folder"]),
+        ("lift-report-into-run", vec!["lift", "bench", "--data", "salsa", "--report", "run/r.md"], vec!["inside the run folder"]),
         ("view-norun", vec!["view", "nosuch", "--port", "0"], vec!["nosuch", "no such folder"]),
         ("view-notrun", vec!["view", "plain", "--port", "0"], vec!["plain", "not a run folder"]),
     ];

@@ -245,6 +245,9 @@ struct CoverageCache {
 }
 
 pub fn run(a: SalsaArgs) -> Result<()> {
+    if let Some(p) = &a.report {
+        crate::output::check_report("--report", p)?;
+    }
     let t0 = Instant::now();
     let revision = report::revision();
     // The command as a user types it (the program's own path replaced by its name).
