@@ -2,6 +2,8 @@
 //! the run folder under crashes: each bad input ends as a clear error (non-zero exit, the words
 //! that say what is wrong, never a panic or Rust's `Some(..)`/`None`), quickly, and writes
 //! nothing; docs/refusals.md lists them. The inputs are small hand-made files in a temp dir.
+//! Linux: one case writes under /proc (read-only even for root), one through a symlink.
+#![cfg(target_os = "linux")]
 
 use pairlift_core::PosePair;
 use pairlift_io::json::{annotations_json, posepairs_json};
@@ -103,6 +105,8 @@ fn fixtures(d: &Path) {
     pairlift_io::npy::write_pairs_npy(&d.join("zeros.npy"), &zeros).unwrap();
     write(d, "exist.json", "keep me");
     write(d, "afile", "a file");
+    // A link to an input: writing through it would destroy the input all the same.
+    std::os::unix::fs::symlink(d.join("ann.json"), d.join("link.json")).unwrap();
 
     // A folder that is neither a run folder nor an OpenPose folder.
     std::fs::create_dir_all(d.join("plain")).unwrap();
@@ -245,6 +249,7 @@ fn every_audit_row_is_a_clear_error() {
         ("asf-swapped", vec!["convert", "x.amc", "x.asf", "-o", "x.json"], vec!["comes after its .asf"]),
         ("seedexist", swap(seed(&["--best", "2"]), "s.json", "exist.json"), vec!["exist.json", "exists already", "--force"]),
         ("seedself", vec!["seed", "--annotations", "ann.json", "--best", "2", "--out", "ann.json", "--force"], vec!["the command's input", "--annotations"]),
+        ("seedself-link", swap(seed(&["--best", "2", "--force"]), "s.json", "link.json"), vec!["the command's input", "--annotations"]),
         ("seed-best0", seed(&["--best", "0"]), vec!["--best", "at least 1"]),
         ("seed-pen-neg", seed(&["--best", "2", "--max-penetration=-1"]), vec!["--max-penetration", "0 or more"]),
         ("seed-pen-nan", seed(&["--best", "2", "--max-penetration", "nan"]), vec!["--max-penetration", "finite"]),
