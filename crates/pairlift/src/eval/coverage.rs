@@ -16,7 +16,9 @@ use std::time::Instant;
   pairlift eval coverage --ground-truth salsa/ground_truth.json --run salsa-run --at 1000,10000 --metrics C,I3,S
 
 Prints, for each metric, C(G, S) over the run's first N samples for each N of --at (exact:
-pruned by lower bounds, never approximated), and writes the same as JSON with --json.")]
+pruned by lower bounds, never approximated), and writes the same as JSON with --json. C is the
+mean, over the ground truth, of the distance to the nearest sample: D_C in metres, D_I3 and D_S
+unitless; lower is better.")]
 pub struct CoverageArgs {
     /// Ground-truth pose-pairs (pairlift.posepairs3d).
     #[arg(long)]
@@ -103,7 +105,11 @@ pub fn run(a: CoverageArgs) -> Result<()> {
         let (c, work) = coverage(metric, &gs, &ss, &at);
         let secs = t.elapsed().as_secs_f64();
         for (n, v) in at.iter().zip(&c) {
-            println!("{}  N = {n:>7}  C = {v:.5}", metric.name());
+            println!(
+                "{}  N = {n:>7}  C = {v:.5} ({}; lower is better)",
+                metric.name(),
+                metric.unit()
+            );
         }
         eprintln!(
             "{}: {} x {} pairs ({} distinct samples) in {secs:.1} s ({prep:.1} s preparing), {:.1} % of the distinct pairs scored exactly, {:.2} us a pair",
