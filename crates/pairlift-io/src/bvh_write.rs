@@ -1,6 +1,6 @@
 //! BVH export of pose-pairs: two characters in one file, or one character a file, with joint
 //! rotations derived from the joint positions so that [`crate::bvh`] (SPEC 9 forward kinematics)
-//! gives the positions back exactly (to the printed digits, far below 1e-4 m).
+//! and Blender's importer both give the positions back (to the printed digits, far below 1e-4 m).
 //!
 //! Each character is the 17-joint tree of SPEC 1, joints named as there (`A_`/`B_` before them in
 //! the two-character file, under a root `pair` that stays at the origin). OFFSETs are the rest
@@ -9,18 +9,22 @@
 //!
 //! Rotations: a joint with one child turns like that child's bone, by the swing-only frames of
 //! `pose` (the IK of SPEC 7: no twist, a bone's frame is its parent's times the swing from its
-//! rest direction); the pelvis has the root frame (hip line and pelvis -> spine), the thorax the
-//! spine -> thorax bone's frame; end joints (ankles, wrists, head) do not turn. One rotation cannot
-//! place three children whose angles vary, so the children of the pelvis and thorax (hips, spine,
-//! neck, shoulders) also carry `Xposition Yposition Zposition`, and so does the end joint of any
-//! bone whose length changes over the frames by more than [`LENGTH_TOLERANCE`] (samples may
-//! stretch bones; the salsa spine and shoulders do, being two BVH bones each), so the positions
-//! stay exact.
+//! rest direction); the pelvis has the root frame, the thorax its bone's frame; end joints
+//! (ankles, wrists, head) do not turn. One rotation cannot aim the three children of the pelvis
+//! or of the thorax, whose angles vary, so each of those children hangs from a zero-length
+//! helper joint `PARENT_to_CHILD` (OFFSET 0, rotations only) that turns like its bone: a common
+//! BVH idiom, and it leaves position channels to the joints that need them. Readers differ on
+//! position channels below the root (Blender takes them as the joint's translation in place of
+//! its OFFSET, others add them to it), so wherever a joint has them its OFFSET is 0 and the
+//! channels hold its whole local translation, which both readings agree on: the root (the pelvis
+//! of a one-character file, `pair` and each pelvis of the two-character file) and the end joint
+//! of any bone whose length changes over the frames by more than [`LENGTH_TOLERANCE`] (the salsa
+//! truth's spine and shoulders do, being two BVH bones each; a sampler v2 run's bones never do).
 
 use crate::bvh::{BvhError, JointMapping};
 use glam::{DMat3, DQuat, DVec3};
 use pairlift_core::pose::{REST_DIR, bone_lengths, ik_person, swing};
-use pairlift_core::skeleton::{NAMES, NJ, PARENT, Person, PosePair, joint, parent};
+use pairlift_core::skeleton::{NAMES, NJ, Person, PosePair, joint, parent};
 use std::fmt::Write as _;
 
 /// Largest change of a bone's length over the frames, in metres, that keeps rotation-only
@@ -57,18 +61,23 @@ pub fn export_mapping(prefix: &str, units_per_metre: f64) -> Result<JointMapping
     )
 }
 
-/// Whether joint `j` is a child of a joint with several children (the pelvis or the thorax).
-fn branch_child(j: usize) -> bool {
-    matches!(PARENT[j], Some(p) if p == joint::PELVIS || p == joint::THORAX)
+/// The children of joint `j`, in joint order.
+fn children(j: usize) -> impl Iterator<Item = usize> {
+    (1..NJ).filter(move |&c| parent(c) == j)
 }
 
 /// The only child of joint `j`, if it has exactly one.
 fn only_child(j: usize) -> Option<usize> {
-    let mut kids = (1..NJ).filter(|&c| parent(c) == j);
+    let mut kids = children(j);
     match (kids.next(), kids.next()) {
         (Some(c), None) => Some(c),
         _ => None,
     }
+}
+
+/// Whether joint `j` has several children (the pelvis and the thorax): each hangs from a helper.
+fn branches(j: usize) -> bool {
+    children(j).nth(1).is_some()
 }
 
 /// Euler angles (z, x, y), radians, with `Rz(z) Rx(x) Ry(y) = m` for a rotation `m`.
@@ -84,8 +93,9 @@ pub fn euler_zxy(m: &DMat3) -> (f64, f64, f64) {
     }
 }
 
-/// The world rotation of each BVH joint of a person (see the module doc).
-fn world_rotations(person: &Person) -> [DMat3; NJ] {
+/// The swing frames of a person's bones (`frame[c]` turns REST_DIR[c] onto bone c), the
+/// pelvis's being the root frame.
+fn bone_frames(person: &Person) -> [DMat3; NJ] {
     let mut q = [0.0; pairlift_core::pose::NP];
     ik_person(person, &mut q);
     let mut frame = [DQuat::IDENTITY; NJ];
@@ -94,24 +104,47 @@ fn world_rotations(person: &Person) -> [DMat3; NJ] {
         let o = pairlift_core::pose::bone_offset(c);
         frame[c] = frame[parent(c)] * swing(c, q[o], q[o + 1]);
     }
-    std::array::from_fn(|j| {
-        let f = if j == joint::PELVIS {
-            frame[0]
-        } else if let Some(c) = only_child(j) {
-            frame[c]
-        } else {
-            // The thorax (several children) and the end joints (none) keep their bone's frame.
-            frame[j]
-        };
-        DMat3::from_quat(f)
-    })
+    frame.map(DMat3::from_quat)
 }
 
-/// One character's hierarchy and its frames' channel values.
+/// What a BVH joint of a character stands for.
+#[derive(Clone, Copy)]
+enum Node {
+    /// A joint of the skeleton.
+    Joint(usize),
+    /// The zero-length helper at branching joint `at` that turns its child `child`.
+    Helper { at: usize, child: usize },
+}
+
+impl Node {
+    /// The skeleton joint where this BVH joint sits.
+    fn at(self) -> usize {
+        match self {
+            Node::Joint(j) | Node::Helper { at: j, .. } => j,
+        }
+    }
+
+    /// Its world rotation in a frame: the frame of the bone it aims.
+    fn world(self, frames: &[DMat3; NJ]) -> DMat3 {
+        match self {
+            Node::Helper { child, .. } => frames[child],
+            Node::Joint(j) => match only_child(j) {
+                Some(c) => frames[c],
+                // The pelvis (the root frame), the thorax (its bone's), the end joints.
+                None => frames[j],
+            },
+        }
+    }
+}
+
+/// One character's hierarchy (BVH joints in file order) and its frames' channel values.
 struct Character {
     prefix: String,
-    offsets: [DVec3; NJ],
-    positions: [bool; NJ],
+    nodes: Vec<Node>,
+    /// Each node's parent node (None for the character's pelvis).
+    parents: Vec<Option<usize>>,
+    offsets: Vec<DVec3>,
+    positions: Vec<bool>,
     rows: Vec<Vec<f64>>,
 }
 
@@ -127,9 +160,24 @@ impl Character {
                 stretch[j] |= (l - len0[j]).abs() > LENGTH_TOLERANCE;
             }
         }
-        let offsets: [DVec3; NJ] = std::array::from_fn(|j| REST_DIR[j] * len0[j] * units);
-        let positions: [bool; NJ] =
-            std::array::from_fn(|j| j == joint::PELVIS || stretch[j] || branch_child(j));
+        // The BVH joints depth first, a helper before each child of a branching joint.
+        let (mut nodes, mut parents) = (vec![Node::Joint(joint::PELVIS)], vec![None]);
+        Self::subtree(joint::PELVIS, 0, &mut nodes, &mut parents);
+        let positions: Vec<bool> = nodes
+            .iter()
+            .map(|n| match *n {
+                Node::Joint(j) => j == joint::PELVIS || stretch[j],
+                Node::Helper { .. } => false,
+            })
+            .collect();
+        let offsets: Vec<DVec3> = nodes
+            .iter()
+            .zip(&positions)
+            .map(|(n, &pos)| match *n {
+                Node::Joint(j) if !pos => REST_DIR[j] * len0[j] * units,
+                _ => DVec3::ZERO,
+            })
+            .collect();
         let mut rows = Vec::with_capacity(persons.len());
         for (f, p) in persons.iter().enumerate() {
             if !p.iter().all(|v| v.is_finite()) {
@@ -138,50 +186,79 @@ impl Character {
                     frame: f,
                 });
             }
-            let w = world_rotations(p);
-            let mut row = Vec::with_capacity(NJ * 6);
-            for j in 0..NJ {
-                let (wp, pp) = match PARENT[j] {
-                    Some(par) => (w[par], p[par]),
+            let frames = bone_frames(p);
+            let mut row = Vec::with_capacity(nodes.len() * 6);
+            for (k, n) in nodes.iter().enumerate() {
+                let (wp, pp) = match parents[k] {
+                    Some(q) => (nodes[q].world(&frames), p[nodes[q].at()]),
                     None => (DMat3::IDENTITY, DVec3::ZERO),
                 };
-                if positions[j] {
-                    let t = wp.transpose() * (p[j] - pp) * units - offsets[j];
+                if positions[k] {
+                    let t = wp.transpose() * (p[n.at()] - pp) * units;
                     row.extend(t.to_array());
                 }
-                let (z, x, y) = euler_zxy(&(wp.transpose() * w[j]));
+                let (z, x, y) = euler_zxy(&(wp.transpose() * n.world(&frames)));
                 row.extend([z.to_degrees(), x.to_degrees(), y.to_degrees()]);
             }
             rows.push(row);
         }
         Ok(Character {
             prefix: prefix.to_owned(),
+            nodes,
+            parents,
             offsets,
             positions,
             rows,
         })
     }
 
-    /// Writes joint `j` and its subtree at `depth` tabs, as JOINT (or ROOT where `root`).
-    fn hierarchy(&self, out: &mut String, j: usize, depth: usize, root: bool, units: f64) {
+    /// Appends the BVH joints below joint `j` (node `me`), depth first.
+    fn subtree(j: usize, me: usize, nodes: &mut Vec<Node>, parents: &mut Vec<Option<usize>>) {
+        for c in children(j) {
+            let mut par = me;
+            if branches(j) {
+                nodes.push(Node::Helper { at: j, child: c });
+                parents.push(Some(me));
+                par = nodes.len() - 1;
+            }
+            nodes.push(Node::Joint(c));
+            parents.push(Some(par));
+            let k = nodes.len() - 1;
+            Self::subtree(c, k, nodes, parents);
+        }
+    }
+
+    fn name(&self, k: usize) -> String {
+        match self.nodes[k] {
+            Node::Joint(j) => format!("{}{}", self.prefix, NAMES[j]),
+            Node::Helper { at, child } => {
+                format!("{}{}_to_{}", self.prefix, NAMES[at], NAMES[child])
+            }
+        }
+    }
+
+    /// Writes node `k` and its subtree at `depth` tabs, as JOINT (or ROOT where `root`).
+    fn hierarchy(&self, out: &mut String, k: usize, depth: usize, root: bool, units: f64) {
         let tab = "\t".repeat(depth);
         let kind = if root { "ROOT" } else { "JOINT" };
-        let o = self.offsets[j];
-        let _ = writeln!(out, "{tab}{kind} {}{}", self.prefix, NAMES[j]);
+        let o = self.offsets[k];
+        let _ = writeln!(out, "{tab}{kind} {}", self.name(k));
         let _ = writeln!(out, "{tab}{{");
         let _ = writeln!(out, "{tab}\tOFFSET {:.8} {:.8} {:.8}", o.x, o.y, o.z);
-        let ch = if self.positions[j] {
+        let ch = if self.positions[k] {
             "6 Xposition Yposition Zposition Zrotation Xrotation Yrotation"
         } else {
             "3 Zrotation Xrotation Yrotation"
         };
         let _ = writeln!(out, "{tab}\tCHANNELS {ch}");
-        let kids: Vec<usize> = (1..NJ).filter(|&c| parent(c) == j).collect();
+        let kids: Vec<usize> = (0..self.nodes.len())
+            .filter(|&c| self.parents[c] == Some(k))
+            .collect();
         for &c in &kids {
             self.hierarchy(out, c, depth + 1, false, units);
         }
         if kids.is_empty() {
-            let e = REST_DIR[j] * END_SITE * units;
+            let e = REST_DIR[self.nodes[k].at()] * END_SITE * units;
             let _ = writeln!(out, "{tab}\tEnd Site\n{tab}\t{{");
             let _ = writeln!(out, "{tab}\t\tOFFSET {:.8} {:.8} {:.8}", e.x, e.y, e.z);
             let _ = writeln!(out, "{tab}\t}}");
@@ -217,7 +294,7 @@ pub fn persons_bvh(persons: &[Person], opts: &BvhExport) -> Result<String, BvhEr
     check(opts)?;
     let c = Character::new("", persons, opts.units_per_metre)?;
     let mut out = String::from("HIERARCHY\n");
-    c.hierarchy(&mut out, joint::PELVIS, 0, true, opts.units_per_metre);
+    c.hierarchy(&mut out, 0, 0, true, opts.units_per_metre);
     motion(&mut out, persons.len(), opts.frame_time, |f| {
         c.rows[f].clone()
     });
@@ -235,8 +312,8 @@ pub fn pairs_bvh(pairs: &[PosePair], opts: &BvhExport) -> Result<String, BvhErro
         "HIERARCHY\nROOT pair\n{\n\tOFFSET 0 0 0\n\tCHANNELS 6 Xposition Yposition Zposition \
          Zrotation Xrotation Yrotation\n",
     );
-    ca.hierarchy(&mut out, joint::PELVIS, 1, false, opts.units_per_metre);
-    cb.hierarchy(&mut out, joint::PELVIS, 1, false, opts.units_per_metre);
+    ca.hierarchy(&mut out, 0, 1, false, opts.units_per_metre);
+    cb.hierarchy(&mut out, 0, 1, false, opts.units_per_metre);
     out.push_str("}\n");
     motion(&mut out, pairs.len(), opts.frame_time, |f| {
         let mut row = vec![0.0; 6];
@@ -343,8 +420,11 @@ mod tests {
             .collect();
         let text = pairs_bvh(&pairs, &BvhExport::default()).unwrap();
         let b = parse(&text).unwrap();
-        // pair 6 + per character: pelvis 6, six branch children 6, ten joints 3.
-        assert_eq!(b.channel_count(), 6 + 2 * (6 + 6 * 6 + 10 * 3));
+        // pair 6 + per character: pelvis 6, six helpers and sixteen joints 3: positions on the
+        // roots alone.
+        assert_eq!(b.channel_count(), 6 + 2 * (6 + 22 * 3));
+        assert_eq!(text.matches("Xposition").count(), 3);
+        assert!(b.joint_index("A_pelvis_to_spine").is_some());
         assert_eq!(b.joints()[0].name, "pair");
         assert_eq!(
             b.joint_index("B_r_wrist")
@@ -368,7 +448,7 @@ mod tests {
         ];
         let text = pairs_bvh(&pairs, &BvhExport::default()).unwrap();
         let b = parse(&text).unwrap();
-        assert_eq!(b.channel_count(), 6 + 2 * (6 + 6 * 6 + 10 * 3) + 3);
+        assert_eq!(b.channel_count(), 6 + 2 * (6 + 22 * 3) + 3);
         let w = b.joint_index("A_r_wrist").unwrap();
         assert_eq!(b.joints()[w].channels.len(), 6);
         assert!(max_err(&pairs, &reread_pairs(&text, 100.0)) < 1e-7);
@@ -431,7 +511,8 @@ mod tests {
                 .map(|c| PosePair::from_rows(&std::array::from_fn(|j| [c[3 * j], c[3 * j + 1], c[3 * j + 2]])))
                 .collect();
             let text = pairs_bvh(&pairs, &BvhExport::default()).unwrap();
-            prop_assert_eq!(parse(&text).unwrap().channel_count(), 6 + 2 * 6 * NJ);
+            // Every joint but the helpers (6 a character) carries positions.
+            prop_assert_eq!(parse(&text).unwrap().channel_count(), 6 + 2 * (6 * NJ + 6 * 3));
             let err = max_err(&pairs, &reread_pairs(&text, 100.0));
             prop_assert!(err < 1e-6, "{}", err);
         }
@@ -454,7 +535,7 @@ mod tests {
                 })
                 .collect();
             let text = pairs_bvh(&pairs, &BvhExport::default()).unwrap();
-            prop_assert_eq!(parse(&text).unwrap().channel_count(), 6 + 2 * (6 + 6 * 6 + 10 * 3));
+            prop_assert_eq!(parse(&text).unwrap().channel_count(), 6 + 2 * (6 + 22 * 3));
             let err = max_err(&pairs, &reread_pairs(&text, 100.0));
             prop_assert!(err < 1e-6, "{}", err);
         }

@@ -481,7 +481,10 @@ fn many_restarts_keep_threads_and_memory_bounded() {
     // restarts it may grow by allocator noise (measured: about 5 kB a restart on average, with
     // one-off jumps of up to 250 kB as the heap extends), not by a restart's worth (about 35 kB,
     // 1 MB over 30) each. Over 10 restarts with a 256 kB bound a single jump failed it in CI.
-    let (rss10, rss_end) = (seen[9].1, seen[N as usize - 1].1);
+    // The heap also shrinks now and then (a dip of 900 kB at restart 10 once failed it, with
+    // no growth after): so the base is the peak of the first 10.
+    let rss10 = seen[..10].iter().map(|s| s.1).max().unwrap();
+    let rss_end = seen[N as usize - 1].1;
     assert!(
         rss_end < rss10 + 600,
         "resident memory grows with restarts: {rss10} kB after 10, {rss_end} kB after {N}"
