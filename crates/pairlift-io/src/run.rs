@@ -202,11 +202,13 @@ fn fmt_f(x: f64) -> String {
     }
 }
 
-/// Removes the files of a run that never committed anything (see [`Found::Uncommitted`]).
+/// Removes the files of a run that never committed anything (see [`Found::Uncommitted`]), but
+/// its run.json: that is replaced whole by the new run's (a folder that lists its runs by their
+/// run.json, as the viewer does, never sees it vanish).
 fn remove_uncommitted(dir: &Path) -> Result<(), RunError> {
     for e in std::fs::read_dir(dir).map_err(io_err(dir))?.flatten() {
         let n = e.file_name().to_string_lossy().into_owned();
-        if n != "checkpoint" {
+        if n != "checkpoint" && n != "run.json" {
             std::fs::remove_file(e.path()).map_err(io_err(&e.path()))?;
         }
     }
@@ -218,9 +220,22 @@ fn remove_uncommitted(dir: &Path) -> Result<(), RunError> {
 }
 
 impl RunFolder {
+    /// [`RunFolder::create`] with the run's run.json written first (replacing, whole, that of
+    /// a run that committed nothing): a folder is never without the settings of its samples.
+    pub fn create_with(dir: &Path, meta: &RunMeta) -> Result<Self, RunError> {
+        Self::create_then(dir, |d| write_meta(d, meta))
+    }
+
     /// Creates a new run folder: in a new or empty folder, or over a run that never committed
     /// a block; refuses one that holds a run or other files.
     pub fn create(dir: &Path) -> Result<Self, RunError> {
+        Self::create_then(dir, |_| Ok(()))
+    }
+
+    fn create_then(
+        dir: &Path,
+        first: impl FnOnce(&Path) -> Result<(), RunError>,
+    ) -> Result<Self, RunError> {
         match inspect(dir)? {
             Found::Nothing => {}
             Found::Uncommitted => remove_uncommitted(dir)?,
@@ -249,6 +264,7 @@ impl RunFolder {
             }
         }
         std::fs::create_dir_all(dir.join("checkpoint")).map_err(io_err(dir))?;
+        first(dir)?;
         let npy_path = dir.join("samples.npy");
         let mut npy = File::create(&npy_path).map_err(io_err(&npy_path))?;
         npy.write_all(&npy_header(0)).map_err(io_err(&npy_path))?;

@@ -453,9 +453,10 @@ fn run_loaded<D: Dissimilarity>(
         }
         _ => None,
     };
+    meta.settings = settings.clone();
     let folder = match &start {
         Start::Resume(c) => RunFolder::reopen(&dir, c)?,
-        _ => RunFolder::create(&dir)?,
+        _ => RunFolder::create_with(&dir, &meta)?,
     };
     let elapsed_before = meta.elapsed_s;
     let mut sink = FolderSink {
@@ -465,7 +466,6 @@ fn run_loaded<D: Dissimilarity>(
         elapsed_before,
     };
     // run.json exists from the start, so a folder is never without its settings.
-    sink.meta.settings = settings.clone();
     let start_meta = sink.meta_with(Status::Running, resume.as_deref().unwrap_or(&[]));
     sink.folder.write_meta(&start_meta)?;
     let thetas: Vec<Params> = seeds.iter().map(gauge_params).collect();
