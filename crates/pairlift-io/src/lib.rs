@@ -12,6 +12,7 @@ pub mod mat5;
 pub mod npy;
 pub mod run;
 pub mod salsa;
+pub mod zarr;
 
 /// Reads a text file whole. A file that is not UTF-8 text (a .npy, an image, a zip) is an
 /// `InvalidData` error saying it is binary and which text format was `expected`, instead of

@@ -19,7 +19,8 @@ use std::path::{Path, PathBuf};
 /// Input formats come from the file extension (or --from): pose-pairs from .json
 /// (pairlift.posepairs3d), .npy, .npz, .bvh, or .asf with its .amc; 2D keypoints from .json
 /// (COCO, PoseTrack, pairlift.annotations2d) or an OpenPose folder. Outputs: .json, .npy, .npz
-/// or .bvh for pose-pairs, .json (pairlift.annotations2d) for keypoints; written whole or not at all.
+/// or .bvh for pose-pairs, .json (pairlift.annotations2d) for keypoints, .zarr (ArviZ) for a
+/// run folder; written whole or not at all.
 #[derive(clap::Args)]
 #[command(after_help = "Examples:
   # pose-pairs to Blender/MotionBuilder: one BVH with both characters, 30 fps, centimetres
@@ -28,6 +29,8 @@ use std::path::{Path, PathBuf};
   pairlift convert samples.json -o lead.bvh -o follow.bvh
   # to numpy (float32 [N, 34, 3]; the .npz adds joint_names and parents)
   pairlift convert samples.json -o samples.npz
+  # a run folder to a Zarr store for ArviZ / xarray (posterior, sample_stats)
+  pairlift convert run1 -o run1.zarr
   # a salsa take (two BVH files, one a dancer) to pose-pairs
   pairlift convert 60_01_scaled.bvh 61_01_scaled.bvh --mapping salsa -o take01.json
   # CMU ASF/AMC (one person) paired with a BVH dancer
@@ -113,6 +116,8 @@ enum OutFormat {
     Npz,
     /// BVH.
     Bvh,
+    /// A Zarr store for ArviZ / xarray (from a run folder).
+    Zarr,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, clap::ValueEnum)]
@@ -333,6 +338,7 @@ fn out_kind(p: &Path, to: Option<OutFormat>) -> Result<OutFormat> {
         "npy" => OutFormat::Npy,
         "npz" => OutFormat::Npz,
         "bvh" => OutFormat::Bvh,
+        "zarr" => OutFormat::Zarr,
         e => bail!(
             "{}: cannot tell the output format from the extension {e:?}; say it with --to",
             p.display()
@@ -346,6 +352,9 @@ pub fn run(a: Args) -> Result<()> {
         bail!("one output file, or two .bvh files (one character each)");
     }
     let inputs: Vec<(&str, &Path)> = a.inputs.iter().map(|p| ("input", p.as_path())).collect();
+    if kind == OutFormat::Zarr {
+        return zarr(&a, &inputs);
+    }
     for o in a.out.iter().chain(&a.report) {
         crate::output::check("-o", o, &inputs, a.force)?;
     }
@@ -365,6 +374,11 @@ pub fn run(a: Args) -> Result<()> {
                 OutFormat::Json => write_atomic(out, posepairs_json(&pairs).as_bytes())?,
                 OutFormat::Npy => npy::write_pairs_npy(out, &pairs)?,
                 OutFormat::Npz => npy::write_pairs_npz(out, &pairs)?,
+                OutFormat::Zarr => bail!(
+                    "{}: a Zarr store is written from a run folder only: convert RUN_DIR -o {}",
+                    out.display(),
+                    out.display()
+                ),
                 OutFormat::Bvh => {
                     let frame_time = match a.fps {
                         Some(f) => 1.0 / f,
@@ -401,6 +415,24 @@ pub fn run(a: Args) -> Result<()> {
             write_sequences(&a, kind, &s)?;
         }
     }
+    Ok(())
+}
+
+/// `convert RUN_DIR -o run.zarr`: the run's committed samples as a store ArviZ opens.
+fn zarr(a: &Args, inputs: &[(&str, &Path)]) -> Result<()> {
+    let ([run], [out]) = (a.inputs.as_slice(), a.out.as_slice()) else {
+        bail!("a Zarr store is written from one run folder to one -o: convert RUN_DIR -o run.zarr");
+    };
+    if !matches!(kind_of(run, a.from)?, InFormat::Run) {
+        bail!(
+            "{}: a Zarr store (ArviZ) is written from a run folder (run.json and samples.npy), \
+             the samples of `pairlift sample`; give its folder",
+            run.display()
+        );
+    }
+    crate::output::check_store("-o", out, inputs, a.force)?;
+    let e = pairlift::arviz::write_store(run, out)?;
+    eprintln!("{e}");
     Ok(())
 }
 

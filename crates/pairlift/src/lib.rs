@@ -40,6 +40,7 @@
 //! The crates: [`core`] holds the method (no files), [`io`] every format and the run folder,
 //! [`eval`] reports and pictures. The `pairlift` command line is a thin layer over them.
 
+pub mod arviz;
 pub mod lifting;
 pub mod reference;
 pub mod run;

@@ -70,6 +70,52 @@ pub fn check(flag: &str, out: &Path, inputs: &[(&str, &Path)], force: bool) -> R
     writable(flag, dir)
 }
 
+/// Checks an output Zarr store `out` (a folder: `convert RUN_DIR -o run.zarr`) as [`check`]
+/// checks a file: not one of `inputs`, not inside a run folder, an existing store replaced only
+/// with `force`, and never a folder that is not a Zarr store (not even with `force`: its files
+/// are not pairlift's to remove).
+pub fn check_store(flag: &str, out: &Path, inputs: &[(&str, &Path)], force: bool) -> Result<()> {
+    let dir = parent_of(out);
+    if is_run_folder(dir) {
+        bail!(
+            "{flag} {}: inside the run folder {}; pairlift does not write into run folders (a \
+             run writes its own run.zarr with `pairlift sample --zarr`): choose a place outside it",
+            out.display(),
+            dir.display()
+        );
+    }
+    let target = resolved(out);
+    for (name, input) in inputs {
+        if let (Some(t), Ok(i)) = (&target, std::fs::canonicalize(input))
+            && (*t == i || t.starts_with(&i))
+        {
+            bail!(
+                "{flag} {}: this is (or is inside) the command's input ({name} {}): choose \
+                 another {flag}",
+                out.display(),
+                input.display()
+            );
+        }
+    }
+    if out.exists() {
+        if !out.is_dir() || !pairlift_io::zarr::is_store(out) {
+            bail!(
+                "{flag} {}: exists and is not a Zarr store; pairlift does not replace it, not \
+                 even with --force: choose another {flag}",
+                out.display()
+            );
+        }
+        if !force {
+            bail!(
+                "{flag} {}: a Zarr store exists there already; pass --force to replace it, or \
+                 choose another {flag}",
+                out.display()
+            );
+        }
+    }
+    writable(flag, dir)
+}
+
 /// Checks a report or measurement file (`--report` of the evaluations, `bench --json`) before
 /// the long computation. These are rewritten in place by design (the README's recipes
 /// regenerate docs/results/*.md), so no `--force`; but never inside a run folder, and writable

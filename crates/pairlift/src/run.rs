@@ -59,6 +59,38 @@ fn angle_at(j: &[[f32; 3]], a: usize, b: usize, c: usize) -> f64 {
     (v(a) - v(b)).angle_between(v(c) - v(b))
 }
 
+/// The summaries of a sample the diagnostics follow (run.json's `diagnostics`, the ArviZ
+/// export's posterior variables), in the order of [`summaries`].
+pub const SUMMARY_NAMES: [&str; 4] = [
+    "root_distance",
+    "a_l_knee_angle",
+    "b_r_elbow_angle",
+    "a_b_head_distance",
+];
+
+/// Each summary's unit, in the order of [`SUMMARY_NAMES`].
+pub const SUMMARY_UNITS: [&str; 4] = ["m", "rad", "rad", "m"];
+
+/// A sample's summaries: the distance between the two pelvises (m), A's left knee angle and
+/// B's right elbow angle (rad), the distance between the two heads (m).
+pub fn summaries(j: &[[f32; 3]; 2 * NJ]) -> [f64; 4] {
+    let d = |a: usize, b: usize| {
+        ((j[a][0] - j[b][0]).powi(2) + (j[a][1] - j[b][1]).powi(2) + (j[a][2] - j[b][2]).powi(2))
+            .sqrt() as f64
+    };
+    [
+        d(joint::PELVIS, NJ + joint::PELVIS),
+        angle_at(j, joint::L_HIP, joint::L_KNEE, joint::L_ANKLE),
+        angle_at(
+            j,
+            NJ + joint::R_SHOULDER,
+            NJ + joint::R_ELBOW,
+            NJ + joint::R_WRIST,
+        ),
+        d(joint::HEAD, NJ + joint::HEAD),
+    ]
+}
+
 /// Samples a chain the diagnostics keep at least (at most twice as many, evenly spaced).
 pub const DIAGNOSTIC_CAP: usize = 65_536;
 
@@ -70,12 +102,7 @@ pub fn diagnostics(
     seeds: &[PosePair],
     elapsed: f64,
 ) -> Result<Diagnostics> {
-    let names = [
-        "root_distance",
-        "a_l_knee_angle",
-        "b_r_elbow_angle",
-        "a_b_head_distance",
-    ];
+    let names = SUMMARY_NAMES;
     let mut series: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); chains]; names.len()];
     let mut travel = vec![(0.0f64, 0.0f64); chains];
     // Memory flat in the number of samples: past 2 x DIAGNOSTIC_CAP samples a chain the series
@@ -109,21 +136,9 @@ pub fn diagnostics(
                 return;
             }
         }
-        let d = |a: usize, b: usize| {
-            ((j[a][0] - j[b][0]).powi(2)
-                + (j[a][1] - j[b][1]).powi(2)
-                + (j[a][2] - j[b][2]).powi(2))
-            .sqrt() as f64
-        };
-        series[0][c].push(d(joint::PELVIS, NJ + joint::PELVIS));
-        series[1][c].push(angle_at(j, joint::L_HIP, joint::L_KNEE, joint::L_ANKLE));
-        series[2][c].push(angle_at(
-            j,
-            NJ + joint::R_SHOULDER,
-            NJ + joint::R_ELBOW,
-            NJ + joint::R_WRIST,
-        ));
-        series[3][c].push(d(joint::HEAD, NJ + joint::HEAD));
+        for (sr, v) in series.iter_mut().zip(summaries(j)) {
+            sr[c].push(v);
+        }
     })?;
     let summaries = names
         .iter()
@@ -457,6 +472,10 @@ fn run_loaded<D: Dissimilarity>(
         Start::Resume(c) => RunFolder::reopen(&dir, c)?,
         _ => RunFolder::create(&dir)?,
     };
+    // A store exported at the end of an earlier session would disagree with samples.npy from
+    // this session's first commit on: it goes now (renamed aside, then removed), with what
+    // killed writers left beside it; `sample --zarr` writes it afresh when this session ends.
+    pairlift_io::zarr::remove(&dir.join(crate::arviz::RUN_ZARR))?;
     let elapsed_before = meta.elapsed_s;
     let mut sink = FolderSink {
         folder,

@@ -23,6 +23,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
   pairlift sample --resume run1        # after Ctrl-C or a kill: continues bit-identically
   pairlift sample --resume run1 --steps 20000   # extends a finished run to 20,000 steps a chain
   pairlift sample --annotations ann.json --seeds seed.json --skeleton body.json --out run3
+  pairlift sample --resume run1 --steps 40000 --zarr   # and run1/run.zarr for ArviZ at the end
 
 Each person keeps the seed's bone lengths (or --skeleton's) for the whole run; samples are
 written in person A's root frame (A's pelvis at the origin, A facing +z, up +y).
@@ -154,6 +155,10 @@ pub struct Args {
     /// Threads (default: all cores); the output does not depend on it.
     #[arg(long, value_parser = crate::cli_args::count::<usize>)]
     threads: Option<usize>,
+    /// When this session ends (complete or interrupted), write RUN_DIR/run.zarr, a Zarr store
+    /// for ArviZ / xarray, from the committed samples (docs/formats.md); also with --resume.
+    #[arg(long)]
+    zarr: bool,
 }
 
 /// Options a resumed run takes from its run.json, so they cannot be given with --resume.
@@ -479,12 +484,39 @@ pub fn run_cmd(a: Args) -> Result<()> {
         },
     )
     .and_then(|o| {
+        if a.zarr {
+            export_zarr(&o)?;
+        }
         if o.complete {
             Ok(())
         } else {
             Err(Interrupted(o.dir).into())
         }
     })
+}
+
+/// `--zarr`: the session's run folder as RUN_DIR/run.zarr, from its committed samples (built
+/// beside it and renamed into place; the next session removes it before its first commit).
+fn export_zarr(o: &Outcome) -> Result<()> {
+    if o.samples == 0 {
+        eprintln!(
+            "{}: no samples committed yet (the run stopped in its warm-up), so no {} was written",
+            o.dir.display(),
+            pairlift::arviz::RUN_ZARR
+        );
+        return Ok(());
+    }
+    let dest = o.dir.join(pairlift::arviz::RUN_ZARR);
+    let e = pairlift::arviz::write_store(&o.dir, &dest).with_context(|| {
+        format!(
+            "the run folder {} is consistent, its ArviZ store was not written; write it with \
+             `pairlift convert {} -o run.zarr`",
+            o.dir.display(),
+            o.dir.display()
+        )
+    })?;
+    eprintln!("{e}");
+    Ok(())
 }
 
 /// A stop flag for Ctrl-C: the first press sets it (the job stops after its block) and prints

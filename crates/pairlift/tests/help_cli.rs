@@ -29,7 +29,11 @@ fn every_command_has_examples_in_its_help() {
             .output()
             .unwrap();
         let help = String::from_utf8_lossy(&o.stdout);
-        assert!(o.status.success(), "{c:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            o.status.success(),
+            "{c:?}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
         let examples = help
             .split_once("Example")
             .map(|(_, rest)| rest)
