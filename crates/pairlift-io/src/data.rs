@@ -1,7 +1,7 @@
 //! Where the real data sets live: one setting, `PAIRLIFT_DATA` (default `../shared/data`
 //! beside the checkout). The data are read in place, never copied into the repository.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// The data folder: `$PAIRLIFT_DATA`, else `shared/data` beside the workspace root.
 pub fn data_dir() -> PathBuf {
@@ -29,4 +29,38 @@ pub fn test_data(set: &str) -> Option<PathBuf> {
         dir.display()
     );
     None
+}
+
+/// For tests that check a file with a Python reader: runs `python3 -c script args..` and returns
+/// its stdout (a failing script fails the test, with its output); `None` with a visible SKIPPED
+/// line where python3 or one of `modules` is missing, unless `PAIRLIFT_REQUIRE_PYTHON=1` (set
+/// by `.ci/run`), which makes that a failure.
+pub fn python(modules: &str, script: &str, args: &[&Path]) -> Option<String> {
+    let probe = std::process::Command::new("python3")
+        .args(["-c", &format!("import {modules}")])
+        .output();
+    if !probe.as_ref().is_ok_and(|o| o.status.success()) {
+        let why = match &probe {
+            Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_string(),
+            Err(e) => format!("python3: {e}"),
+        };
+        if std::env::var("PAIRLIFT_REQUIRE_PYTHON").is_ok_and(|v| v == "1") {
+            panic!("python3 with {modules} is required (PAIRLIFT_REQUIRE_PYTHON=1): {why}");
+        }
+        eprintln!("SKIPPED: python3 with {modules} is not available ({why})");
+        return None;
+    }
+    let out = std::process::Command::new("python3")
+        .arg("-c")
+        .arg(script)
+        .args(args)
+        .output()
+        .expect("python3 runs");
+    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
+    assert!(
+        out.status.success(),
+        "python failed:\n{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    Some(stdout)
 }

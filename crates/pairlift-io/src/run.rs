@@ -8,6 +8,8 @@
 //! run.json. So a kill at any moment leaves the last commit intact and the sample files at or
 //! beyond it: `--resume` cuts them back to the commit's lengths, and refuses (saying why) files
 //! shorter than what was committed. The .npy header never counts rows not yet written.
+//! `run.zarr` (`sample --zarr`, crates/pairlift/src/arviz.rs) is written from committed rows only,
+//! renamed into place, and removed before a new session's first commit.
 
 use pairlift_core::sampler::pair::{Checkpoint, Record};
 use pairlift_core::skeleton::NJ2;

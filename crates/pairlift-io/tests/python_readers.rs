@@ -7,41 +7,10 @@ use glam::DVec3;
 use pairlift_core::demo::animation;
 use pairlift_core::skeleton::{NJ2, PosePair};
 use pairlift_io::bvh_write::{BvhExport, pairs_bvh, pairs_bvh_split};
+use pairlift_io::data::python;
 use pairlift_io::json::posepairs_json;
 use pairlift_io::npy;
-use std::path::{Path, PathBuf};
-use std::process::Command;
-
-/// Runs `python3 -c script args..`; `None` (with a SKIPPED line) where the modules are missing.
-fn python(modules: &str, script: &str, args: &[&Path]) -> Option<String> {
-    let probe = Command::new("python3")
-        .args(["-c", &format!("import {modules}")])
-        .output();
-    if !probe.as_ref().is_ok_and(|o| o.status.success()) {
-        let why = match &probe {
-            Ok(o) => String::from_utf8_lossy(&o.stderr).trim().to_string(),
-            Err(e) => format!("python3: {e}"),
-        };
-        if std::env::var("PAIRLIFT_REQUIRE_PYTHON").is_ok_and(|v| v == "1") {
-            panic!("python3 with {modules} is required (PAIRLIFT_REQUIRE_PYTHON=1): {why}");
-        }
-        eprintln!("SKIPPED: python3 with {modules} is not available ({why})");
-        return None;
-    }
-    let out = Command::new("python3")
-        .arg("-c")
-        .arg(script)
-        .args(args)
-        .output()
-        .expect("python3 runs");
-    let stdout = String::from_utf8_lossy(&out.stdout).into_owned();
-    assert!(
-        out.status.success(),
-        "python failed:\n{stdout}\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    Some(stdout)
-}
+use std::path::PathBuf;
 
 fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("pairlift-py-{}", std::process::id()));

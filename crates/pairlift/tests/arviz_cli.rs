@@ -3,6 +3,9 @@
 //! run folder (samples.npy, samples.csv, run.json, the commit). What ArviZ makes of it is
 //! tests/arviz_python.rs. Built-in demo data, so it needs no data set.
 
+mod common;
+
+use common::demo_inputs as inputs;
 use pairlift_core::posterior::Truncation;
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -30,31 +33,8 @@ fn fails(o: Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
-/// Demo annotations and seed in `dir`.
-fn inputs(dir: &Path) -> (PathBuf, PathBuf) {
-    let (ann, seed) = (dir.join("ann.json"), dir.join("seed.json"));
-    std::fs::write(
-        &ann,
-        pairlift_io::json::annotations_json(&pairlift::demo_annotations(1)),
-    )
-    .unwrap();
-    std::fs::write(
-        &seed,
-        pairlift_io::json::posepairs_json(&[pairlift_core::demo::couple(4.0)]),
-    )
-    .unwrap();
-    (ann, seed)
-}
-
 fn sample(ann: &Path, seed: &Path, out: &Path, chains: usize, steps: u64, extra: &[&str]) {
-    ok(bin()
-        .arg("sample")
-        .arg("--annotations")
-        .arg(ann)
-        .arg("--seeds")
-        .arg(seed)
-        .arg("--out")
-        .arg(out)
+    ok(common::sample_cmd(ann, seed, out)
         .args([
             "--chains",
             &chains.to_string(),
@@ -421,15 +401,8 @@ fn sample_zarr_follows_the_commits_of_each_session() {
     let dir = tmp("session");
     let (ann, seed) = inputs(&dir);
     let run = dir.join("run");
-    // Interrupted after two blocks: the store holds the committed draws (exit code 130).
-    let o = bin()
-        .arg("sample")
-        .arg("--annotations")
-        .arg(&ann)
-        .arg("--seeds")
-        .arg(&seed)
-        .arg("--out")
-        .arg(&run)
+    // Interrupted after three blocks (the first one of warm-up): the store holds the committed draws (exit code 130).
+    let o = common::sample_cmd(&ann, &seed, &run)
         .args([
             "--chains", "2", "--steps", "300", "--warmup", "20", "--views", "4",
         ])

@@ -63,3 +63,37 @@ pub fn salsa_clips(
     }
     (seqs, middles)
 }
+
+/// The built-in demo data as files in `dir`: annotations (one clip set) and a seed (the demo
+/// couple), for tests that run `pairlift sample` without a data set.
+pub fn demo_inputs(dir: &std::path::Path) -> (std::path::PathBuf, std::path::PathBuf) {
+    let (ann, seed) = (dir.join("ann.json"), dir.join("seed.json"));
+    std::fs::write(
+        &ann,
+        pairlift_io::json::annotations_json(&pairlift::demo_annotations(1)),
+    )
+    .unwrap();
+    std::fs::write(
+        &seed,
+        pairlift_io::json::posepairs_json(&[pairlift_core::demo::couple(4.0)]),
+    )
+    .unwrap();
+    (ann, seed)
+}
+
+/// `pairlift sample --annotations ANN --seeds SEED --out OUT` (the test adds the rest).
+pub fn sample_cmd(
+    ann: &std::path::Path,
+    seed: &std::path::Path,
+    out: &std::path::Path,
+) -> std::process::Command {
+    let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_pairlift"));
+    c.arg("sample")
+        .arg("--annotations")
+        .arg(ann)
+        .arg("--seeds")
+        .arg(seed)
+        .arg("--out")
+        .arg(out);
+    c
+}
