@@ -22,7 +22,7 @@ use rayon::prelude::*;
 use std::f64::consts::PI;
 
 /// One sample as stored in a run folder: 34 joints, metres, float32.
-pub type Sample = [[f32; 3]; NJ2];
+pub type Sample = crate::skeleton::StoredPair;
 /// Dimensions of the descriptor (principal components kept).
 pub const DIM: usize = 16;
 /// Coordinates of a normalised 2D pose-pair.
@@ -31,11 +31,6 @@ const FULL: usize = 2 * NJ2;
 const TRAIN: usize = 50_000;
 /// Lloyd iterations of the coarse quantiser.
 const KMEANS_ITERS: usize = 10;
-
-/// The pose-pair of a stored sample.
-pub fn pair_of(s: &Sample) -> PosePair {
-    PosePair(s.map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)))
-}
 
 /// The database's fixed views: `count` points of a Fibonacci lattice, uniform in area over the
 /// zone `phi_min <= phi <= phi_max` of the view sphere (SPEC 4), psi all round.
@@ -95,7 +90,7 @@ fn projection(pair: &PosePair, cam: &Camera) -> Option<[DVec2; NJ2]> {
 
 /// The prepared projection (IC) of `sample` under `view`, `None` if it has no frame or is degenerate.
 pub fn project(sample: &Sample, view: View) -> Option<Ic> {
-    let pair = pair_of(sample);
+    let pair = PosePair::from_stored(sample);
     let f = LocalFrame::of(&pair).ok()?;
     projection(&pair, &Camera::new(&f, view)).map(Ic::new)
 }
@@ -408,7 +403,7 @@ impl Index {
             .into_par_iter()
             .filter_map(|k| {
                 let e = k * total / t;
-                let pair = pair_of(&samples[e / nv]);
+                let pair = PosePair::from_stored(&samples[e / nv]);
                 let f = LocalFrame::of(&pair).ok()?;
                 projection(&pair, &Camera::new(&f, views[e % nv]))
             })
@@ -422,7 +417,7 @@ impl Index {
             .fold(
                 || (Vec::new(), Vec::with_capacity(nv)),
                 |(mut out, mut cams): (Vec<(u32, [f32; DIM])>, Vec<Camera>), (s, sample)| {
-                    let pair = pair_of(sample);
+                    let pair = PosePair::from_stored(sample);
                     if !repeats(samples, s) && cameras(&pair, &views, &mut cams).is_some() {
                         for (v, cam) in cams.iter().enumerate() {
                             if let Some(p) = projection(&pair, cam) {
@@ -635,7 +630,7 @@ fn hit_order(a: &Hit, b: &Hit) -> std::cmp::Ordering {
 
 /// The normalised projection of a stored sample under a view, without triangulation.
 fn normalised(sample: &Sample, view: View) -> Option<[DVec2; NJ2]> {
-    let pair = pair_of(sample);
+    let pair = PosePair::from_stored(sample);
     let f = LocalFrame::of(&pair).ok()?;
     projection(&pair, &Camera::new(&f, view))
 }
@@ -685,7 +680,7 @@ pub fn brute_force(samples: &[Sample], views: &[View], query: &Ic) -> Option<Hit
         .fold(
             || (Vec::new(), Vec::with_capacity(nv)),
             |(mut out, mut cams): (Vec<(f64, u32)>, Vec<Camera>), (s, sample)| {
-                let pair = pair_of(sample);
+                let pair = PosePair::from_stored(sample);
                 if !repeats(samples, s) && cameras(&pair, views, &mut cams).is_some() {
                     for (v, cam) in cams.iter().enumerate() {
                         if let Some(p) = projection(&pair, cam) {
@@ -728,7 +723,7 @@ pub fn brute_force(samples: &[Sample], views: &[View], query: &Ic) -> Option<Hit
 /// sample's own scale), turned in the image plane as d_I's alignment turns its projection onto
 /// `query`, its 34-joint centroid at the origin. `None` where its local frame is undefined.
 pub fn place(sample: &Sample, view: View, query: &Ic) -> Option<PosePair> {
-    let pair = pair_of(sample);
+    let pair = PosePair::from_stored(sample);
     let f = LocalFrame::of(&pair).ok()?;
     let cam = Camera::new(&f, view);
     let q = projection(&pair, &cam).unwrap_or([DVec2::ZERO; NJ2]);
@@ -756,11 +751,7 @@ mod tests {
     fn demo_samples(n: usize) -> Vec<Sample> {
         let frames = demo::animation(8.0);
         (0..n)
-            .map(|k| {
-                frames[k * frames.len() / n]
-                    .0
-                    .map(|p| [p.x as f32, p.y as f32, p.z as f32])
-            })
+            .map(|k| frames[k * frames.len() / n].to_stored())
             .collect()
     }
 

@@ -95,7 +95,21 @@ pub type Person = [DVec3; NJ];
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PosePair(pub [DVec3; NJ2]);
 
+/// A pose-pair as a run stores it (a row of samples.npy, a sample of the retrieval index): the
+/// 34 joints in float32 metres.
+pub type StoredPair = [[f32; 3]; NJ2];
+
 impl PosePair {
+    /// The pair of stored (float32) joints.
+    pub fn from_stored(s: &StoredPair) -> Self {
+        PosePair(s.map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)))
+    }
+
+    /// The pair's joints as a run stores them (rounded to float32).
+    pub fn to_stored(&self) -> StoredPair {
+        self.0.map(|p| [p.x as f32, p.y as f32, p.z as f32])
+    }
+
     /// Builds a pair from its two persons.
     pub fn from_persons(a: &Person, b: &Person) -> Self {
         let mut j = [DVec3::ZERO; NJ2];

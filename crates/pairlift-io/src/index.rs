@@ -399,11 +399,7 @@ mod tests {
         let _ = std::fs::remove_dir_all(dir);
         let frames = pairlift_core::demo::animation(8.0);
         let samples: Vec<Sample> = (0..n)
-            .map(|k| {
-                frames[k * frames.len() / n]
-                    .0
-                    .map(|p| [p.x as f32, p.y as f32, p.z as f32])
-            })
+            .map(|k| frames[k * frames.len() / n].to_stored())
             .collect();
         let mut f = RunFolder::create(dir).unwrap();
         let recs: Vec<Record> = samples

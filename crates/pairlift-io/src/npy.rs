@@ -42,6 +42,15 @@ pub struct NpyArray {
 
 /// A `.npy` v1.0 file of `descr` elements of the given shape; `data` is their bytes.
 fn npy_with(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
+    let shape: Vec<u64> = shape.iter().map(|&d| d as u64).collect();
+    let mut out = header(descr, &shape);
+    out.extend_from_slice(data);
+    out
+}
+
+/// The `.npy` v1.0 header of `descr` elements of the given shape, padded with spaces to a
+/// multiple of 64 bytes (the one header writer: files here and the run folder's samples.npy).
+pub fn header(descr: &str, shape: &[u64]) -> Vec<u8> {
     let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
     let shape = match dims.len() {
         1 => format!("({},)", dims[0]),
@@ -52,11 +61,10 @@ fn npy_with(descr: &str, shape: &[usize], data: &[u8]) -> Vec<u8> {
     let total = (10 + dict.len() + 1).div_ceil(64) * 64;
     dict.extend(std::iter::repeat_n(' ', total - 10 - dict.len() - 1));
     dict.push('\n');
-    let mut out = Vec::with_capacity(total + data.len());
+    let mut out = Vec::with_capacity(total);
     out.extend_from_slice(b"\x93NUMPY\x01\x00");
     out.extend_from_slice(&(dict.len() as u16).to_le_bytes());
     out.extend_from_slice(dict.as_bytes());
-    out.extend_from_slice(data);
     out
 }
 

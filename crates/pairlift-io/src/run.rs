@@ -136,18 +136,12 @@ pub fn inspect(dir: &Path) -> Result<Found, RunError> {
     }))
 }
 
-/// The .npy v1.0 header for `rows` samples of 34 x 3 float32, padded to [`NPY_HEADER`] bytes.
+/// The .npy v1.0 header for `rows` samples of 34 x 3 float32: [`NPY_HEADER`] bytes for any
+/// count, so that the count can be rewritten in place as the run grows.
 pub fn npy_header(rows: u64) -> [u8; NPY_HEADER] {
-    let mut h = [b' '; NPY_HEADER];
-    h[..6].copy_from_slice(b"\x93NUMPY");
-    h[6] = 1;
-    h[7] = 0;
-    let len = (NPY_HEADER - 10) as u16;
-    h[8..10].copy_from_slice(&len.to_le_bytes());
-    let dict = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {NJ2}, 3), }}");
-    h[10..10 + dict.len()].copy_from_slice(dict.as_bytes());
-    h[NPY_HEADER - 1] = b'\n';
-    h
+    crate::npy::header("<f4", &[rows, NJ2 as u64, 3])
+        .try_into()
+        .expect("a [N, 34, 3] float32 header is 128 bytes for every u64 N (tested)")
 }
 
 /// Reads the row count of a .npy file we wrote, and checks that the file holds them all.
@@ -789,6 +783,13 @@ mod tests {
             log_likelihood: f64::NEG_INFINITY,
             log_posterior: -3.25,
             joints: [[step as f32, 1.0, -2.0]; NJ2],
+        }
+    }
+
+    #[test]
+    fn header_is_128_bytes_for_any_count() {
+        for n in [0, 1, 123456789, u64::MAX] {
+            assert_eq!(npy_header(n).len(), NPY_HEADER);
         }
     }
 

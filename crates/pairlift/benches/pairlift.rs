@@ -218,21 +218,13 @@ fn retrieval_db() -> &'static (
         };
         let kb = pick(&["01", "02", "03", "04", "05", "06", "07"]);
         let n = kb.len().min(20_000);
-        let samples: Vec<_> = (0..n)
-            .map(|i| {
-                kb[i * kb.len() / n]
-                    .0
-                    .map(|p| [p.x as f32, p.y as f32, p.z as f32])
-            })
-            .collect();
+        let samples: Vec<_> = (0..n).map(|i| kb[i * kb.len() / n].to_stored()).collect();
         let index = Index::build(&samples, &BuildSettings::default()).expect("index");
         let test = pick(&["09"]);
         let views = pairlift_core::retrieval::ViewSetSpec::default().views();
         let queries = (0..16)
             .map(|k| {
-                let s = test[k * test.len() / 16]
-                    .0
-                    .map(|p| [p.x as f32, p.y as f32, p.z as f32]);
+                let s = test[k * test.len() / 16].to_stored();
                 let v = views[(7 * k + 3) % views.len()];
                 let v = View::new(v.psi + 0.05, v.phi + 0.03);
                 pairlift_core::retrieval::project(&s, v).expect("a close frame projects")

@@ -3,12 +3,10 @@
 
 use crate::sample::{Report, run_job};
 use anyhow::{Context, Result, bail};
-use glam::DVec3;
 use pairlift::run::{Job, Start, new_meta};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::sampler::run::SampleSettings;
-use pairlift_core::skeleton::NJ2;
 use pairlift_eval::sheet::{nearest_row, write_sheet};
 use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
 use pairlift_io::run::{for_each_sample, read_checkpoints, read_meta};
@@ -135,11 +133,8 @@ pub fn run(a: Args) -> Result<()> {
     for_each_sample(&dir, |chain, j| {
         if chain < seen.len() {
             if picks.contains(&seen[chain]) {
-                let pts: [DVec3; NJ2] = std::array::from_fn(|k| {
-                    DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64)
-                });
                 let step = (seen[chain] + 1) * settings.thin;
-                chosen.push((chain, step, PosePair(pts)));
+                chosen.push((chain, step, PosePair::from_stored(j)));
             }
             seen[chain] += 1;
         }

@@ -11,8 +11,7 @@ use pairlift_core::lift::{LiftSettings, lift};
 use pairlift_core::likelihood::{Candidates, Likelihood};
 use pairlift_core::pose::{NP, Params, bone_offset, fk, ik};
 use pairlift_core::retrieval::{
-    BuildSettings, Index, Sample, Scratch, SearchSettings, ViewSetSpec, brute_force, pair_of,
-    refine_view,
+    BuildSettings, Index, Sample, Scratch, SearchSettings, ViewSetSpec, brute_force, refine_view,
 };
 use pairlift_core::sampler::run::{SampleSettings, VecSink, run as sample_run};
 use pairlift_core::skeleton::{NJ, NJ2, PosePair};
@@ -315,7 +314,7 @@ fn top1(
         buf,
     );
     best.first().map_or(((f64::NAN, f64::NAN), f64::NAN), |e| {
-        (errors(g, &pair_of(&samples[e.sample])), e.d_i)
+        (errors(g, &PosePair::from_stored(&samples[e.sample])), e.d_i)
     })
 }
 
@@ -436,7 +435,7 @@ pub fn run(a: Args) -> Result<()> {
     let (held_samples, held_index) = pairs_index(&held_in_pairs, views)?;
     let unique: Vec<PosePair> = (0..db.samples.len())
         .filter(|&s| s == 0 || db.samples[s] != db.samples[s - 1])
-        .map(|s| pair_of(&db.samples[s]))
+        .map(|s| PosePair::from_stored(&db.samples[s]))
         .collect();
 
     let t_eval = Instant::now();
@@ -456,7 +455,7 @@ pub fn run(a: Args) -> Result<()> {
                     let cloud = perturb(&l.pair, n_unique.max(1), &mut rng);
                     brute_force(&cloud, db.index.views(), query).map(|h| {
                         let (_, d) = refine_view(&cloud[h.sample], db.index.views()[h.view], query);
-                        (errors(g, &pair_of(&cloud[h.sample])), d)
+                        (errors(g, &PosePair::from_stored(&cloud[h.sample])), d)
                     })
                 });
                 let run = top1(g, &db.samples, &db.index, query, ex);

@@ -5,8 +5,7 @@ use anyhow::{Context, Result, bail};
 use glam::DVec3;
 use pairlift_core::ic::Ic;
 use pairlift_core::retrieval::{
-    BuildSettings, Hit, Index, Sample, Scratch, SearchSettings, ViewSetSpec, pair_of, place,
-    refine_view,
+    BuildSettings, Hit, Index, Sample, Scratch, SearchSettings, ViewSetSpec, place, refine_view,
 };
 use pairlift_core::skeleton::{NJ2, PosePair};
 use pairlift_core::view::View;
@@ -146,7 +145,7 @@ pub fn explain(
         if out.len() == top {
             break;
         }
-        let pair = pair_of(&samples[sample]);
+        let pair = PosePair::from_stored(&samples[sample]);
         if buf.chosen.iter().any(|c| d_c(c, &pair) < min_dc) {
             continue;
         }

@@ -114,12 +114,9 @@ pub fn diagnostics(
             return;
         }
         let s = &seeds[c % seeds.len()];
-        let mean: f64 = (0..2 * NJ)
-            .map(|k| {
-                (glam::DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64) - s.0[k]).length()
-            })
-            .sum::<f64>()
-            / (2 * NJ) as f64;
+        let p = PosePair::from_stored(j);
+        let mean: f64 =
+            (0..2 * NJ).map(|k| (p.0[k] - s.0[k]).length()).sum::<f64>() / (2 * NJ) as f64;
         travel[c] = (mean, travel[c].1.max(mean));
         let i = seen[c];
         seen[c] += 1;

@@ -140,7 +140,7 @@ pub struct Args {
     /// The likelihood's 2D dissimilarity: interaction-coordinates (the paper's d_I), cartesian
     /// or shape-context (the alternatives of the paper's Fig. 9).
     #[arg(long, default_value = "interaction-coordinates",
-        value_parser = ["interaction-coordinates", "cartesian", "shape-context"])]
+        value_parser = clap::builder::PossibleValuesParser::new(DissimilarityKind::ALL.map(DissimilarityKind::name)))]
     dissimilarity: String,
     /// Sample the prior alone (no likelihood; Gaussian proposal), the paper's Fig. 6(a).
     #[arg(long)]

@@ -43,7 +43,7 @@ impl Dissimilarity for Cartesian {
     type Annotation = ();
     type Query = ();
     fn name(&self) -> &str {
-        "cartesian"
+        super::DissimilarityKind::Cartesian.name()
     }
     fn prepare_annotation(&self, _: &Entry) {}
     fn prepare_query(&self, _: &ic::Query) {}

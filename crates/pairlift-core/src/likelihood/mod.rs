@@ -105,8 +105,8 @@ impl DissimilarityKind {
         DissimilarityKind::Cartesian,
         DissimilarityKind::ShapeContext,
     ];
-    /// The name used on the command line and in run.json.
-    pub fn name(self) -> &'static str {
+    /// The name used on the command line and in run.json (the one list of these names).
+    pub const fn name(self) -> &'static str {
         match self {
             DissimilarityKind::InteractionCoordinates => "interaction-coordinates",
             DissimilarityKind::Cartesian => "cartesian",
@@ -127,7 +127,7 @@ impl Dissimilarity for InteractionCoordinates {
     type Annotation = ();
     type Query = ();
     fn name(&self) -> &str {
-        "interaction-coordinates"
+        DissimilarityKind::InteractionCoordinates.name()
     }
     fn prepare_annotation(&self, _: &Entry) {}
     fn prepare_query(&self, _: &ic::Query) {}

@@ -133,7 +133,7 @@ impl Dissimilarity for ShapeContext2d {
     type Annotation = ShapeDescriptor;
     type Query = ShapeDescriptor;
     fn name(&self) -> &str {
-        "shape-context"
+        super::DissimilarityKind::ShapeContext.name()
     }
     fn prepare_annotation(&self, p: &Entry) -> ShapeDescriptor {
         ShapeDescriptor::of(&p.ic.pts)

@@ -116,7 +116,7 @@ where
                 log_prior: e.prior.log_prior,
                 log_likelihood: e.log_likelihood,
                 log_posterior: e.log_posterior,
-                joints: e.pair.0.map(|p| [p.x as f32, p.y as f32, p.z as f32]),
+                joints: e.pair.to_stored(),
             });
         }
     }

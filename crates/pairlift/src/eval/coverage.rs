@@ -1,9 +1,7 @@
 //! `pairlift eval coverage`: how well a run's samples cover a ground-truth set (eq. 13, SPEC 8).
 
 use anyhow::{Context, Result, bail};
-use glam::DVec3;
 use pairlift_core::PosePair;
-use pairlift_core::skeleton::NJ2;
 use pairlift_eval::coverage::{Metric, Set, coverage};
 use pairlift_io::run::for_each_sample;
 use serde_json::json;
@@ -134,9 +132,7 @@ pub(super) fn read_samples(dir: &std::path::Path, max: usize) -> Result<Vec<Pose
     let mut samples = Vec::new();
     for_each_sample(dir, |_, j| {
         if samples.len() < max {
-            samples.push(PosePair(std::array::from_fn::<DVec3, NJ2, _>(|k| {
-                DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64)
-            })));
+            samples.push(PosePair::from_stored(j));
         }
     })
     .with_context(|| format!("reading samples of {}", dir.display()))?;

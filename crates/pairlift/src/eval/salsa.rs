@@ -119,21 +119,21 @@ pub struct SalsaArgs {
 /// The densities compared, in the paper's colours (Fig. 9: red, green, blue, black).
 pub const DENSITIES: [Density; 5] = [
     Density {
-        key: "interaction-coordinates",
+        key: DissimilarityKind::InteractionCoordinates.name(),
         label: "interaction coord.",
         colour: (220, 30, 30),
         dissimilarity: Some(DissimilarityKind::InteractionCoordinates),
         velocity: true,
     },
     Density {
-        key: "cartesian",
+        key: DissimilarityKind::Cartesian.name(),
         label: "Cartesian",
         colour: (20, 150, 40),
         dissimilarity: Some(DissimilarityKind::Cartesian),
         velocity: true,
     },
     Density {
-        key: "shape-context",
+        key: DissimilarityKind::ShapeContext.name(),
         label: "shape context",
         colour: (30, 70, 220),
         dissimilarity: Some(DissimilarityKind::ShapeContext),
@@ -996,9 +996,7 @@ fn sheet_picture(dir: &Path, png: &Path) -> Result<()> {
     let mut per_chain: Vec<Vec<PosePair>> = vec![Vec::new(); cps.len()];
     pairlift_io::run::for_each_sample(&run, |c, j| {
         if let Some(v) = per_chain.get_mut(c) {
-            v.push(PosePair(std::array::from_fn(|k| {
-                glam::DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64)
-            })));
+            v.push(PosePair::from_stored(j));
         }
     })?;
     let mut rows = Vec::new();

@@ -2,7 +2,6 @@
 //! `restarts/NNN`), read from disk, checked, and re-read when their sample count grows.
 
 use anyhow::{Context, Result, anyhow, bail};
-use glam::DVec3;
 use pairlift_core::PosePair;
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::ic::{align, d_i};
@@ -239,13 +238,6 @@ pub fn sample_json(i: usize, row: usize, m: &RowMeta, j: &[[f32; 3]; NJ2]) -> Va
         "log_posterior": num(m.log_posterior),
         "joints": j.iter().map(|p| [round4(p[0]), round4(p[1]), round4(p[2])]).collect::<Vec<_>>(),
     })
-}
-
-/// The pose-pair of a stored sample, in f64.
-pub fn pair_of(j: &[[f32; 3]; NJ2]) -> PosePair {
-    PosePair(std::array::from_fn(|k| {
-        DVec3::new(j[k][0] as f64, j[k][1] as f64, j[k][2] as f64)
-    }))
 }
 
 fn pts_json(p: &[glam::DVec2; NJ2]) -> Vec<[f64; 2]> {

@@ -286,8 +286,12 @@ impl App {
         let j = s
             .joints(&[row])
             .map_err(|e| Reply::error(500, format!("{e:#}")))?;
-        let mut v = super::data::nearest(&kb, &super::data::pair_of(&j[0]), &s.views[m.chain])
-            .map_err(|e| Reply::error(422, format!("{e:#}")))?;
+        let mut v = super::data::nearest(
+            &kb,
+            &pairlift_core::PosePair::from_stored(&j[0]),
+            &s.views[m.chain],
+        )
+        .map_err(|e| Reply::error(422, format!("{e:#}")))?;
         v["src"] = json!(src);
         v["row"] = json!(row);
         v["chain"] = json!(m.chain);

@@ -1,7 +1,7 @@
 //! Restarts (the paper's sec. 5.3): a new chain from one sample with its run's settings, run in
 //! one background thread at a time and saved as `restarts/NNN/`, whose run.json names its parent.
 
-use super::data::{Source, pair_of, restart_dir};
+use super::data::{Source, restart_dir};
 use anyhow::{Context, Result, anyhow, bail};
 use pairlift::run::{Job, Start, new_meta, run_job_with};
 use pairlift_core::sampler::run::SampleSettings;
@@ -188,7 +188,7 @@ fn prepare(root: &Path, from: &From<'_>) -> Result<Job> {
         );
     }
     let joints = src.joints(&[from.row])?;
-    let seed = pair_of(&joints[0]);
+    let seed = pairlift_core::PosePair::from_stored(&joints[0]);
     let parent_dir = std::fs::canonicalize(&src.dir).unwrap_or_else(|_| src.dir.clone());
     let source = json!({"restart_of": parent_dir, "row": from.row});
     let mut meta = new_meta(&ann, source, &settings, &[seed]);
