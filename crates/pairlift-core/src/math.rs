@@ -12,9 +12,26 @@ pub fn logsumexp(xs: impl IntoIterator<Item = f64> + Clone) -> f64 {
     m + xs.into_iter().map(|x| (x - m).exp()).sum::<f64>().ln()
 }
 
+/// `n` items spread evenly over `all`, first included (all of them where there are fewer).
+pub fn evenly<T: Copy>(all: &[T], n: usize) -> Vec<T> {
+    if all.len() <= n {
+        return all.to_vec();
+    }
+    (0..n).map(|i| all[i * all.len() / n]).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn evenly_spreads_and_keeps_all_of_few() {
+        let v: Vec<u32> = (0..10).collect();
+        assert_eq!(evenly(&v, 4), vec![0, 2, 5, 7]);
+        assert_eq!(evenly(&v, 10), v);
+        assert_eq!(evenly(&v, 20), v);
+        assert!(evenly(&v, 0).is_empty());
+    }
 
     #[test]
     fn logsumexp_is_stable() {

@@ -123,8 +123,7 @@ fn close_frames(takes: &[Take], names: &[String], n: usize) -> Vec<PosePair> {
         .flat_map(|t| t.pairs.iter().copied())
         .filter(|p| close(p, 1.0) && LocalFrame::of(p).is_ok())
         .collect();
-    let n = n.min(all.len());
-    (0..n).map(|i| all[i * all.len() / n]).collect()
+    pairlift_core::math::evenly(&all, n)
 }
 
 /// Test queries: each pair projected under a realistic view of its own local frame.

@@ -15,6 +15,7 @@ use pairlift::run::{Job, Start, continuation, new_meta};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{Candidates, DissimilarityKind, Likelihood};
+use pairlift_core::math::evenly;
 use pairlift_core::sampler::run::{ProposalKind, SampleSettings};
 use pairlift_core::view::{SIGMA_V, View, ViewKde};
 use pairlift_eval::coverage::{Metric, Set, minima};
@@ -564,14 +565,6 @@ fn sample_once(
         bail!("interrupted: run the same command again to continue");
     }
     Ok(())
-}
-
-/// `n` items spread evenly over `all` (all of them where there are fewer).
-fn evenly<T: Copy>(all: &[T], n: usize) -> Vec<T> {
-    if all.len() <= n {
-        return all.to_vec();
-    }
-    (0..n).map(|i| all[i * all.len() / n]).collect()
 }
 
 /// Views for plausibility, drawn once from the knowledge base's view KDE (the same for every
