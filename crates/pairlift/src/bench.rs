@@ -85,7 +85,11 @@ pub fn memory() -> (u64, u64) {
 
 struct Discard;
 impl Sink for Discard {
-    fn block(&mut self, _: &[Record], _: &[Checkpoint]) -> std::result::Result<(), String> {
+    fn block(
+        &mut self,
+        _: &[Record],
+        _: &[Checkpoint],
+    ) -> std::result::Result<(), pairlift_core::sampler::run::SinkError> {
         Ok(())
     }
 }

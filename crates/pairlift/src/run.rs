@@ -12,7 +12,7 @@ use pairlift_core::likelihood::{
 use pairlift_core::pose::{Params, Skeleton, fk, gauge_params};
 use pairlift_core::sampler::diagnostics::{bulk_ess, rank_rhat, split_rhat, tail_ess};
 use pairlift_core::sampler::pair::{Checkpoint, Record};
-use pairlift_core::sampler::run::{ChainSummary, Progress, SampleSettings, Sink, run};
+use pairlift_core::sampler::run::{ChainSummary, Progress, SampleSettings, Sink, SinkError, run};
 use pairlift_core::skeleton::{NJ, joint};
 use pairlift_core::view::{SIGMA_V, ViewKde};
 use pairlift_io::run::{
@@ -46,11 +46,15 @@ impl FolderSink {
 }
 
 impl Sink for FolderSink {
-    fn block(&mut self, records: &[Record], cps: &[Checkpoint]) -> std::result::Result<(), String> {
-        self.folder.append(records).map_err(|e| e.to_string())?;
-        self.folder.commit(cps).map_err(|e| e.to_string())?;
+    fn block(
+        &mut self,
+        records: &[Record],
+        cps: &[Checkpoint],
+    ) -> std::result::Result<(), SinkError> {
+        self.folder.append(records)?;
+        self.folder.commit(cps)?;
         let m = self.meta_with(Status::Running, cps);
-        self.folder.write_meta(&m).map_err(|e| e.to_string())
+        Ok(self.folder.write_meta(&m)?)
     }
 }
 
@@ -544,4 +548,53 @@ fn run_loaded<D: Dissimilarity>(
         elapsed_s: elapsed,
         complete,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use pairlift_core::likelihood::Candidates;
+    use pairlift_core::view::ViewKde;
+
+    /// A sink whose disk is full.
+    struct Full;
+
+    impl Sink for Full {
+        fn block(&mut self, _: &[Record], _: &[Checkpoint]) -> std::result::Result<(), SinkError> {
+            Err(std::io::Error::other("no space left on the test's disk").into())
+        }
+    }
+
+    #[test]
+    fn a_sink_error_reaches_the_user_with_its_source_once() {
+        let kb = KnowledgeBase::new(&crate::demo_annotations(1)).unwrap();
+        let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
+        let lik = Likelihood::new(&kb, Candidates::Exact);
+        let settings = SampleSettings {
+            chains: 1,
+            steps: 5,
+            warmup: 0,
+            views: 2,
+            ..SampleSettings::default()
+        };
+        let seed = gauge_params(&pairlift_core::demo::couple(4.0));
+        let stop = AtomicBool::new(false);
+        let e = run(
+            &crate::default_prior(),
+            &lik,
+            &kde,
+            &[seed],
+            &settings,
+            None,
+            &mut Full,
+            &stop,
+            &mut |_| {},
+        )
+        .unwrap_err();
+        let shown = format!("{:#}", anyhow::Error::from(e));
+        assert_eq!(
+            shown, "writing the run: no space left on the test's disk",
+            "the source is kept, and shown once"
+        );
+    }
 }

@@ -182,7 +182,7 @@ pub struct Progress {
 pub trait Sink {
     /// Receives one block: its records (by step, then chain), then every chain's checkpoint
     /// after it; a sink that keeps the run commits the two together.
-    fn block(&mut self, records: &[Record], checkpoints: &[Checkpoint]) -> Result<(), String>;
+    fn block(&mut self, records: &[Record], checkpoints: &[Checkpoint]) -> Result<(), SinkError>;
 }
 
 /// Why a run could not start or go on.
@@ -198,9 +198,13 @@ pub enum RunError {
     NoSeeds,
     #[error("resume: {0}")]
     Resume(String),
-    #[error("writing the run: {0}")]
-    Sink(String),
+    /// (The sink's error is the source: `{:#}` shows it after this.)
+    #[error("writing the run")]
+    Sink(#[source] SinkError),
 }
+
+/// Why a [`Sink`] could not take a block (its source kept: the file, the I/O error).
+pub type SinkError = Box<dyn std::error::Error + Send + Sync>;
 
 /// One chain's final figures.
 #[derive(Clone, Debug, serde::Serialize)]
@@ -562,7 +566,7 @@ pub struct VecSink {
 }
 
 impl Sink for VecSink {
-    fn block(&mut self, records: &[Record], checkpoints: &[Checkpoint]) -> Result<(), String> {
+    fn block(&mut self, records: &[Record], checkpoints: &[Checkpoint]) -> Result<(), SinkError> {
         self.records.extend_from_slice(records);
         self.checkpoints = checkpoints.to_vec();
         Ok(())
