@@ -90,10 +90,10 @@ pub fn demo_annotations(seed: u64) -> Vec<Sequence> {
 /// `jointAngleModel_v2.mat` (research-only licence: pairlift never ships it).
 pub fn prior_with(
     akhter_black: Option<&std::path::Path>,
-) -> Result<PhysicalPrior<Box<dyn JointLimits>>, String> {
+) -> Result<PhysicalPrior<Box<dyn JointLimits>>, pairlift_io::akhter::AkhterLoadError> {
     let limits: Box<dyn JointLimits> = match akhter_black {
         None => Box::new(Anatomical::built_in()),
-        Some(p) => Box::new(pairlift_io::akhter::load_akhter_black(p).map_err(|e| e.to_string())?),
+        Some(p) => Box::new(pairlift_io::akhter::load_akhter_black(p)?),
     };
     Ok(PhysicalPrior::new(
         limits,

@@ -461,7 +461,7 @@ fn run_loaded<D: Dissimilarity>(
         seeds
     };
     let akhter = meta.prior.akhter_black.clone();
-    let prior = crate::prior_with(akhter.as_deref()).map_err(anyhow::Error::msg)?;
+    let prior = crate::prior_with(akhter.as_deref())?;
     let resume: Option<Vec<Checkpoint>> = match &start {
         Start::Resume(c) => {
             check_commit(&dir, c, &settings)?;

@@ -67,7 +67,7 @@ pub fn run(a: Args) -> Result<()> {
         Candidates::DEFAULT_RESTRICTED
     };
     let lik = Likelihood::new(&kb, cands);
-    let prior = pairlift::prior_with(a.akhter_black.as_deref()).map_err(anyhow::Error::msg)?;
+    let prior = pairlift::prior_with(a.akhter_black.as_deref())?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut matches: Vec<ViewMatch> = Vec::with_capacity(a.views.len());
