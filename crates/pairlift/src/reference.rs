@@ -50,13 +50,22 @@ pub fn salsa_clips(
     kb_takes: &[String],
     s: &ClipSettings,
 ) -> Result<(Vec<Sequence>, Vec<Value>, usize)> {
-    let take = |n: &str| takes.iter().find(|t| t.name == n).expect("loaded");
+    // Every knowledge-base take among those loaded, or an error naming the one that is not.
+    let chosen: Vec<&Take> = kb_takes
+        .iter()
+        .map(|n| {
+            takes.iter().find(|t| &t.name == n).ok_or_else(|| {
+                let have: Vec<&str> = takes.iter().map(|t| t.name.as_str()).collect();
+                anyhow::anyhow!("take {n} was not loaded (loaded: {})", have.join(","))
+            })
+        })
+        .collect::<Result<_>>()?;
     let span = (s.clip_len - 1) * s.stride;
-    let starts: Vec<(usize, usize)> = kb_takes
+    let starts: Vec<(usize, usize)> = chosen
         .iter()
         .enumerate()
         .flat_map(|(ti, t)| {
-            let pairs = &take(t).pairs;
+            let pairs = &t.pairs;
             let ok = move |st: usize| {
                 (0..s.clip_len).all(|k| close(&pairs[st + k * s.stride], s.max_pelvis))
             };
@@ -79,7 +88,7 @@ pub fn salsa_clips(
         let (ti, st) = starts[rng.random_range(0..starts.len())];
         let t = &kb_takes[ti];
         let pairs: Vec<PosePair> = (0..s.clip_len)
-            .map(|k| take(t).pairs[st + k * s.stride])
+            .map(|k| chosen[ti].pairs[st + k * s.stride])
             .collect();
         let view = realistic_view(&mut rng);
         let clip = render_clip(&pairs, view, Pixels::default(), 0)
@@ -137,4 +146,17 @@ pub fn fixture(takes: &[Take], clips: usize) -> Result<Fixture> {
         .and_then(|t| t.pairs.get(1200))
         .context("take 01 has no frame 1200")?;
     Ok(Fixture { kb, seed })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_take_that_was_not_loaded_is_an_error_not_a_panic() {
+        let Err(e) = salsa_clips(&[], &["01".to_string()], &ClipSettings::default()) else {
+            panic!("a take that was not loaded is refused");
+        };
+        assert_eq!(e.to_string(), "take 01 was not loaded (loaded: )");
+    }
 }

@@ -565,32 +565,79 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_sink_error_reaches_the_user_with_its_source_once() {
+    /// Runs the demo couple for `settings`, from `resume` where given, into `sink`.
+    fn demo_run(
+        settings: &SampleSettings,
+        resume: Option<&[Checkpoint]>,
+        sink: &mut dyn Sink,
+    ) -> std::result::Result<Vec<ChainSummary>, pairlift_core::sampler::run::RunError> {
         let kb = KnowledgeBase::new(&crate::demo_annotations(1)).unwrap();
         let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
         let lik = Likelihood::new(&kb, Candidates::Exact);
-        let settings = SampleSettings {
-            chains: 1,
-            steps: 5,
-            warmup: 0,
-            views: 2,
-            ..SampleSettings::default()
-        };
         let seed = gauge_params(&pairlift_core::demo::couple(4.0));
         let stop = AtomicBool::new(false);
-        let e = run(
+        run(
             &crate::default_prior(),
             &lik,
             &kde,
             &[seed],
-            &settings,
-            None,
-            &mut Full,
+            settings,
+            resume,
+            sink,
             &stop,
             &mut |_| {},
         )
-        .unwrap_err();
+    }
+
+    fn small(chains: usize) -> SampleSettings {
+        SampleSettings {
+            chains,
+            steps: 5,
+            warmup: 0,
+            views: 2,
+            ..SampleSettings::default()
+        }
+    }
+
+    #[test]
+    fn resume_refuses_checkpoints_that_cannot_be_continued_saying_why() {
+        let mut sink = pairlift_core::sampler::run::VecSink::default();
+        demo_run(&small(2), None, &mut sink).unwrap();
+        let good = sink.checkpoints.clone();
+        let more = SampleSettings {
+            steps: 8,
+            ..small(2)
+        };
+        let refused = |cps: Vec<Checkpoint>| {
+            let mut out = pairlift_core::sampler::run::VecSink::default();
+            demo_run(&more, Some(&cps), &mut out)
+                .unwrap_err()
+                .to_string()
+        };
+        let mut odd = good.clone();
+        odd[1].steps -= 1;
+        assert!(refused(odd).contains("not of one moment"));
+        let mut short = good.clone();
+        short[0].theta.pop();
+        assert_eq!(
+            refused(short),
+            "resume: chain 0: 107 parameters, 108 expected"
+        );
+        let mut moves = good.clone();
+        moves[1].moves.pop();
+        assert!(refused(moves).contains("chain 1: the checkpoint's move statistics"));
+        assert_eq!(
+            refused(good[..1].to_vec()),
+            "resume: no checkpoint for chain 1"
+        );
+        let mut out = pairlift_core::sampler::run::VecSink::default();
+        demo_run(&more, Some(&good), &mut out).unwrap();
+        assert_eq!(out.records.len(), 2 * 3, "the good checkpoints continue");
+    }
+
+    #[test]
+    fn a_sink_error_reaches_the_user_with_its_source_once() {
+        let e = demo_run(&small(1), None, &mut Full).unwrap_err();
         let shown = format!("{:#}", anyhow::Error::from(e));
         assert_eq!(
             shown, "writing the run: no space left on the test's disk",

@@ -196,8 +196,25 @@ pub enum RunError {
     },
     #[error("no seeds: a run needs at least one seed pose-pair")]
     NoSeeds,
-    #[error("resume: {0}")]
-    Resume(String),
+    #[error("resume: no checkpoint for chain {chain}")]
+    NoCheckpoint { chain: usize },
+    #[error("resume: chain {chain}: {found} parameters, {NP2} expected")]
+    ParameterCount { chain: usize, found: usize },
+    #[error(
+        "resume: chain {chain}: the checkpoint's move statistics do not match this run's moves \
+         (a checkpoint of another sampler version)"
+    )]
+    OtherMoves { chain: usize },
+    /// (chain, step, warm-up steps) of the first chain and of one at another moment.
+    #[error(
+        "resume: chain {} is at step {} (warm-up {}), chain {} at step {} (warm-up {}): the \
+         checkpoints are not of one moment of the run",
+        first.0, first.1, first.2, odd.0, odd.1, odd.2
+    )]
+    NotOneMoment {
+        first: (usize, u64, u64),
+        odd: (usize, u64, u64),
+    },
     /// (The sink's error is the source: `{:#}` shows it after this.)
     #[error("writing the run")]
     Sink(#[source] SinkError),
@@ -370,11 +387,10 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
             .iter()
             .find(|c| (c.steps, c.warmup) != (first.steps, first.warmup))
     {
-        return Err(RunError::Resume(format!(
-            "chain {} is at step {} (warm-up {}), chain {} at step {} (warm-up {}): the \
-             checkpoints are not of one moment of the run",
-            first.chain, first.steps, first.warmup, odd.chain, odd.steps, odd.warmup
-        )));
+        return Err(RunError::NotOneMoment {
+            first: (first.chain, first.steps, first.warmup),
+            odd: (odd.chain, odd.steps, odd.warmup),
+        });
     }
     let mut chains: Vec<Chain<'_, L, D>> = Vec::with_capacity(settings.chains);
     for index in 0..settings.chains {
@@ -430,21 +446,18 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                 let cp = cps
                     .iter()
                     .find(|c| c.chain == index)
-                    .ok_or_else(|| RunError::Resume(format!("no checkpoint for chain {index}")))?;
+                    .ok_or(RunError::NoCheckpoint { chain: index })?;
                 if cp.theta.len() != NP2 {
-                    return Err(RunError::Resume(format!(
-                        "chain {index}: {} parameters, 108 expected",
-                        cp.theta.len()
-                    )));
+                    return Err(RunError::ParameterCount {
+                        chain: index,
+                        found: cp.theta.len(),
+                    });
                 }
                 let counts = kernels[seed_index].counters();
                 if cp.moves.len() != counts.len()
                     || cp.moves.iter().zip(&counts).any(|(a, b)| a.name != b.name)
                 {
-                    return Err(RunError::Resume(format!(
-                        "chain {index}: the checkpoint's move statistics do not match this \
-                         run's moves (a checkpoint of another sampler version)"
-                    )));
+                    return Err(RunError::OtherMoves { chain: index });
                 }
                 let theta = Params(std::array::from_fn(|k| cp.theta[k]));
                 let target = make_target(seed_index, Some(cp.log_f0));
