@@ -213,10 +213,41 @@ pub struct AkhterBlackParts {
     pub bounds: Vec<Option<Grid>>,
 }
 
-/// A model file that does not have the release's layout.
+/// A model file that does not have the release's layout: which array, and how.
 #[derive(Debug, thiserror::Error)]
-#[error("Akhter & Black model: {0}")]
-pub struct AkhterError(pub String);
+#[non_exhaustive]
+pub enum AkhterError {
+    /// Cell `index` (1-based, as MATLAB counts) of cell array `what` has other dimensions.
+    #[error(
+        "Akhter & Black model: {what}{{{index}}} must be {want:?}, found {found:?} with {values} values"
+    )]
+    CellShape {
+        what: String,
+        index: usize,
+        want: Vec<usize>,
+        found: Vec<usize>,
+        values: usize,
+    },
+    /// Cell `index` (1-based) of cell array `what` is empty.
+    #[error("Akhter & Black model: {what}{{{index}}} is missing")]
+    CellMissing { what: String, index: usize },
+    #[error("Akhter & Black model: jmp = {0} degrees is not usable")]
+    Step(f64),
+    #[error("Akhter & Black model: edges {0:?} are not the release's 17-joint skeleton")]
+    Edges(Vec<[usize; 2]>),
+    #[error("Akhter & Black model: chlds {chlds:?} / prnts {prnts:?} are not the release's")]
+    Tree {
+        chlds: Vec<usize>,
+        prnts: Vec<usize>,
+    },
+    #[error("Akhter & Black model: a must be a finite non-zero 3-vector")]
+    Axis,
+    #[error("Akhter & Black model: di must hold 16 finite 3-vectors")]
+    Directions,
+    /// angleSprd{index} (1-based) of the named bone has no usable bin.
+    #[error("Akhter & Black model: angleSprd{{{index}}} ({bone}) has no usable bin")]
+    NoBin { index: usize, bone: &'static str },
+}
 
 /// A separating plane with its box, for one parent bin.
 #[derive(Clone, Copy, Debug)]
@@ -311,13 +342,17 @@ fn take_grid(
         Some(g) if g.dims == dims && g.data.len() == dims.iter().product::<usize>() => {
             Ok(g.clone())
         }
-        Some(g) => Err(AkhterError(format!(
-            "{what}{{{}}} must be {dims:?}, found {:?} with {} values",
-            i + 1,
-            g.dims,
-            g.data.len()
-        ))),
-        None => Err(AkhterError(format!("{what}{{{}}} is missing", i + 1))),
+        Some(g) => Err(AkhterError::CellShape {
+            what: what.to_string(),
+            index: i + 1,
+            want: dims.to_vec(),
+            found: g.dims.clone(),
+            values: g.data.len(),
+        }),
+        None => Err(AkhterError::CellMissing {
+            what: what.to_string(),
+            index: i + 1,
+        }),
     }
 }
 
@@ -325,33 +360,27 @@ impl AkhterBlack {
     /// Builds the model from a file's arrays, checking they have the release's layout.
     pub fn from_parts(p: AkhterBlackParts) -> Result<Self, AkhterError> {
         if !(p.jmp.is_finite() && (0.5..=90.0).contains(&p.jmp)) {
-            return Err(AkhterError(format!(
-                "jmp = {} degrees is not usable",
-                p.jmp
-            )));
+            return Err(AkhterError::Step(p.jmp));
         }
         let n_az = (360.0 / p.jmp).floor() as usize + 1;
         let n_el = (180.0 / p.jmp).floor() as usize + 1;
         let want_edges: Vec<[usize; 2]> = EDGES.iter().map(|&(a, b)| [a + 1, b + 1]).collect();
         if p.edges != want_edges {
-            return Err(AkhterError(format!(
-                "edges {:?} are not the release's 17-joint skeleton",
-                p.edges
-            )));
+            return Err(AkhterError::Edges(p.edges));
         }
         let one = |v: &[usize]| v.iter().map(|x| x.wrapping_sub(1)).collect::<Vec<_>>();
         if one(&p.chlds) != CHLDS || one(&p.prnts) != PRNTS {
-            return Err(AkhterError(format!(
-                "chlds {:?} / prnts {:?} are not the release's",
-                p.chlds, p.prnts
-            )));
+            return Err(AkhterError::Tree {
+                chlds: p.chlds,
+                prnts: p.prnts,
+            });
         }
         let a = DVec3::from_array(p.a);
         if !a.is_finite() || a.length() == 0.0 {
-            return Err(AkhterError("a must be a finite non-zero 3-vector".into()));
+            return Err(AkhterError::Axis);
         }
         if p.di.len() != MODEL_NB || p.di.iter().flatten().any(|x| !x.is_finite()) {
-            return Err(AkhterError("di must hold 16 finite 3-vectors".into()));
+            return Err(AkhterError::Directions);
         }
         let mut di = [DVec3::ZERO; MODEL_NB];
         for (d, v) in di.iter_mut().zip(&p.di) {
@@ -432,11 +461,10 @@ impl AkhterBlack {
             }
             let targets = model.centres(&ok);
             if targets.is_empty() {
-                return Err(AkhterError(format!(
-                    "angleSprd{{{}}} ({}) has no usable bin",
-                    t + 1,
-                    BONE_NAMES[bone]
-                )));
+                return Err(AkhterError::NoBin {
+                    index: t + 1,
+                    bone: BONE_NAMES[bone],
+                });
             }
             if let Rule::Torso { targets: tg, .. } = &mut model.parts[t].rule {
                 *tg = targets;
