@@ -198,21 +198,55 @@ fn fmt_f(x: f64) -> String {
     }
 }
 
-/// Removes the files of a run that never committed anything (see [`Found::Uncommitted`]), but
-/// its run.json: that is replaced whole by the new run's (a folder that lists its runs by their
-/// run.json, as the viewer does, never sees it vanish).
-fn remove_uncommitted(dir: &Path) -> Result<(), RunError> {
+/// Removes a run's files (samples, checkpoint/, temporaries) from `dir`, and its run.json unless
+/// `keep_run_json`: a new run over one that committed nothing replaces that whole, so a folder
+/// that lists its runs by their run.json, as the viewer does, never sees it vanish.
+fn remove_run_files(dir: &Path, keep_run_json: bool) -> Result<(), RunError> {
     for e in std::fs::read_dir(dir).map_err(io_err(dir))?.flatten() {
         let n = e.file_name().to_string_lossy().into_owned();
-        if n != "checkpoint" && n != "run.json" {
+        let ours = RUN_FILES.contains(&n.as_str()) || n.starts_with("run.json.tmp");
+        if n == "checkpoint" {
+            std::fs::remove_dir_all(e.path()).map_err(io_err(&e.path()))?;
+        } else if ours && !(keep_run_json && n == "run.json") {
             std::fs::remove_file(e.path()).map_err(io_err(&e.path()))?;
         }
     }
-    let cdir = dir.join("checkpoint");
-    if cdir.exists() {
-        std::fs::remove_dir_all(&cdir).map_err(io_err(&cdir))?;
-    }
     Ok(())
+}
+
+/// Removes what a new run wrote when it failed with no samples recorded, and the folder where
+/// that empties it: nothing is left to resume, nor a folder that looks like a run.
+pub fn remove_failed_run(dir: &Path) -> Result<(), RunError> {
+    remove_run_files(dir, false)?;
+    let _ = std::fs::remove_dir(dir);
+    Ok(())
+}
+
+/// Whether a new run may be made in `dir`: `Ok(true)` where it starts over a run that committed
+/// nothing, `Ok(false)` where the folder is new or empty; an error says why not (a run, an
+/// earlier pairlift's run, other files).
+pub fn check_creatable(dir: &Path) -> Result<bool, RunError> {
+    match inspect(dir)? {
+        Found::Nothing => Ok(false),
+        Found::Uncommitted => Ok(true),
+        Found::Committed(c) => Err(invalid(
+            dir,
+            format!(
+                "holds a run already ({} samples): continue it with `pairlift sample --resume \
+                 {}` (add --steps N to extend it), or choose another --out",
+                c.rows,
+                dir.display()
+            ),
+        )),
+        Found::Earlier => Err(invalid(
+            dir,
+            "holds a run of an earlier pairlift: choose another --out",
+        )),
+        Found::Other(what) => Err(invalid(
+            dir,
+            format!("{what}: choose a new or empty folder for --out"),
+        )),
+    }
 }
 
 impl RunFolder {
@@ -232,32 +266,8 @@ impl RunFolder {
         dir: &Path,
         first: impl FnOnce(&Path) -> Result<(), RunError>,
     ) -> Result<Self, RunError> {
-        match inspect(dir)? {
-            Found::Nothing => {}
-            Found::Uncommitted => remove_uncommitted(dir)?,
-            Found::Committed(c) => {
-                return Err(invalid(
-                    dir,
-                    format!(
-                        "holds a run already ({} samples): continue it with `pairlift sample \
-                         --resume {}`, or choose another --out",
-                        c.rows,
-                        dir.display()
-                    ),
-                ));
-            }
-            Found::Earlier => {
-                return Err(invalid(
-                    dir,
-                    "holds a run of an earlier pairlift already: choose another --out",
-                ));
-            }
-            Found::Other(what) => {
-                return Err(invalid(
-                    dir,
-                    format!("{what}: choose a new or empty folder for --out"),
-                ));
-            }
+        if check_creatable(dir)? {
+            remove_run_files(dir, true)?;
         }
         std::fs::create_dir_all(dir.join("checkpoint")).map_err(io_err(dir))?;
         first(dir)?;

@@ -17,8 +17,8 @@ use pairlift_core::skeleton::{NJ, joint};
 use pairlift_core::view::{SIGMA_V, ViewKde};
 use pairlift_io::run::{
     ChainStats, Commit, Diagnostics, Found, Inputs, LikelihoodMeta, PriorMeta, RUN_FORMAT_VERSION,
-    RunFolder, RunMeta, Status, SummaryDiagnostics, Travel, for_each_sample, inspect,
-    read_checkpoints,
+    RunFolder, RunMeta, Status, SummaryDiagnostics, Travel, check_creatable, for_each_sample,
+    inspect, read_checkpoints, remove_failed_run,
 };
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -30,7 +30,6 @@ struct FolderSink {
     folder: RunFolder,
     meta: RunMeta,
     started: Instant,
-    elapsed_before: f64,
 }
 
 impl FolderSink {
@@ -38,7 +37,7 @@ impl FolderSink {
         RunMeta {
             status,
             samples: self.folder.rows(),
-            elapsed_s: self.elapsed_before + self.started.elapsed().as_secs_f64(),
+            elapsed_s: self.meta.elapsed_s + self.started.elapsed().as_secs_f64(),
             chains: cps.iter().map(ChainStats::of).collect(),
             ..self.meta.clone()
         }
@@ -321,31 +320,13 @@ pub fn warnings(summaries: &[ChainSummary], diagnostics: &Diagnostics) -> Vec<St
 /// Refuses, before any work, an --out that holds a run or other files; says when it will start
 /// over a run that committed nothing.
 pub fn check_new_dir(dir: &Path) -> Result<()> {
-    match inspect(dir)? {
-        Found::Nothing => Ok(()),
-        Found::Uncommitted => {
-            eprintln!(
-                "{}: a run that committed no samples: starting over in it",
-                dir.display()
-            );
-            Ok(())
-        }
-        Found::Committed(c) => anyhow::bail!(
-            "{}: holds a run already ({} samples): continue it with `pairlift sample --resume \
-             {}` (add --steps N to extend it), or choose another --out",
-            dir.display(),
-            c.rows,
+    if check_creatable(dir)? {
+        eprintln!(
+            "{}: a run that committed no samples: starting over in it",
             dir.display()
-        ),
-        Found::Earlier => anyhow::bail!(
-            "{}: holds a run of an earlier pairlift: choose another --out",
-            dir.display()
-        ),
-        Found::Other(what) => anyhow::bail!(
-            "{}: {what}: choose a new or empty folder for --out",
-            dir.display()
-        ),
+        );
     }
+    Ok(())
 }
 
 /// Checks a commit against the run's settings: every chain there, all at one step, and the
@@ -373,15 +354,6 @@ fn check_commit(dir: &Path, c: &Commit, settings: &SampleSettings) -> Result<()>
         );
     }
     Ok(())
-}
-
-/// Removes the files a new run folder was made with (and the folder, where that empties it).
-fn remove_new_run(dir: &Path) {
-    for f in ["samples.npy", "samples.csv", "run.json"] {
-        let _ = std::fs::remove_file(dir.join(f));
-    }
-    let _ = std::fs::remove_dir(dir.join("checkpoint"));
-    let _ = std::fs::remove_dir(dir);
 }
 
 /// What a finished (or interrupted) run did.
@@ -478,12 +450,10 @@ fn run_loaded<D: Dissimilarity>(
     // this session's first commit on: it goes now (renamed aside, then removed), with what
     // killed writers left beside it; `sample --zarr` writes it afresh when this session ends.
     pairlift_io::zarr::remove(&dir.join(crate::arviz::RUN_ZARR))?;
-    let elapsed_before = meta.elapsed_s;
     let mut sink = FolderSink {
         folder,
         meta,
         started: Instant::now(),
-        elapsed_before,
     };
     // run.json exists from the start, so a folder is never without its settings.
     let start_meta = sink.meta_with(Status::Running, resume.as_deref().unwrap_or(&[]));
@@ -513,14 +483,14 @@ fn run_loaded<D: Dissimilarity>(
         Err(e) => {
             // A new run that failed before its first block leaves nothing behind.
             if resume.is_none() && sink.folder.rows() == 0 {
-                remove_new_run(&dir);
+                let _ = remove_failed_run(&dir);
             }
             return Err(e.into());
         }
     };
     let steps_done: u64 = summaries.iter().map(|s| s.steps).sum();
     let complete = summaries.iter().all(|s| s.steps >= settings.steps);
-    let elapsed = sink.elapsed_before + sink.started.elapsed().as_secs_f64();
+    let elapsed = sink.meta.elapsed_s + sink.started.elapsed().as_secs_f64();
     let cps = read_checkpoints(&dir)?;
     let status = if complete {
         Status::Complete
