@@ -1,7 +1,7 @@
 //! The knowledge base (SPEC 2, 6): 2D annotations normalised, with their Delaunay edges, their
 //! estimated views and their neighbours in time (for the velocity-biased proposal).
 
-use crate::ic::{Ic, Weights};
+use crate::interaction::{Ic, Weights};
 use crate::skeleton::{NJ, NJ2};
 use crate::view::{View, estimate_view};
 use glam::{DVec2, DVec3};

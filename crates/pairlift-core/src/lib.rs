@@ -3,7 +3,7 @@
 
 pub mod demo;
 pub mod frame;
-pub mod ic;
+pub mod interaction;
 pub mod knowledge;
 pub mod lift;
 pub mod likelihood;

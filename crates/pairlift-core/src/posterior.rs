@@ -41,7 +41,7 @@ pub fn log_posterior(log_prior: f64, log_likelihood: f64) -> f64 {
 }
 
 use crate::frame::LocalFrame;
-use crate::ic;
+use crate::interaction;
 use crate::likelihood::{Dissimilarity, Likelihood, ViewMatch};
 use crate::pose::{Chart, Params, Skeleton, fk, log_haar};
 use crate::prior::{JointLimits, PhysicalPrior, PriorEval};
@@ -146,7 +146,7 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         let log_views = e.log_views - self.kde.log_density(old.view) + self.kde.log_density(v);
         let log_likelihood = match LocalFrame::of(&e.pair) {
             Ok(frame) if e.prior.log_prior > f64::NEG_INFINITY => {
-                let q = ic::Query::new(Likelihood::<D>::project(&e.pair, &frame, v));
+                let q = interaction::Query::new(Likelihood::<D>::project(&e.pair, &frame, v));
                 matches[i] = self.likelihood.best_match_from(&q, v, Some(old.best));
                 crate::likelihood::combine(&matches)
             }
@@ -241,7 +241,7 @@ fn view_score<'a, D: Dissimilarity>(
 ) -> Option<impl Fn(View) -> f64 + 'a> {
     let frame = LocalFrame::of(pair).ok()?;
     Some(move |v: View| {
-        let q = ic::Query::new(Likelihood::<D>::project(pair, &frame, v));
+        let q = interaction::Query::new(Likelihood::<D>::project(pair, &frame, v));
         likelihood.best_match_from(&q, v, None).l
     })
 }

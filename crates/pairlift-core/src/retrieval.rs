@@ -13,7 +13,7 @@
 //! shortlist enough; the lists are also plain arrays that serialise as they are.
 
 use crate::frame::LocalFrame;
-use crate::ic::{self, Ic};
+use crate::interaction::{self, Ic};
 use crate::skeleton::{NJ2, PosePair};
 use crate::view::{Camera, View};
 use glam::{DVec2, DVec3};
@@ -85,7 +85,7 @@ fn repeats(samples: &[Sample], s: usize) -> bool {
 fn projection(pair: &PosePair, cam: &Camera) -> Option<[DVec2; NJ2]> {
     let mut pts = [DVec2::ZERO; NJ2];
     cam.project_pair(&pair.0, &mut pts);
-    ic::normalize(&pts)
+    interaction::normalize(&pts)
 }
 
 /// The prepared projection (IC) of `sample` under `view`, `None` if it has no frame or is degenerate.
@@ -110,13 +110,13 @@ impl Encoder {
     /// Normalised points rotated (about their centroid) onto the reference; unrotated where the
     /// best rotation is undefined (a shape orthogonal to the reference).
     pub fn canonical(&self, p: &[DVec2; NJ2]) -> [DVec2; NJ2] {
-        let m = ic::align(&self.reference, p);
+        let m = interaction::align(&self.reference, p);
         let l = m.length();
         let r = if l > 1e-9 { m / l } else { DVec2::X };
         p.map(|x| r.rotate(x))
     }
 
-    /// The descriptor of normalised points (see [`ic::normalize`]).
+    /// The descriptor of normalised points (see [`interaction::normalize`]).
     pub fn encode(&self, p: &[DVec2; NJ2]) -> [f32; DIM] {
         let c = self.canonical(p);
         let mut out = [0f32; DIM];
@@ -147,7 +147,7 @@ impl Encoder {
                 *s += *x;
             }
         }
-        let reference = ic::normalize(&sum).unwrap_or(*first);
+        let reference = interaction::normalize(&sum).unwrap_or(*first);
         let mut enc = Encoder {
             reference,
             mean: [0.0; FULL],
@@ -211,7 +211,7 @@ fn edge_metric_sqrt(train: &[[DVec2; NJ2]]) -> nalgebra::DMatrix<f64> {
     let n = train.len().div_ceil(step) as f64;
     for p in used {
         let ic = Ic::new(*p);
-        let w = ic::Weights::of(&ic);
+        let w = interaction::Weights::of(&ic);
         for ([a, b], we) in ic.edges.as_slice().iter().zip(&w.w) {
             let (a, b) = (*a as usize, *b as usize);
             let c = we / w.den / n;
@@ -573,7 +573,7 @@ impl Index {
 
     /// The `s.exact` best of the shortlist by exact d_I, best first, into `out` (cleared
     /// first): the same hits as scoring every candidate exactly, but candidates are scored in
-    /// the order of d_I's first-term lower bound ([`ic::d_i_lower`], no triangulation) and
+    /// the order of d_I's first-term lower bound ([`interaction::d_i_lower`], no triangulation) and
     /// scoring stops once that bound passes the `exact`-th best. `query` is a normalised
     /// annotation; `samples` are the ones the index was built over.
     pub fn search(
@@ -594,7 +594,7 @@ impl Index {
                 .get(sample)
                 .and_then(|x| normalised(x, self.views[view]))
             {
-                scratch.bounds.push((ic::d_i_lower(query, &p), id));
+                scratch.bounds.push((interaction::d_i_lower(query, &p), id));
             }
         }
         scratch
@@ -612,7 +612,7 @@ impl Index {
             let h = Hit {
                 sample,
                 view,
-                d_i: ic::d_i(query, &q),
+                d_i: interaction::d_i(query, &q),
             };
             let at = out.partition_point(|x| hit_order(x, &h).is_lt());
             out.insert(at, h);
@@ -639,7 +639,7 @@ fn normalised(sample: &Sample, view: View) -> Option<[DVec2; NJ2]> {
 /// search on (psi, phi) from steps of 0.1 rad down to 0.003 rad (at most 6 x 8 trials a step).
 /// Returns the view and its d_I (the start's if nothing is better).
 pub fn refine_view(sample: &Sample, view: View, query: &Ic) -> (View, f64) {
-    let score = |v: View| project(sample, v).map_or(f64::INFINITY, |q| ic::d_i(query, &q));
+    let score = |v: View| project(sample, v).map_or(f64::INFINITY, |q| interaction::d_i(query, &q));
     let mut best = (view, score(view));
     let mut step = 0.1;
     while step > 0.003 {
@@ -684,7 +684,7 @@ pub fn brute_force(samples: &[Sample], views: &[View], query: &Ic) -> Option<Hit
                 if !repeats(samples, s) && cameras(&pair, views, &mut cams).is_some() {
                     for (v, cam) in cams.iter().enumerate() {
                         if let Some(p) = projection(&pair, cam) {
-                            out.push((ic::d_i_lower(query, &p), (s * nv + v) as u32));
+                            out.push((interaction::d_i_lower(query, &p), (s * nv + v) as u32));
                         }
                     }
                 }
@@ -706,7 +706,7 @@ pub fn brute_force(samples: &[Sample], views: &[View], query: &Ic) -> Option<Hit
         let Some(q) = project(&samples[sample], views[view]) else {
             continue;
         };
-        let d = ic::d_i(query, &q);
+        let d = interaction::d_i(query, &q);
         let better = best.is_none_or(|b| (d, sample, view) < (b.d_i, b.sample, b.view));
         if better {
             best = Some(Hit {
@@ -727,7 +727,7 @@ pub fn place(sample: &Sample, view: View, query: &Ic) -> Option<PosePair> {
     let f = LocalFrame::of(&pair).ok()?;
     let cam = Camera::new(&f, view);
     let q = projection(&pair, &cam).unwrap_or([DVec2::ZERO; NJ2]);
-    let m = ic::align(&query.pts, &q);
+    let m = interaction::align(&query.pts, &q);
     let r = if m.length() > 1e-12 {
         m / m.length()
     } else {
@@ -886,7 +886,7 @@ mod tests {
             let r = DVec2::from_angle(angle);
             let moved = p.map(|x| r.rotate(x) * scale + DVec2::new(tx, ty));
             let a = enc.encode(&p);
-            let b = enc.encode(&ic::normalize(&moved).unwrap());
+            let b = enc.encode(&interaction::normalize(&moved).unwrap());
             for (x, y) in a.iter().zip(&b) {
                 prop_assert!((x - y).abs() < 1e-4, "{a:?} vs {b:?}");
             }

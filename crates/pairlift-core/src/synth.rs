@@ -85,7 +85,7 @@ pub fn render_clip(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::ic::{Ic, d_i};
+    use crate::interaction::{Ic, d_i};
     use crate::knowledge::pixels_to_camera;
     use crate::likelihood::Likelihood;
     use crate::testutil::facing_pair;

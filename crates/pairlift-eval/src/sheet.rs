@@ -3,7 +3,7 @@
 use crate::plots::text;
 use glam::DVec2;
 use pairlift_core::frame::LocalFrame;
-use pairlift_core::ic::d_i;
+use pairlift_core::interaction::d_i;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{InteractionCoordinates, Likelihood};
 use pairlift_core::skeleton::{NJ, NJ2, PosePair, bones};

@@ -11,6 +11,7 @@
 //! `run.zarr` (`sample --zarr`, crates/pairlift/src/arviz.rs) is written from committed rows only,
 //! renamed into place, and removed before a new session's first commit.
 
+use crate::FileError;
 use pairlift_core::sampler::pair::{Checkpoint, Record};
 use pairlift_core::skeleton::NJ2;
 use serde::{Deserialize, Serialize};
@@ -35,29 +36,6 @@ const CSV_HEADER: &str = "chain,step,accepted,log_prior,log_likelihood,log_poste
 /// The commit file inside `checkpoint/`.
 pub const COMMIT_FILE: &str = "commit.json";
 const COMMIT_FORMAT: &str = "pairlift.commit";
-
-/// A run-folder error naming the file.
-#[derive(Debug, thiserror::Error)]
-pub enum RunError {
-    #[error("{path}: {err}")]
-    Io { path: PathBuf, err: std::io::Error },
-    #[error("{path}: {what}")]
-    Invalid { path: PathBuf, what: String },
-}
-
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> RunError + '_ {
-    move |e| RunError::Io {
-        path: path.to_path_buf(),
-        err: e,
-    }
-}
-
-fn invalid(path: &Path, what: impl Into<String>) -> RunError {
-    RunError::Invalid {
-        path: path.to_path_buf(),
-        what: what.into(),
-    }
-}
 
 /// What a run has committed, written as one file after the samples it counts: resuming starts
 /// exactly here.
@@ -94,7 +72,7 @@ pub enum Found {
 const RUN_FILES: [&str; 4] = ["samples.npy", "samples.csv", "run.json", "checkpoint"];
 
 /// Looks at what `dir` holds, to decide whether a run may be created or resumed there.
-pub fn inspect(dir: &Path) -> Result<Found, RunError> {
+pub fn inspect(dir: &Path) -> Result<Found, FileError> {
     if !dir.exists() {
         return Ok(Found::Nothing);
     }
@@ -102,7 +80,7 @@ pub fn inspect(dir: &Path) -> Result<Found, RunError> {
         return Ok(Found::Other("is a file, not a folder".into()));
     }
     let names: Vec<String> = std::fs::read_dir(dir)
-        .map_err(io_err(dir))?
+        .map_err(FileError::io(dir))?
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect();
@@ -145,12 +123,12 @@ pub fn npy_header(rows: u64) -> [u8; NPY_HEADER] {
 }
 
 /// Reads the row count of a .npy file we wrote, and checks that the file holds them all.
-pub fn npy_rows(path: &Path) -> Result<u64, RunError> {
-    let mut f = File::open(path).map_err(io_err(path))?;
-    let len = f.metadata().map_err(io_err(path))?.len();
+pub fn npy_rows(path: &Path) -> Result<u64, FileError> {
+    let mut f = File::open(path).map_err(FileError::io(path))?;
+    let len = f.metadata().map_err(FileError::io(path))?.len();
     let mut h = [0u8; NPY_HEADER];
     let bad = || {
-        invalid(
+        FileError::invalid(
             path,
             "not a pairlift samples.npy (float32 [N, 34, 3], 128-byte header)",
         )
@@ -158,7 +136,7 @@ pub fn npy_rows(path: &Path) -> Result<u64, RunError> {
     if len < NPY_HEADER as u64 {
         return Err(bad());
     }
-    f.read_exact(&mut h).map_err(io_err(path))?;
+    f.read_exact(&mut h).map_err(FileError::io(path))?;
     if &h[..6] != b"\x93NUMPY" {
         return Err(bad());
     }
@@ -168,7 +146,7 @@ pub fn npy_rows(path: &Path) -> Result<u64, RunError> {
     let rows: u64 = text[start..end].trim().parse().map_err(|_| bad())?;
     let complete = (len - NPY_HEADER as u64) / ROW_BYTES;
     if complete < rows {
-        return Err(invalid(
+        return Err(FileError::invalid(
             path,
             format!(
                 "the header counts {rows} samples but the file holds {complete} complete ones: \
@@ -201,14 +179,17 @@ fn fmt_f(x: f64) -> String {
 /// Removes a run's files (samples, checkpoint/, temporaries) from `dir`, and its run.json unless
 /// `keep_run_json`: a new run over one that committed nothing replaces that whole, so a folder
 /// that lists its runs by their run.json, as the viewer does, never sees it vanish.
-fn remove_run_files(dir: &Path, keep_run_json: bool) -> Result<(), RunError> {
-    for e in std::fs::read_dir(dir).map_err(io_err(dir))?.flatten() {
+fn remove_run_files(dir: &Path, keep_run_json: bool) -> Result<(), FileError> {
+    for e in std::fs::read_dir(dir)
+        .map_err(FileError::io(dir))?
+        .flatten()
+    {
         let n = e.file_name().to_string_lossy().into_owned();
         let ours = RUN_FILES.contains(&n.as_str()) || n.starts_with("run.json.tmp");
         if n == "checkpoint" {
-            std::fs::remove_dir_all(e.path()).map_err(io_err(&e.path()))?;
+            std::fs::remove_dir_all(e.path()).map_err(FileError::io(&e.path()))?;
         } else if ours && !(keep_run_json && n == "run.json") {
-            std::fs::remove_file(e.path()).map_err(io_err(&e.path()))?;
+            std::fs::remove_file(e.path()).map_err(FileError::io(&e.path()))?;
         }
     }
     Ok(())
@@ -216,7 +197,7 @@ fn remove_run_files(dir: &Path, keep_run_json: bool) -> Result<(), RunError> {
 
 /// Removes what a new run wrote when it failed with no samples recorded, and the folder where
 /// that empties it: nothing is left to resume, nor a folder that looks like a run.
-pub fn remove_failed_run(dir: &Path) -> Result<(), RunError> {
+pub fn remove_failed_run(dir: &Path) -> Result<(), FileError> {
     remove_run_files(dir, false)?;
     let _ = std::fs::remove_dir(dir);
     Ok(())
@@ -225,11 +206,11 @@ pub fn remove_failed_run(dir: &Path) -> Result<(), RunError> {
 /// Whether a new run may be made in `dir`: `Ok(true)` where it starts over a run that committed
 /// nothing, `Ok(false)` where the folder is new or empty; an error says why not (a run, an
 /// earlier pairlift's run, other files).
-pub fn check_creatable(dir: &Path) -> Result<bool, RunError> {
+pub fn check_creatable(dir: &Path) -> Result<bool, FileError> {
     match inspect(dir)? {
         Found::Nothing => Ok(false),
         Found::Uncommitted => Ok(true),
-        Found::Committed(c) => Err(invalid(
+        Found::Committed(c) => Err(FileError::invalid(
             dir,
             format!(
                 "holds a run already ({} samples): continue it with `pairlift sample --resume \
@@ -238,11 +219,11 @@ pub fn check_creatable(dir: &Path) -> Result<bool, RunError> {
                 dir.display()
             ),
         )),
-        Found::Earlier => Err(invalid(
+        Found::Earlier => Err(FileError::invalid(
             dir,
             "holds a run of an earlier pairlift: choose another --out",
         )),
-        Found::Other(what) => Err(invalid(
+        Found::Other(what) => Err(FileError::invalid(
             dir,
             format!("{what}: choose a new or empty folder for --out"),
         )),
@@ -252,32 +233,33 @@ pub fn check_creatable(dir: &Path) -> Result<bool, RunError> {
 impl RunFolder {
     /// [`RunFolder::create`] with the run's run.json written first (replacing, whole, that of
     /// a run that committed nothing): a folder is never without the settings of its samples.
-    pub fn create_with(dir: &Path, meta: &RunMeta) -> Result<Self, RunError> {
+    pub fn create_with(dir: &Path, meta: &RunMeta) -> Result<Self, FileError> {
         Self::create_then(dir, |d| write_meta(d, meta))
     }
 
     /// Creates a new run folder: in a new or empty folder, or over a run that never committed
     /// a block; refuses one that holds a run or other files.
-    pub fn create(dir: &Path) -> Result<Self, RunError> {
+    pub fn create(dir: &Path) -> Result<Self, FileError> {
         Self::create_then(dir, |_| Ok(()))
     }
 
     fn create_then(
         dir: &Path,
-        first: impl FnOnce(&Path) -> Result<(), RunError>,
-    ) -> Result<Self, RunError> {
+        first: impl FnOnce(&Path) -> Result<(), FileError>,
+    ) -> Result<Self, FileError> {
         if check_creatable(dir)? {
             remove_run_files(dir, true)?;
         }
-        std::fs::create_dir_all(dir.join("checkpoint")).map_err(io_err(dir))?;
+        std::fs::create_dir_all(dir.join("checkpoint")).map_err(FileError::io(dir))?;
         first(dir)?;
         let npy_path = dir.join("samples.npy");
-        let mut npy = File::create(&npy_path).map_err(io_err(&npy_path))?;
-        npy.write_all(&npy_header(0)).map_err(io_err(&npy_path))?;
+        let mut npy = File::create(&npy_path).map_err(FileError::io(&npy_path))?;
+        npy.write_all(&npy_header(0))
+            .map_err(FileError::io(&npy_path))?;
         let csv_path = dir.join("samples.csv");
-        let mut csv = File::create(&csv_path).map_err(io_err(&csv_path))?;
+        let mut csv = File::create(&csv_path).map_err(FileError::io(&csv_path))?;
         csv.write_all(CSV_HEADER.as_bytes())
-            .map_err(io_err(&csv_path))?;
+            .map_err(FileError::io(&csv_path))?;
         Ok(RunFolder {
             dir: dir.into(),
             npy,
@@ -289,12 +271,12 @@ impl RunFolder {
 
     /// Reopens a run folder at its commit: checks both sample files against it, cuts off
     /// anything written after it, and refuses files shorter than what was committed.
-    pub fn reopen(dir: &Path, commit: &Commit) -> Result<Self, RunError> {
+    pub fn reopen(dir: &Path, commit: &Commit) -> Result<Self, FileError> {
         let rows = commit.rows;
         let npy_path = dir.join("samples.npy");
         let have = npy_rows(&npy_path)?;
         if have < rows || commit.npy_bytes != NPY_HEADER as u64 + rows * ROW_BYTES {
-            return Err(invalid(
+            return Err(FileError::invalid(
                 &npy_path,
                 format!(
                     "holds {have} samples but the run committed {rows}: the file was changed \
@@ -306,24 +288,27 @@ impl RunFolder {
             .read(true)
             .write(true)
             .open(&npy_path)
-            .map_err(io_err(&npy_path))?;
-        npy.set_len(commit.npy_bytes).map_err(io_err(&npy_path))?;
-        npy.seek(SeekFrom::Start(0)).map_err(io_err(&npy_path))?;
+            .map_err(FileError::io(&npy_path))?;
+        npy.set_len(commit.npy_bytes)
+            .map_err(FileError::io(&npy_path))?;
+        npy.seek(SeekFrom::Start(0))
+            .map_err(FileError::io(&npy_path))?;
         npy.write_all(&npy_header(rows))
-            .map_err(io_err(&npy_path))?;
-        npy.seek(SeekFrom::End(0)).map_err(io_err(&npy_path))?;
+            .map_err(FileError::io(&npy_path))?;
+        npy.seek(SeekFrom::End(0))
+            .map_err(FileError::io(&npy_path))?;
         // The CSV's header and first `rows` lines must be exactly the committed bytes.
         let csv_path = dir.join("samples.csv");
         let keep = {
-            let f = File::open(&csv_path).map_err(io_err(&csv_path))?;
+            let f = File::open(&csv_path).map_err(FileError::io(&csv_path))?;
             let mut r = BufReader::new(f);
             let mut off = 0u64;
             let mut line = String::new();
             for _ in 0..=rows {
                 line.clear();
-                let n = r.read_line(&mut line).map_err(io_err(&csv_path))?;
+                let n = r.read_line(&mut line).map_err(FileError::io(&csv_path))?;
                 if n == 0 || !line.ends_with('\n') {
-                    return Err(invalid(
+                    return Err(FileError::invalid(
                         &csv_path,
                         format!(
                             "has fewer than the {rows} complete rows the run committed: the file \
@@ -336,7 +321,7 @@ impl RunFolder {
             off
         };
         if keep != commit.csv_bytes {
-            return Err(invalid(
+            return Err(FileError::invalid(
                 &csv_path,
                 format!(
                     "its first {rows} rows are {keep} bytes, the run committed {}: the file was \
@@ -348,9 +333,10 @@ impl RunFolder {
         let mut csv = OpenOptions::new()
             .write(true)
             .open(&csv_path)
-            .map_err(io_err(&csv_path))?;
-        csv.set_len(keep).map_err(io_err(&csv_path))?;
-        csv.seek(SeekFrom::End(0)).map_err(io_err(&csv_path))?;
+            .map_err(FileError::io(&csv_path))?;
+        csv.set_len(keep).map_err(FileError::io(&csv_path))?;
+        csv.seek(SeekFrom::End(0))
+            .map_err(FileError::io(&csv_path))?;
         remove_temporaries(&dir.join("checkpoint"));
         Ok(RunFolder {
             dir: dir.into(),
@@ -373,7 +359,7 @@ impl RunFolder {
 
     /// Appends a block of records (data first, then the header's count); [`RunFolder::commit`]
     /// makes them part of the run.
-    pub fn append(&mut self, records: &[Record]) -> Result<(), RunError> {
+    pub fn append(&mut self, records: &[Record]) -> Result<(), FileError> {
         let npy_path = self.dir.join("samples.npy");
         let csv_path = self.dir.join("samples.csv");
         let mut data = Vec::with_capacity(records.len() * ROW_BYTES as usize);
@@ -394,31 +380,35 @@ impl RunFolder {
                 fmt_f(r.log_posterior)
             ));
         }
-        self.npy.write_all(&data).map_err(io_err(&npy_path))?;
+        self.npy
+            .write_all(&data)
+            .map_err(FileError::io(&npy_path))?;
         self.csv
             .write_all(text.as_bytes())
-            .map_err(io_err(&csv_path))?;
-        self.npy.flush().map_err(io_err(&npy_path))?;
-        self.csv.flush().map_err(io_err(&csv_path))?;
+            .map_err(FileError::io(&csv_path))?;
+        self.npy.flush().map_err(FileError::io(&npy_path))?;
+        self.csv.flush().map_err(FileError::io(&csv_path))?;
         self.rows += records.len() as u64;
         self.csv_bytes += text.len() as u64;
         self.npy
             .seek(SeekFrom::Start(0))
-            .map_err(io_err(&npy_path))?;
+            .map_err(FileError::io(&npy_path))?;
         self.npy
             .write_all(&npy_header(self.rows))
-            .map_err(io_err(&npy_path))?;
-        self.npy.seek(SeekFrom::End(0)).map_err(io_err(&npy_path))?;
+            .map_err(FileError::io(&npy_path))?;
+        self.npy
+            .seek(SeekFrom::End(0))
+            .map_err(FileError::io(&npy_path))?;
         Ok(())
     }
 
     /// Commits what has been appended together with every chain's checkpoint: the sample files
     /// are synced to disk first, then the commit file replaces the last one whole.
-    pub fn commit(&mut self, cps: &[Checkpoint]) -> Result<(), RunError> {
+    pub fn commit(&mut self, cps: &[Checkpoint]) -> Result<(), FileError> {
         let npy_path = self.dir.join("samples.npy");
         let csv_path = self.dir.join("samples.csv");
-        self.npy.sync_data().map_err(io_err(&npy_path))?;
-        self.csv.sync_data().map_err(io_err(&csv_path))?;
+        self.npy.sync_data().map_err(FileError::io(&npy_path))?;
+        self.csv.sync_data().map_err(FileError::io(&csv_path))?;
         let c = Commit {
             format: COMMIT_FORMAT.into(),
             rows: self.rows,
@@ -431,12 +421,12 @@ impl RunFolder {
     }
 
     /// Writes run.json whole.
-    pub fn write_run_json(&self, v: &serde_json::Value) -> Result<(), RunError> {
+    pub fn write_run_json(&self, v: &serde_json::Value) -> Result<(), FileError> {
         write_json(&self.dir.join("run.json"), serde_json::to_string_pretty(v))
     }
 
     /// Writes the typed run.json whole.
-    pub fn write_meta(&self, m: &RunMeta) -> Result<(), RunError> {
+    pub fn write_meta(&self, m: &RunMeta) -> Result<(), FileError> {
         write_meta(&self.dir, m)
     }
 }
@@ -453,16 +443,17 @@ fn remove_temporaries(dir: &Path) {
 }
 
 /// Writes serialised JSON whole or not at all, naming the file in any error.
-fn write_json(path: &Path, text: serde_json::Result<String>) -> Result<(), RunError> {
-    let text = text.map_err(|e| invalid(path, e.to_string()))?;
-    crate::json::write_atomic(path, text.as_bytes()).map_err(|e| invalid(path, e.to_string()))
+fn write_json(path: &Path, text: serde_json::Result<String>) -> Result<(), FileError> {
+    let text = text.map_err(|e| FileError::invalid(path, e.to_string()))?;
+    crate::json::write_atomic(path, text.as_bytes())
+        .map_err(|e| FileError::invalid(path, e.to_string()))
 }
 
 /// Reads a run folder's commit (see [`Commit`]).
-pub fn read_commit(dir: &Path) -> Result<Commit, RunError> {
+pub fn read_commit(dir: &Path) -> Result<Commit, FileError> {
     let p = dir.join("checkpoint").join(COMMIT_FILE);
     if !p.exists() {
-        return Err(invalid(
+        return Err(FileError::invalid(
             dir,
             if dir.join("run.json").exists() {
                 "the run committed no samples yet (killed or failed in its first block): start \
@@ -473,10 +464,11 @@ pub fn read_commit(dir: &Path) -> Result<Commit, RunError> {
             },
         ));
     }
-    let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
-    let c: Commit = serde_json::from_str(&text).map_err(|e| invalid(&p, e.to_string()))?;
+    let text = std::fs::read_to_string(&p).map_err(FileError::io(&p))?;
+    let c: Commit =
+        serde_json::from_str(&text).map_err(|e| FileError::invalid(&p, e.to_string()))?;
     if c.format != COMMIT_FORMAT {
-        return Err(invalid(
+        return Err(FileError::invalid(
             &p,
             format!("\"format\" must be \"{COMMIT_FORMAT}\""),
         ));
@@ -486,7 +478,7 @@ pub fn read_commit(dir: &Path) -> Result<Commit, RunError> {
 
 /// Reads every chain's checkpoint of a run folder, in chain order: from its commit, or from the
 /// per-chain files of the earlier formats (for reading only).
-pub fn read_checkpoints(dir: &Path) -> Result<Vec<Checkpoint>, RunError> {
+pub fn read_checkpoints(dir: &Path) -> Result<Vec<Checkpoint>, FileError> {
     if dir.join("checkpoint").join(COMMIT_FILE).exists() {
         return Ok(read_commit(dir)?.chains);
     }
@@ -497,8 +489,9 @@ pub fn read_checkpoints(dir: &Path) -> Result<Vec<Checkpoint>, RunError> {
         if !p.exists() {
             break;
         }
-        let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
-        let cp: Checkpoint = serde_json::from_str(&text).map_err(|e| invalid(&p, e.to_string()))?;
+        let text = std::fs::read_to_string(&p).map_err(FileError::io(&p))?;
+        let cp: Checkpoint =
+            serde_json::from_str(&text).map_err(|e| FileError::invalid(&p, e.to_string()))?;
         out.push(cp);
     }
     if out.is_empty() {
@@ -712,18 +705,19 @@ impl RunMeta {
 }
 
 /// Reads run.json, typed; an error names the file and the field.
-pub fn read_meta(dir: &Path) -> Result<RunMeta, RunError> {
+pub fn read_meta(dir: &Path) -> Result<RunMeta, FileError> {
     let p = dir.join("run.json");
-    let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
-    let m: RunMeta = serde_json::from_str(&text).map_err(|e| invalid(&p, e.to_string()))?;
+    let text = std::fs::read_to_string(&p).map_err(FileError::io(&p))?;
+    let m: RunMeta =
+        serde_json::from_str(&text).map_err(|e| FileError::invalid(&p, e.to_string()))?;
     if m.format != "pairlift.run" {
-        return Err(invalid(
+        return Err(FileError::invalid(
             &p,
             format!("\"format\" is \"{}\", not \"pairlift.run\"", m.format),
         ));
     }
     if let Some(bad) = m.seed_pairs.iter().position(|s| s.len() != NJ2) {
-        return Err(invalid(
+        return Err(FileError::invalid(
             &p,
             format!(
                 "seed_pairs[{bad}]: {} joints, {NJ2} expected",
@@ -735,42 +729,42 @@ pub fn read_meta(dir: &Path) -> Result<RunMeta, RunError> {
 }
 
 /// Writes run.json whole.
-pub fn write_meta(dir: &Path, m: &RunMeta) -> Result<(), RunError> {
+pub fn write_meta(dir: &Path, m: &RunMeta) -> Result<(), FileError> {
     write_json(&dir.join("run.json"), serde_json::to_string_pretty(m))
 }
 
 /// Reads run.json.
-pub fn read_run_json(dir: &Path) -> Result<serde_json::Value, RunError> {
+pub fn read_run_json(dir: &Path) -> Result<serde_json::Value, FileError> {
     let p = dir.join("run.json");
-    let text = std::fs::read_to_string(&p).map_err(io_err(&p))?;
-    serde_json::from_str(&text).map_err(|e| invalid(&p, e.to_string()))
+    let text = std::fs::read_to_string(&p).map_err(FileError::io(&p))?;
+    serde_json::from_str(&text).map_err(|e| FileError::invalid(&p, e.to_string()))
 }
 
 /// Streams the samples of a run folder: (chain, joints) for each row, in file order.
 pub fn for_each_sample(
     dir: &Path,
     mut f: impl FnMut(usize, &[[f32; 3]; NJ2]),
-) -> Result<u64, RunError> {
+) -> Result<u64, FileError> {
     let npy_path = dir.join("samples.npy");
     let rows = npy_rows(&npy_path)?;
-    let mut npy = BufReader::new(File::open(&npy_path).map_err(io_err(&npy_path))?);
+    let mut npy = BufReader::new(File::open(&npy_path).map_err(FileError::io(&npy_path))?);
     npy.seek(SeekFrom::Start(NPY_HEADER as u64))
-        .map_err(io_err(&npy_path))?;
+        .map_err(FileError::io(&npy_path))?;
     let csv_path = dir.join("samples.csv");
-    let mut csv = BufReader::new(File::open(&csv_path).map_err(io_err(&csv_path))?).lines();
+    let mut csv = BufReader::new(File::open(&csv_path).map_err(FileError::io(&csv_path))?).lines();
     csv.next();
     let mut buf = vec![0u8; ROW_BYTES as usize];
     for r in 0..rows {
-        npy.read_exact(&mut buf).map_err(io_err(&npy_path))?;
+        npy.read_exact(&mut buf).map_err(FileError::io(&npy_path))?;
         let line = csv
             .next()
-            .ok_or_else(|| invalid(&csv_path, format!("row {r} missing")))?
-            .map_err(io_err(&csv_path))?;
+            .ok_or_else(|| FileError::invalid(&csv_path, format!("row {r} missing")))?
+            .map_err(FileError::io(&csv_path))?;
         let chain: usize = line
             .split(',')
             .next()
             .and_then(|c| c.parse().ok())
-            .ok_or_else(|| invalid(&csv_path, format!("row {r}: bad chain")))?;
+            .ok_or_else(|| FileError::invalid(&csv_path, format!("row {r}: bad chain")))?;
         let mut j = [[0f32; 3]; NJ2];
         for (k, c) in buf.chunks_exact(4).enumerate() {
             j[k / 3][k % 3] = f32::from_le_bytes([c[0], c[1], c[2], c[3]]);

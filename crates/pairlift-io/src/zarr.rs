@@ -12,27 +12,12 @@
 //! A store is built in a temporary folder ([`StoreWriter::create`]) and moved into place whole
 //! ([`publish`]), so the name never holds a half-written store.
 
+use crate::FileError;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::Write;
 use std::path::{Path, PathBuf};
-
-/// A Zarr error naming the file.
-#[derive(Debug, thiserror::Error)]
-pub enum ZarrError {
-    #[error("{path}: {err}")]
-    Io { path: PathBuf, err: std::io::Error },
-    #[error("{path}: {what}")]
-    Invalid { path: PathBuf, what: String },
-}
-
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> ZarrError + '_ {
-    move |e| ZarrError::Io {
-        path: path.to_path_buf(),
-        err: e,
-    }
-}
 
 /// An array's element type, as Zarr v2 (numpy) spells it; little-endian throughout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -112,8 +97,8 @@ pub struct StoreWriter {
 
 impl StoreWriter {
     /// Starts a store in `root`, a folder that must not exist yet.
-    pub fn create(root: &Path) -> Result<Self, ZarrError> {
-        std::fs::create_dir(root).map_err(io_err(root))?;
+    pub fn create(root: &Path) -> Result<Self, FileError> {
+        std::fs::create_dir(root).map_err(FileError::io(root))?;
         let mut w = StoreWriter {
             root: root.to_path_buf(),
             meta: BTreeMap::new(),
@@ -123,14 +108,14 @@ impl StoreWriter {
         Ok(w)
     }
 
-    fn doc(&mut self, path: &str, name: &str, v: Value) -> Result<(), ZarrError> {
+    fn doc(&mut self, path: &str, name: &str, v: Value) -> Result<(), FileError> {
         let key = if path.is_empty() {
             name.to_string()
         } else {
             format!("{path}/{name}")
         };
         let file = self.root.join(&key);
-        let text = serde_json::to_string_pretty(&v).map_err(|e| ZarrError::Invalid {
+        let text = serde_json::to_string_pretty(&v).map_err(|e| FileError::Invalid {
             path: file.clone(),
             what: e.to_string(),
         })?;
@@ -140,14 +125,14 @@ impl StoreWriter {
     }
 
     /// The root group's attributes.
-    pub fn root_attrs(&mut self, attrs: Value) -> Result<(), ZarrError> {
+    pub fn root_attrs(&mut self, attrs: Value) -> Result<(), FileError> {
         self.doc("", ".zattrs", attrs)
     }
 
     /// A group `path` (one level below the root, e.g. "posterior") with its attributes.
-    pub fn group(&mut self, path: &str, attrs: Value) -> Result<(), ZarrError> {
+    pub fn group(&mut self, path: &str, attrs: Value) -> Result<(), FileError> {
         let dir = self.root.join(path);
-        std::fs::create_dir(&dir).map_err(io_err(&dir))?;
+        std::fs::create_dir(&dir).map_err(FileError::io(&dir))?;
         self.doc(path, ".zgroup", json!({"zarr_format": 2}))?;
         self.doc(path, ".zattrs", attrs)
     }
@@ -160,10 +145,10 @@ impl StoreWriter {
         spec: ArraySpec,
         dims: &[&str],
         attrs: Value,
-    ) -> Result<(), ZarrError> {
+    ) -> Result<(), FileError> {
         let dir = self.root.join(path);
         if dims.len() != spec.shape.len() || spec.chunks.len() != spec.shape.len() {
-            return Err(ZarrError::Invalid {
+            return Err(FileError::Invalid {
                 path: dir,
                 what: format!(
                     "{} dimension names and {} chunk sizes for {} dimensions",
@@ -173,7 +158,7 @@ impl StoreWriter {
                 ),
             });
         }
-        std::fs::create_dir(&dir).map_err(io_err(&dir))?;
+        std::fs::create_dir(&dir).map_err(FileError::io(&dir))?;
         self.doc(
             path,
             ".zarray",
@@ -201,7 +186,7 @@ impl StoreWriter {
 
     /// Writes the chunk at grid position `index` of array `path`: exactly one full chunk of
     /// bytes, C order (edge chunks padded).
-    pub fn chunk(&self, path: &str, index: &[u64], bytes: &[u8]) -> Result<(), ZarrError> {
+    pub fn chunk(&self, path: &str, index: &[u64], bytes: &[u8]) -> Result<(), FileError> {
         let file = self.root.join(path).join(
             index
                 .iter()
@@ -209,7 +194,7 @@ impl StoreWriter {
                 .collect::<Vec<_>>()
                 .join("."),
         );
-        let spec = self.arrays.get(path).ok_or_else(|| ZarrError::Invalid {
+        let spec = self.arrays.get(path).ok_or_else(|| FileError::Invalid {
             path: file.clone(),
             what: "a chunk of an array not declared".into(),
         })?;
@@ -219,7 +204,7 @@ impl StoreWriter {
                 .zip(spec.shape.iter().zip(&spec.chunks))
                 .all(|(&i, (&s, &c))| i < s.div_ceil(c).max(1));
         if !inside || bytes.len() != spec.chunk_bytes() {
-            return Err(ZarrError::Invalid {
+            return Err(FileError::Invalid {
                 path: file,
                 what: format!(
                     "chunk {index:?} of {} bytes; the array {:?} in chunks {:?} takes {} a chunk",
@@ -242,7 +227,7 @@ impl StoreWriter {
         bytes: &[u8],
         dims: &[&str],
         attrs: Value,
-    ) -> Result<(), ZarrError> {
+    ) -> Result<(), FileError> {
         let spec = ArraySpec {
             shape: shape.to_vec(),
             chunks: shape.iter().map(|&s| s.max(1)).collect(),
@@ -257,7 +242,7 @@ impl StoreWriter {
 
     /// Writes the consolidated metadata and syncs the folders; the store is then complete in
     /// its temporary folder, ready for [`publish`].
-    pub fn finish(mut self) -> Result<PathBuf, ZarrError> {
+    pub fn finish(mut self) -> Result<PathBuf, FileError> {
         let all = json!({
             "zarr_consolidated_format": 1,
             "metadata": std::mem::take(&mut self.meta),
@@ -278,10 +263,10 @@ impl StoreWriter {
     }
 }
 
-fn write_synced(file: &Path, bytes: &[u8]) -> Result<(), ZarrError> {
-    let mut f = File::create(file).map_err(io_err(file))?;
-    f.write_all(bytes).map_err(io_err(file))?;
-    f.sync_data().map_err(io_err(file))
+fn write_synced(file: &Path, bytes: &[u8]) -> Result<(), FileError> {
+    let mut f = File::create(file).map_err(FileError::io(file))?;
+    f.write_all(bytes).map_err(FileError::io(file))?;
+    f.sync_data().map_err(FileError::io(file))
 }
 
 /// Best effort: a folder's entries reach the disk (not every platform can sync a folder).
@@ -319,24 +304,24 @@ fn aside_of(dest: &Path) -> PathBuf {
 /// Moves the finished store `built` to `dest`: a rename, so `dest` holds either no store, the
 /// one it held, or the new one whole. An existing store at `dest` is first renamed aside
 /// (removed after), so a kill between leaves no store at `dest` rather than a mixed one.
-pub fn publish(built: &Path, dest: &Path) -> Result<(), ZarrError> {
+pub fn publish(built: &Path, dest: &Path) -> Result<(), FileError> {
     let aside = aside_of(dest);
     let replaced = dest.exists();
     if replaced {
         if !is_store(dest) {
-            return Err(ZarrError::Invalid {
+            return Err(FileError::Invalid {
                 path: dest.to_path_buf(),
                 what: "exists and is not a Zarr store; not replaced".into(),
             });
         }
-        std::fs::rename(dest, &aside).map_err(io_err(dest))?;
+        std::fs::rename(dest, &aside).map_err(FileError::io(dest))?;
     }
-    std::fs::rename(built, dest).map_err(io_err(dest))?;
+    std::fs::rename(built, dest).map_err(FileError::io(dest))?;
     if let Some(p) = dest.parent().filter(|p| !p.as_os_str().is_empty()) {
         sync_dir(p);
     }
     if replaced {
-        std::fs::remove_dir_all(&aside).map_err(io_err(&aside))?;
+        std::fs::remove_dir_all(&aside).map_err(FileError::io(&aside))?;
     }
     Ok(())
 }
@@ -344,17 +329,17 @@ pub fn publish(built: &Path, dest: &Path) -> Result<(), ZarrError> {
 /// Removes the store at `dest` without ever leaving part of it under that name (renamed
 /// aside, then deleted), and the temporaries of earlier processes beside it
 /// (`.NAME.tmp-*`, `.NAME.old-*`).
-pub fn remove(dest: &Path) -> Result<(), ZarrError> {
+pub fn remove(dest: &Path) -> Result<(), FileError> {
     if dest.exists() {
         let aside = aside_of(dest);
-        std::fs::rename(dest, &aside).map_err(io_err(dest))?;
-        std::fs::remove_dir_all(&aside).map_err(io_err(&aside))?;
+        std::fs::rename(dest, &aside).map_err(FileError::io(dest))?;
+        std::fs::remove_dir_all(&aside).map_err(FileError::io(&aside))?;
     }
     remove_temporaries(dest)
 }
 
 /// Removes what killed writers of `dest` left beside it.
-pub fn remove_temporaries(dest: &Path) -> Result<(), ZarrError> {
+pub fn remove_temporaries(dest: &Path) -> Result<(), FileError> {
     let (Some(dir), Some(name)) = (dest.parent(), dest.file_name()) else {
         return Ok(());
     };
@@ -373,7 +358,7 @@ pub fn remove_temporaries(dest: &Path) -> Result<(), ZarrError> {
             .iter()
             .any(|t| n.starts_with(&format!(".{name}{t}")));
         if ours && e.path().is_dir() {
-            std::fs::remove_dir_all(e.path()).map_err(io_err(&e.path()))?;
+            std::fs::remove_dir_all(e.path()).map_err(FileError::io(&e.path()))?;
         }
     }
     Ok(())

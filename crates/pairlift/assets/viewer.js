@@ -1,5 +1,5 @@
 // pairlift view: the page. Plain JavaScript and a 2D canvas with its own 3D projection; no
-// third-party code. It reads the server's JSON API (see crates/pairlift/src/view/http.rs).
+// third-party code. It reads the server's JSON API (see crates/pairlift/src/viewer/http.rs).
 'use strict';
 
 (() => {

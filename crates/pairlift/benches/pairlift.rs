@@ -7,7 +7,7 @@
 use divan::Bencher;
 use pairlift::reference::{Fixture, all_takes, fixture, salsa_dir};
 use pairlift_core::frame::LocalFrame;
-use pairlift_core::ic::{self, Query, Weights};
+use pairlift_core::interaction::{self, Query, Weights};
 use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood};
 use pairlift_core::pose::{free_mask, gauge_params};
 use pairlift_core::posterior::{PairPosterior, Truncation};
@@ -69,7 +69,7 @@ mod d_i {
         let fx = data(6000);
         let (_, qs) = views_and_queries(fx);
         let p = &fx.kb.entries()[3000].ic;
-        b.bench(|| ic::d_i(divan::black_box(p), &qs[0].ic));
+        b.bench(|| interaction::d_i(divan::black_box(p), &qs[0].ic));
     }
 
     #[divan::bench]
@@ -78,7 +78,7 @@ mod d_i {
         let (_, qs) = views_and_queries(fx);
         let p = &fx.kb.entries()[3000].ic;
         let w = Weights::of(p);
-        b.bench(|| ic::d_i_within(divan::black_box(p), &w, &qs[0], f64::INFINITY));
+        b.bench(|| interaction::d_i_within(divan::black_box(p), &w, &qs[0], f64::INFINITY));
     }
 }
 
@@ -198,13 +198,13 @@ mod mh_step {
 fn retrieval_db() -> &'static (
     Vec<pairlift_core::retrieval::Sample>,
     pairlift_core::retrieval::Index,
-    Vec<pairlift_core::ic::Ic>,
+    Vec<pairlift_core::interaction::Ic>,
 ) {
     use pairlift_core::retrieval::{BuildSettings, Index};
     static DB: OnceLock<(
         Vec<pairlift_core::retrieval::Sample>,
         Index,
-        Vec<pairlift_core::ic::Ic>,
+        Vec<pairlift_core::interaction::Ic>,
     )> = OnceLock::new();
     DB.get_or_init(|| {
         let takes = all_takes(&salsa_dir().expect("data checked in main")).expect("salsa loads");

@@ -3,7 +3,7 @@
 use anyhow::{Context, Result, bail};
 use pairlift::reference::{Fixture, all_takes, fixture, salsa_dir};
 use pairlift_core::frame::LocalFrame;
-use pairlift_core::ic::{self, Query, Weights};
+use pairlift_core::interaction::{self, Query, Weights};
 use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood, ViewMatch};
 use pairlift_core::pose::{Params, free_mask, gauge_params};
 use pairlift_core::posterior::{PairPosterior, Truncation};
@@ -36,13 +36,13 @@ pub struct Args {
     #[arg(long)]
     quick: bool,
     /// Steps a chain in the step and run figures.
-    #[arg(long, default_value_t = 100, value_parser = crate::cli_args::count::<u64>)]
+    #[arg(long, default_value_t = 100, value_parser = crate::cli::args::count::<u64>)]
     steps: u64,
     /// Repeats of each timing (the median is reported).
-    #[arg(long, default_value_t = 3, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, default_value_t = 3, value_parser = crate::cli::args::count::<usize>)]
     repeat: usize,
     /// Also measure knowledge bases this many times larger (comma-separated, e.g. 10,100).
-    #[arg(long, value_delimiter = ',', value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_delimiter = ',', value_parser = crate::cli::args::count::<usize>)]
     scale: Vec<usize>,
     /// Write the figures as JSON here too.
     #[arg(long)]
@@ -186,10 +186,10 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     let q = &queries[0];
     let calls = if a.quick { 100 } else { 100_000 };
     let d_ref = time_per_call(rep, calls, || {
-        std::hint::black_box(ic::d_i(std::hint::black_box(&p.ic), &q.ic));
+        std::hint::black_box(interaction::d_i(std::hint::black_box(&p.ic), &q.ic));
     });
     let d_fast = time_per_call(rep, calls, || {
-        std::hint::black_box(ic::d_i_within(
+        std::hint::black_box(interaction::d_i_within(
             std::hint::black_box(&p.ic),
             &pw,
             q,
@@ -364,7 +364,7 @@ fn print_table(r: &Value) {
 
 pub fn run_cmd(a: Args) -> Result<()> {
     if let Some(p) = &a.json {
-        crate::output::check_report("--json", p)?;
+        crate::cli::output::check_report("--json", p)?;
     }
     let data = match &a.data {
         Some(d) => d.clone(),

@@ -25,10 +25,10 @@ pub struct Args {
     #[arg(long, default_value = "pairlift-demo")]
     out: PathBuf,
     /// Chains.
-    #[arg(long, default_value_t = 2, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, default_value_t = 2, value_parser = crate::cli::args::count::<usize>)]
     chains: usize,
     /// Steps a chain.
-    #[arg(long, default_value_t = 2000, value_parser = crate::cli_args::count::<u64>)]
+    #[arg(long, default_value_t = 2000, value_parser = crate::cli::args::count::<u64>)]
     steps: u64,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
@@ -44,7 +44,7 @@ const CLIP_LEN: usize = 30;
 pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
     // A sample run folder is never a demo's place, not even with --force.
-    crate::output::check_dir("--out", &a.out, &[], true)?;
+    crate::cli::output::check_dir("--out", &a.out, &[], true)?;
     if a.out.join("run").exists() {
         if !a.force {
             bail!(

@@ -1,21 +1,19 @@
 //! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
 
+//!
+//! One module a command (`viewer` is `pairlift view`, the web viewer); `cli` holds what they share.
+
 mod bench;
-mod cli_args;
+mod cli;
 mod convert;
 mod demo;
 mod eval;
-mod lift_eval;
-mod mapping;
-mod memory;
-mod output;
-mod pair_check;
+mod lift;
 mod prepare;
-mod retrieve;
 mod sample;
 mod score;
 mod seed;
-mod view;
+mod viewer;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -38,8 +36,8 @@ enum Command {
     Prepare(prepare::Args),
     Sample(sample::Args),
     Convert(convert::Args),
-    View(view::Args),
-    Lift(retrieve::Args),
+    View(viewer::Args),
+    Lift(lift::Args),
 }
 
 fn main() -> ExitCode {
@@ -53,8 +51,8 @@ fn main() -> ExitCode {
         Command::Prepare(a) => prepare::run(a),
         Command::Sample(a) => sample::run_cmd(a),
         Command::Convert(a) => convert::run(a),
-        Command::View(a) => view::run(a),
-        Command::Lift(a) => retrieve::run(a),
+        Command::View(a) => viewer::run(a),
+        Command::Lift(a) => lift::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

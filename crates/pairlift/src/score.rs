@@ -46,7 +46,7 @@ fn parse_view(s: &str) -> std::result::Result<View, String> {
             .filter(|x| x.is_finite())
             .ok_or_else(|| format!("{t:?} is not a finite number"))
     };
-    Ok(View::new(num(a)?, crate::cli_args::check_phi(num(b)?)?))
+    Ok(View::new(num(a)?, crate::cli::args::check_phi(num(b)?)?))
 }
 
 fn finite_or_null(x: f64) -> Value {
@@ -60,7 +60,7 @@ pub fn run(a: Args) -> Result<()> {
     if pairs.is_empty() {
         bail!("{}: no pose-pairs to score", a.pairs.display());
     }
-    crate::pair_check::check(&a.pairs.display().to_string(), &pairs)?;
+    crate::cli::pair_check::check(&a.pairs.display().to_string(), &pairs)?;
     let cands = if a.exact {
         Candidates::Exact
     } else {

@@ -26,13 +26,13 @@ pub struct Args {
     #[arg(long, requires = "sequence")]
     frame: Option<i64>,
     /// Lift this many annotations spread over the file and keep the best fit that is valid.
-    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
     best: Option<usize>,
     /// Where to write the seed (pairlift.posepairs3d).
     #[arg(long)]
     out: PathBuf,
     /// The largest interpenetration a seed may keep, metres.
-    #[arg(long, default_value_t = 0.05, value_parser = crate::cli_args::non_negative)]
+    #[arg(long, default_value_t = 0.05, value_parser = crate::cli::args::non_negative)]
     max_penetration: f64,
     /// Replace an existing output file.
     #[arg(long)]
@@ -40,7 +40,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    crate::output::check(
+    crate::cli::output::check(
         "--out",
         &a.out,
         &[("--annotations", &a.annotations)],

@@ -56,7 +56,7 @@ fn pruned_exact_search_equals_brute_force_on_salsa() {
     // The knowledge base of `pairlift prepare salsa` (first 100 clips' worth: 2,000 annotations),
     // queries from every take under random views, hints from nowhere, a neighbour and random.
     use pairlift_core::frame::LocalFrame;
-    use pairlift_core::ic::Query;
+    use pairlift_core::interaction::Query;
     use pairlift_core::likelihood::InteractionCoordinates;
     let Some(dir) = pairlift::reference::salsa_dir() else {
         return;

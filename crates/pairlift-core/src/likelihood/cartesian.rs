@@ -2,7 +2,7 @@
 //! annotation and a projection after the same similarity alignment d_I uses.
 
 use super::Dissimilarity;
-use crate::ic::{self, Ic};
+use crate::interaction::{self, Ic};
 use crate::knowledge::Entry;
 use crate::skeleton::NJ2;
 use glam::DVec2;
@@ -12,7 +12,7 @@ use glam::DVec2;
 #[derive(Clone, Copy, Debug, Default)]
 pub struct Cartesian;
 
-/// The alignment `m` of [`ic::align`] from the prepared denominator `qq` (same bits).
+/// The alignment `m` of [`interaction::align`] from the prepared denominator `qq` (same bits).
 fn align_with(p: &[DVec2; NJ2], q: &[DVec2; NJ2], qq: f64) -> DVec2 {
     let (mut a, mut b) = (0.0, 0.0);
     for (pi, qi) in p.iter().zip(q) {
@@ -46,16 +46,16 @@ impl Dissimilarity for Cartesian {
         super::DissimilarityKind::Cartesian.name()
     }
     fn prepare_annotation(&self, _: &Entry) {}
-    fn prepare_query(&self, _: &ic::Query) {}
+    fn prepare_query(&self, _: &interaction::Query) {}
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64 {
-        let m = ic::align(&p.pts, &q.pts);
+        let m = interaction::align(&p.pts, &q.pts);
         joint_sum(&p.pts, &q.pts, m, f64::INFINITY).unwrap_or(f64::INFINITY) / NJ2 as f64
     }
     fn dissimilarity_within(
         &self,
         p: &Entry,
         _: &(),
-        q: &ic::Query,
+        q: &interaction::Query,
         _: &(),
         bound: f64,
     ) -> Option<f64> {
@@ -90,7 +90,7 @@ mod tests {
         // the value against a direct evaluation after the alignment.
         let (pn, mut qn) = (ic_of(&p), ic_of(&p));
         qn.pts[3] += DVec2::new(0.3, 0.0);
-        let m = ic::align(&pn.pts, &qn.pts);
+        let m = interaction::align(&pn.pts, &qn.pts);
         let direct: f64 = (0..NJ2)
             .map(|j| (pn.pts[j] - m.rotate(qn.pts[j])).length())
             .sum::<f64>()
@@ -120,7 +120,7 @@ mod tests {
                 .collect(),
         }];
         let kb = KnowledgeBase::new(&seqs).unwrap();
-        let q = ic::Query::new(ic_of(&pixels_to_camera(&seqs[0].frames[2].persons)));
+        let q = interaction::Query::new(ic_of(&pixels_to_camera(&seqs[0].frames[2].persons)));
         for e in kb.entries() {
             let d = Cartesian.dissimilarity(&e.ic, &q.ic);
             assert_eq!(Cartesian.dissimilarity_within(e, &(), &q, &(), d), Some(d));

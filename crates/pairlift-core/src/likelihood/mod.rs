@@ -2,7 +2,7 @@
 //! 2D dissimilarity, combined by logsumexp, in log space.
 
 use crate::frame::{FrameError, LocalFrame};
-use crate::ic::{self, Ic};
+use crate::interaction::{self, Ic};
 use crate::knowledge::{Entry, KnowledgeBase};
 use crate::math::logsumexp;
 use crate::skeleton::{NJ2, PosePair};
@@ -48,7 +48,7 @@ pub trait Dissimilarity: Send + Sync {
     /// Prepares one annotation of the knowledge base.
     fn prepare_annotation(&self, p: &Entry) -> Self::Annotation;
     /// Prepares one view sample's projection.
-    fn prepare_query(&self, q: &ic::Query) -> Self::Query;
+    fn prepare_query(&self, q: &interaction::Query) -> Self::Query;
     /// The dissimilarity of projection `q` to annotation `p` from their ICs alone (the
     /// reference the prepared search must equal bit for bit).
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64;
@@ -58,7 +58,7 @@ pub trait Dissimilarity: Send + Sync {
         &self,
         p: &Entry,
         pa: &Self::Annotation,
-        q: &ic::Query,
+        q: &interaction::Query,
         qa: &Self::Query,
         bound: f64,
     ) -> Option<f64>;
@@ -70,12 +70,12 @@ pub trait Dissimilarity: Send + Sync {
         &self,
         p: &Entry,
         pa: &Self::Annotation,
-        block: &ic::ViewBlock,
-        queries: &[ic::Query],
+        block: &interaction::ViewBlock,
+        queries: &[interaction::Query],
         prepared: &[Self::Query],
-        bounds: &[f64; ic::LANES],
-        active: [bool; ic::LANES],
-        out: &mut [Option<f64>; ic::LANES],
+        bounds: &[f64; interaction::LANES],
+        active: [bool; interaction::LANES],
+        out: &mut [Option<f64>; interaction::LANES],
     ) {
         for l in 0..block.len() {
             if active[l] {
@@ -130,32 +130,32 @@ impl Dissimilarity for InteractionCoordinates {
         DissimilarityKind::InteractionCoordinates.name()
     }
     fn prepare_annotation(&self, _: &Entry) {}
-    fn prepare_query(&self, _: &ic::Query) {}
+    fn prepare_query(&self, _: &interaction::Query) {}
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64 {
-        ic::d_i(p, q)
+        interaction::d_i(p, q)
     }
     fn dissimilarity_within(
         &self,
         p: &Entry,
         _: &(),
-        q: &ic::Query,
+        q: &interaction::Query,
         _: &(),
         bound: f64,
     ) -> Option<f64> {
-        ic::d_i_within(&p.ic, &p.weights, q, bound)
+        interaction::d_i_within(&p.ic, &p.weights, q, bound)
     }
     fn dissimilarity_within_lanes(
         &self,
         p: &Entry,
         _: &(),
-        block: &ic::ViewBlock,
-        queries: &[ic::Query],
+        block: &interaction::ViewBlock,
+        queries: &[interaction::Query],
         _: &[()],
-        bounds: &[f64; ic::LANES],
-        active: [bool; ic::LANES],
-        out: &mut [Option<f64>; ic::LANES],
+        bounds: &[f64; interaction::LANES],
+        active: [bool; interaction::LANES],
+        out: &mut [Option<f64>; interaction::LANES],
     ) {
-        ic::d_i_within_lanes(&p.ic, &p.weights, block, queries, bounds, active, out);
+        interaction::d_i_within_lanes(&p.ic, &p.weights, block, queries, bounds, active, out);
     }
 }
 
@@ -243,12 +243,12 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         let mut pts = [DVec2::ZERO; NJ2];
         Camera::new(frame, view).project_pair(&pair.0, &mut pts);
         // A projection with every point on one spot is scored as the zero pose-pair (finite d).
-        Ic::new(ic::normalize(&pts).unwrap_or([DVec2::ZERO; NJ2]))
+        Ic::new(interaction::normalize(&pts).unwrap_or([DVec2::ZERO; NJ2]))
     }
 
     /// The best candidate annotation for a prepared projection seen under `view`.
     pub fn best_match(&self, q: &Ic, view: View) -> ViewMatch {
-        self.best_match_from(&ic::Query::new(q.clone()), view, None)
+        self.best_match_from(&interaction::Query::new(q.clone()), view, None)
     }
 
     /// The candidate set of a view sample as [`Likelihood::competes`] reads it: the view's
@@ -275,7 +275,12 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     /// state). The result does not depend on the hint: the winner is the lowest-indexed
     /// annotation of least dissimilarity, exactly as scoring every candidate finds it; the hint
     /// only gives the pruning bound a good start.
-    pub fn best_match_from(&self, q: &ic::Query, view: View, hint: Option<usize>) -> ViewMatch {
+    pub fn best_match_from(
+        &self,
+        q: &interaction::Query,
+        view: View,
+        hint: Option<usize>,
+    ) -> ViewMatch {
         let entries = self.kb.entries();
         let n = entries.len();
         let (dir, cos, all) = self.candidate_set(view);
@@ -361,9 +366,9 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     ) -> Result<f64, FrameError> {
         matches.clear();
         let frame = LocalFrame::of(pair)?;
-        let queries: Vec<ic::Query> = views
+        let queries: Vec<interaction::Query> = views
             .iter()
-            .map(|v| ic::Query::new(Self::project(pair, &frame, *v)))
+            .map(|v| interaction::Query::new(Self::project(pair, &frame, *v)))
             .collect();
         self.best_matches_from(&queries, views, hints, matches);
         Ok(combine(matches))
@@ -374,7 +379,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     /// base is read once, not once a view); each view's result is the same as its own search.
     pub fn best_matches_from(
         &self,
-        queries: &[ic::Query],
+        queries: &[interaction::Query],
         views: &[View],
         hints: &[usize],
         matches: &mut Vec<ViewMatch>,
@@ -435,18 +440,24 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 take(s, h, d);
             }
         }
-        // The views in blocks of ic::LANES, each annotation against a whole block at once.
-        let blocks: Vec<ic::ViewBlock> =
-            queries.chunks(ic::LANES).map(ic::ViewBlock::new).collect();
+        // The views in blocks of interaction::LANES, each annotation against a whole block at once.
+        let blocks: Vec<interaction::ViewBlock> = queries
+            .chunks(interaction::LANES)
+            .map(interaction::ViewBlock::new)
+            .collect();
         for (k, (entry, pa)) in entries.iter().zip(&self.prepared).enumerate() {
             for (bi, (block, (qs, qas))) in blocks
                 .iter()
-                .zip(queries.chunks(ic::LANES).zip(prepared.chunks(ic::LANES)))
+                .zip(
+                    queries
+                        .chunks(interaction::LANES)
+                        .zip(prepared.chunks(interaction::LANES)),
+                )
                 .enumerate()
             {
-                let ss = &mut searches[bi * ic::LANES..bi * ic::LANES + qs.len()];
-                let mut active = [false; ic::LANES];
-                let mut bounds = [f64::INFINITY; ic::LANES];
+                let ss = &mut searches[bi * interaction::LANES..bi * interaction::LANES + qs.len()];
+                let mut active = [false; interaction::LANES];
+                let mut bounds = [f64::INFINITY; interaction::LANES];
                 for (l, s) in ss.iter().enumerate() {
                     active[l] = Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all);
                     bounds[l] = s.best.0;
@@ -454,7 +465,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 if !active.iter().any(|a| *a) {
                     continue;
                 }
-                let mut out = [None; ic::LANES];
+                let mut out = [None; interaction::LANES];
                 self.dissim.dissimilarity_within_lanes(
                     entry, pa, block, qs, qas, &bounds, active, &mut out,
                 );
@@ -582,7 +593,7 @@ mod tests {
                 let v = View::new(rng.random_range(-3.1..3.1), rng.random_range(0.9..2.2));
                 let q = Likelihood::<InteractionCoordinates>::project(&pair, &f, v);
                 let brute = lik.best_match_brute_force(&q, v);
-                let qy = ic::Query::new(q);
+                let qy = interaction::Query::new(q);
                 for hint in [None, Some(0), Some(brute.best + 1), Some(119), Some(500)] {
                     let got = lik.best_match_from(&qy, v, hint);
                     assert_eq!(
@@ -629,10 +640,12 @@ mod tests {
             .collect();
         for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
             let lik = Likelihood::with(&kb, dissim, SIGMA_L, cands);
-            let qs: Vec<ic::Query> = views
+            let qs: Vec<interaction::Query> = views
                 .iter()
                 .map(|v| {
-                    ic::Query::new(Likelihood::<InteractionCoordinates>::project(&pair, &f, *v))
+                    interaction::Query::new(Likelihood::<InteractionCoordinates>::project(
+                        &pair, &f, *v,
+                    ))
                 })
                 .collect();
             for hints in [vec![], vec![3, 29, 0, 7, 100, 12, 5, 1, 2, 3, 4]] {

@@ -8,7 +8,7 @@
 //! and averaged over the joints. Written by hand: no crate computes shape contexts.
 
 use super::Dissimilarity;
-use crate::ic::{self, Ic};
+use crate::interaction::{self, Ic};
 use crate::knowledge::Entry;
 use crate::skeleton::NJ2;
 use glam::DVec2;
@@ -138,7 +138,7 @@ impl Dissimilarity for ShapeContext2d {
     fn prepare_annotation(&self, p: &Entry) -> ShapeDescriptor {
         ShapeDescriptor::of(&p.ic.pts)
     }
-    fn prepare_query(&self, q: &ic::Query) -> ShapeDescriptor {
+    fn prepare_query(&self, q: &interaction::Query) -> ShapeDescriptor {
         ShapeDescriptor::of(&q.ic.pts)
     }
     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64 {
@@ -149,7 +149,7 @@ impl Dissimilarity for ShapeContext2d {
         &self,
         _: &Entry,
         pa: &ShapeDescriptor,
-        _: &ic::Query,
+        _: &interaction::Query,
         qa: &ShapeDescriptor,
         bound: f64,
     ) -> Option<f64> {

@@ -13,7 +13,7 @@
 use super::gaussian::Widths;
 use super::kernel::Widths as ProposalWidths;
 use crate::frame::LocalFrame;
-use crate::ic;
+use crate::interaction;
 use crate::likelihood::Dissimilarity;
 use crate::pose::{NP2, Params, fk};
 use crate::posterior::{PairEval, PairPosterior};
@@ -111,10 +111,10 @@ pub fn lift_motion(
 ) -> Option<[f64; NP2]> {
     let (e, nb) = (&kb.entries()[from], &kb.entries()[to]);
     let q = project(&at.base, view)?;
-    let qn = ic::normalize(&q)?;
+    let qn = interaction::normalize(&q)?;
     let c = q.iter().copied().sum::<DVec2>() / NJ2 as f64;
     let rms = (q.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64).sqrt();
-    let sim = ic::align(&e.ic.pts, &qn);
+    let sim = interaction::align(&e.ic.pts, &qn);
     let s2 = sim.length_squared();
     if s2 < 1e-18 {
         return None;

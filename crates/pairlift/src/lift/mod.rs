@@ -1,9 +1,11 @@
 //! `pairlift lift`: every frame of an annotation file explained by the nearest samples of a run
 //! (retrieval in d_I over samples x views); `pairlift lift index` builds the run's index.
 
+mod eval;
+
 use anyhow::{Context, Result, bail};
-use pairlift::lifting::{ExplainScratch, Opened, build_index, explain, open};
-use pairlift_core::ic::Ic;
+use pairlift::explain::{ExplainScratch, Opened, build_index, explain, open};
+use pairlift_core::interaction::Ic;
 use pairlift_core::knowledge::pixels_to_camera;
 use pairlift_core::retrieval::{BuildSettings, SearchSettings, ViewSetSpec};
 use pairlift_io::bvh_write::{BvhExport, pairs_bvh};
@@ -41,22 +43,22 @@ enum Action {
     /// Build (or rebuild) a run's retrieval index, RUN/index/index.bin.
     Index(IndexArgs),
     /// The held-out salsa evaluation of lifting (docs/results/lifting.md).
-    Eval(crate::lift_eval::Args),
+    Eval(eval::Args),
     /// Retrieval speed and recall@1 against brute force, on salsa-made databases.
-    Bench(crate::lift_eval::BenchArgs),
+    Bench(eval::BenchArgs),
 }
 
 /// The database's views (the index is built over these).
 #[derive(clap::Args, Clone, Copy)]
 pub struct ViewArgs {
     /// Views a sample is projected under.
-    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
     views: Option<usize>,
     /// Their smallest phi, radians (0 is straight above the pair).
-    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli_args::phi)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::args::phi)]
     phi_min: Option<f64>,
     /// Their largest phi, radians.
-    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli_args::phi)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::args::phi)]
     phi_max: Option<f64>,
 }
 
@@ -95,19 +97,19 @@ struct LiftArgs {
     #[arg(long, required = true)]
     out: Option<PathBuf>,
     /// Explanations a frame, each differing from every better one by at least --distinct.
-    #[arg(long, default_value_t = 1, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, default_value_t = 1, value_parser = crate::cli::args::count::<usize>)]
     top: usize,
     /// How far apart in 3D two explanations must be: D_C (SPEC 8), metres.
-    #[arg(long, default_value_t = 0.10, value_parser = crate::cli_args::non_negative)]
+    #[arg(long, default_value_t = 0.10, value_parser = crate::cli::args::non_negative)]
     distinct: f64,
     /// Also write each sequence's best explanations as DIR/<sequence>.bvh (both persons).
     #[arg(long)]
     bvh_out: Option<PathBuf>,
     /// Candidates re-ranked by exact d_I.
-    #[arg(long, default_value_t = SearchSettings::default().shortlist, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, default_value_t = SearchSettings::default().shortlist, value_parser = crate::cli::args::count::<usize>)]
     shortlist: usize,
     /// Coarse lists scanned.
-    #[arg(long, default_value_t = SearchSettings::default().probe, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, default_value_t = SearchSettings::default().probe, value_parser = crate::cli::args::count::<usize>)]
     probe: usize,
     /// Best hits whose view is refined off the grid (a compass search on d_I) before choosing.
     #[arg(long, default_value_t = 4)]
@@ -132,15 +134,15 @@ struct IndexArgs {
     #[command(flatten)]
     views: ViewArgs,
     /// Coarse lists (default: sqrt(entries / 100), 1 to 1024).
-    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
     lists: Option<usize>,
 }
 
 pub fn run(a: Args) -> Result<()> {
     match a.action {
         Some(Action::Index(i)) => run_index(i),
-        Some(Action::Eval(e)) => crate::lift_eval::run(e),
-        Some(Action::Bench(b)) => crate::lift_eval::run_bench(b),
+        Some(Action::Eval(e)) => eval::run(e),
+        Some(Action::Bench(b)) => eval::run_bench(b),
         None => run_lift(a.lift),
     }
 }
@@ -183,14 +185,14 @@ fn run_lift(a: LiftArgs) -> Result<()> {
         shortlist: a.shortlist,
         exact: 1,
     };
-    crate::output::check(
+    crate::cli::output::check(
         "--out",
         &out,
         &[("--annotations", &ann), ("--run", &run)],
         a.force,
     )?;
     if let Some(dir) = &a.bvh_out {
-        crate::output::check_dir("--bvh-out", dir, &[], a.force)?;
+        crate::cli::output::check_dir("--bvh-out", dir, &[], a.force)?;
     }
     let seqs = read_annotations(&ann)?;
     let frames: Vec<(&str, i64, Ic)> = seqs
@@ -212,9 +214,9 @@ fn run_lift(a: LiftArgs) -> Result<()> {
         bail!("{}: no annotated frames", ann.display());
     }
     // Every frame keeps room for --top explanations until all are written.
-    crate::memory::check(
+    crate::cli::memory::check(
         &format!("--top {} over {} frames", a.top, frames.len()),
-        (frames.len() * std::mem::size_of::<pairlift::lifting::Explanation>()) as f64
+        (frames.len() * std::mem::size_of::<pairlift::explain::Explanation>()) as f64
             * a.top as f64,
     )?;
     let (db, opened) = open(&run, a.views.spec()?)?;
@@ -282,7 +284,7 @@ fn run_lift(a: LiftArgs) -> Result<()> {
 fn write_bvh(
     dir: &Path,
     frames: &[(&str, i64, Ic)],
-    explained: &[Vec<pairlift::lifting::Explanation>],
+    explained: &[Vec<pairlift::explain::Explanation>],
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut k = 0;

@@ -4,7 +4,7 @@
 use anyhow::{Context, Result, anyhow, bail};
 use pairlift_core::PosePair;
 use pairlift_core::frame::LocalFrame;
-use pairlift_core::ic::{align, d_i};
+use pairlift_core::interaction::{align, d_i};
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{InteractionCoordinates, Likelihood};
 use pairlift_core::skeleton::NJ2;

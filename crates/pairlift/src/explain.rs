@@ -3,7 +3,7 @@
 
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
-use pairlift_core::ic::Ic;
+use pairlift_core::interaction::Ic;
 use pairlift_core::retrieval::{
     BuildSettings, Hit, Index, Sample, Scratch, SearchSettings, ViewSetSpec, place, refine_view,
 };

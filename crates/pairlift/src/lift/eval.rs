@@ -2,10 +2,10 @@
 //! `pairlift lift bench`: retrieval speed and recall@1 against brute force.
 
 use anyhow::{Context, Result, bail};
-use pairlift::lifting::{ExplainScratch, build_index, explain};
+use pairlift::explain::{ExplainScratch, build_index, explain};
 use pairlift::reference::{ClipSettings, close, salsa_clips};
 use pairlift_core::frame::LocalFrame;
-use pairlift_core::ic::Ic;
+use pairlift_core::interaction::Ic;
 use pairlift_core::knowledge::{KnowledgeBase, pixels_to_camera};
 use pairlift_core::lift::{LiftSettings, lift};
 use pairlift_core::likelihood::{Candidates, Likelihood};
@@ -59,19 +59,19 @@ pub struct Args {
     #[arg(long)]
     quick: bool,
     /// Knowledge-base clips of 20 frames (default 75; 15 with --quick).
-    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
     clips: Option<usize>,
     /// Steps a chain (default 750; 150 with --quick).
-    #[arg(long, value_parser = crate::cli_args::count::<u64>)]
+    #[arg(long, value_parser = crate::cli::args::count::<u64>)]
     steps: Option<u64>,
     /// Chains, each from its own seed (default 8; 4 with --quick).
-    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
     chains: Option<usize>,
     /// Test frames (default 200; 20 with --quick).
-    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
     test: Option<usize>,
     /// Views of the retrieval databases (default 64; 16 with --quick).
-    #[arg(long, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
     views: Option<usize>,
 }
 
@@ -272,7 +272,7 @@ struct FrameResult {
 /// d_I of a prepared projection of a pair under the orthographic camera looking along -z.
 fn d_i_front(p: &PosePair, query: &Ic) -> f64 {
     let pts: [glam::DVec2; NJ2] = p.0.map(|x| x.truncate());
-    Ic::from_raw(&pts).map_or(f64::NAN, |q| pairlift_core::ic::d_i(query, &q))
+    Ic::from_raw(&pts).map_or(f64::NAN, |q| pairlift_core::interaction::d_i(query, &q))
 }
 
 /// A retrieval database made of pose-pairs (the ground-truth floors).
@@ -319,7 +319,7 @@ fn top1(
 
 pub fn run(a: Args) -> Result<()> {
     if let Some(p) = &a.report {
-        crate::output::check_report("--report", p)?;
+        crate::cli::output::check_report("--report", p)?;
     }
     let t0 = Instant::now();
     let q = a.quick;
@@ -619,19 +619,19 @@ pub struct BenchArgs {
     split: Split,
     /// Samples in the database: close frames of the knowledge-base takes, then Gaussian
     /// perturbations of them (as `lift eval`'s (b)) while more are asked for.
-    #[arg(long, default_value_t = 100_000, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, default_value_t = 100_000, value_parser = crate::cli::args::count::<usize>)]
     samples: usize,
     /// Views a sample.
-    #[arg(long, default_value_t = 64, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, default_value_t = 64, value_parser = crate::cli::args::count::<usize>)]
     views: usize,
     /// Queries: close frames of the test takes under random realistic views.
-    #[arg(long, default_value_t = 40, value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, default_value_t = 40, value_parser = crate::cli::args::count::<usize>)]
     queries: usize,
     /// Probes (coarse lists scanned) to try.
-    #[arg(long, value_delimiter = ',', default_value = "4,8,16", value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_delimiter = ',', default_value = "4,8,16", value_parser = crate::cli::args::count::<usize>)]
     probes: Vec<usize>,
     /// Shortlists to try.
-    #[arg(long, value_delimiter = ',', default_value = "64,256,1024", value_parser = crate::cli_args::count::<usize>)]
+    #[arg(long, value_delimiter = ',', default_value = "64,256,1024", value_parser = crate::cli::args::count::<usize>)]
     shortlists: Vec<usize>,
     /// Write the markdown table here.
     #[arg(long)]
@@ -640,7 +640,7 @@ pub struct BenchArgs {
 
 pub fn run_bench(a: BenchArgs) -> Result<()> {
     if let Some(p) = &a.report {
-        crate::output::check_report("--report", p)?;
+        crate::cli::output::check_report("--report", p)?;
     }
     let takes = takes(&a.split.data, &a.split.kb_takes, &a.split.test_takes)?;
     let base = close_frames(&takes, &a.split.kb_takes, a.samples);
