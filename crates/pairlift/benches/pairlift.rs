@@ -153,13 +153,21 @@ fn target<'a>(
 /// One theta move (the views kept) per iteration.
 fn bench_steps<W>(b: Bencher, widths: W)
 where
-    W: for<'t> Widths<PairPosterior<'t, Anatomical, InteractionCoordinates>>,
+    W: Widths<PairPosterior<'static, Anatomical, InteractionCoordinates>>,
 {
+    // The target's parts live for the whole benchmark process.
+    static PARTS: OnceLock<(PhysicalPrior<Anatomical>, Likelihood<'static>, ViewKde)> =
+        OnceLock::new();
     let fx = data(6000);
-    let prior = pairlift::default_prior();
-    let lik = Likelihood::new(&fx.kb, Candidates::Exact);
-    let kde = ViewKde::new(fx.kb.views(), SIGMA_V).expect("views");
-    let (t, views) = target(fx, &prior, &lik, &kde);
+    let (prior, lik, kde) = PARTS.get_or_init(|| {
+        let kde = ViewKde::new(fx.kb.views(), SIGMA_V).expect("views");
+        (
+            pairlift::default_prior(),
+            Likelihood::new(&fx.kb, Candidates::Exact),
+            kde,
+        )
+    });
+    let (t, views) = target(fx, prior, lik, kde);
     let start = pairlift_core::pose::Chart::start(&gauge_params(&fx.seed)).1;
     let mut s = State::new(&t, start, views);
     let k = DiagonalMove::new(widths);

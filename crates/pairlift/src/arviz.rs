@@ -167,7 +167,6 @@ pub fn write_store(dir: &Path, dest: &Path) -> Result<Export> {
     }
 }
 
-#[allow(clippy::too_many_arguments)]
 fn write_into(
     dir: &Path,
     tmp: &Path,
@@ -407,54 +406,45 @@ fn write_into(
             for g in ["posterior", "sample_stats"] {
                 w.chunk(&format!("{g}/draw"), &[band], &draw_ids)?;
             }
-            flush_band(
-                &w,
-                "posterior/joints",
-                &joints_band,
-                row,
-                k,
+            let grid = Band {
+                chains: k,
                 kc,
                 dc,
                 valid,
-                band,
-                2,
-            )?;
+                index: band,
+            };
+            flush_band(&w, "posterior/joints", &joints_band, row, &grid, 2)?;
             for s in &scalars {
-                flush_band(
-                    &w,
-                    &s.path,
-                    &s.band,
-                    s.dtype.size(),
-                    k,
-                    kc,
-                    dc,
-                    valid,
-                    band,
-                    0,
-                )?;
+                flush_band(&w, &s.path, &s.band, s.dtype.size(), &grid, 0)?;
             }
         }
     }
     Ok(w.finish()?)
 }
 
-/// Writes one band of draws (`band` in the draw chunk grid, its first `valid` draws filled) of
-/// an array whose band buffer holds `cell` bytes per (chain, draw), as the chunks of `kc`
-/// chains; edge chunks are padded with zeros. `trailing` grid zeros follow (chain, draw).
-#[allow(clippy::too_many_arguments)]
+/// One band of draws in the chunk grid: `kc` chains by `dc` draws a chunk, of `chains` chains;
+/// band `index` of the draw axis, its first `valid` draws filled.
+struct Band {
+    chains: usize,
+    kc: u64,
+    dc: u64,
+    valid: u64,
+    index: u64,
+}
+
+/// Writes one band of draws of an array whose band buffer holds `cell` bytes per (chain, draw),
+/// as the chunks of `kc` chains; edge chunks are padded with zeros. `trailing` grid zeros follow
+/// (chain, draw).
 fn flush_band(
     w: &StoreWriter,
     path: &str,
     band_buf: &[u8],
     cell: usize,
-    k: usize,
-    kc: u64,
-    dc: u64,
-    valid: u64,
-    band: u64,
+    grid: &Band,
     trailing: usize,
 ) -> Result<()> {
-    let (kc, dc, valid) = (kc as usize, dc as usize, valid as usize);
+    let (k, band) = (grid.chains, grid.index);
+    let (kc, dc, valid) = (grid.kc as usize, grid.dc as usize, grid.valid as usize);
     let mut chunk = vec![0u8; kc * dc * cell];
     for kb in 0..k.div_ceil(kc) {
         chunk.fill(0);

@@ -10,7 +10,7 @@ use pairlift_core::posterior::{PairPosterior, Truncation};
 use pairlift_core::prior::{Anatomical, PhysicalPrior};
 use pairlift_core::sampler::gaussian::Gaussian;
 use pairlift_core::sampler::pair::{Checkpoint, Record, chain_rng};
-use pairlift_core::sampler::run::{ProposalKind, SampleSettings, Sink, run};
+use pairlift_core::sampler::run::{Density, ProposalKind, SampleSettings, Session, Sink, run};
 use pairlift_core::sampler::velocity::VelocityBiased;
 use pairlift_core::sampler::{DiagonalMove, Kernel, MoveCount, Phase, State, Widths};
 use pairlift_core::view::{SIGMA_V, View, ViewKde};
@@ -125,8 +125,8 @@ fn chain_target<'a>(
 }
 
 /// Seconds a step and the acceptance of one chain of `steps` theta moves from the seed.
-fn chain_figures<W>(
-    target: &PairPosterior<'_, Anatomical, InteractionCoordinates>,
+fn chain_figures<'t, W>(
+    target: &PairPosterior<'t, Anatomical, InteractionCoordinates>,
     views: &[View],
     widths: W,
     seed: &Params,
@@ -134,7 +134,7 @@ fn chain_figures<W>(
     repeat: usize,
 ) -> (f64, f64)
 where
-    W: for<'t> Widths<PairPosterior<'t, Anatomical, InteractionCoordinates>>,
+    W: Widths<PairPosterior<'t, Anatomical, InteractionCoordinates>>,
 {
     let k = DiagonalMove::new(widths);
     let mut acc = 0.0;
@@ -276,15 +276,19 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
                 let t0 = Instant::now();
                 let sum = pool.install(|| {
                     run(
-                        &prior,
-                        &lik,
-                        &kde,
+                        &Density {
+                            prior: &prior,
+                            likelihood: &lik,
+                            kde: &kde,
+                        },
                         &[seed],
                         &s,
-                        None,
-                        &mut Discard,
-                        &AtomicBool::new(false),
-                        &mut |_| {},
+                        Session {
+                            resume: None,
+                            sink: &mut Discard,
+                            stop: &AtomicBool::new(false),
+                            progress: &mut |_| {},
+                        },
                     )
                 })?;
                 let el = t0.elapsed().as_secs_f64();

@@ -95,22 +95,37 @@ pub struct ExplainScratch {
     chosen: Vec<PosePair>,
 }
 
+/// What [`explain`] looks for: how many explanations, how far apart, how hard to search.
+#[derive(Clone, Debug)]
+pub struct ExplainSettings {
+    /// Explanations wanted, best first.
+    pub top: usize,
+    /// The least D_C (metres) between an explanation and every better one.
+    pub min_dc: f64,
+    /// The index search's settings (raised for `top > 1`, see [`explain`]).
+    pub search: SearchSettings,
+    /// The best hits whose view is refined ([`refine_view`]) before the choice.
+    pub refine: usize,
+}
+
 /// The `top` best explanations of a normalised annotation among `samples` (indexed by
 /// `index`), best d_I first, each at least `min_dc` metres (D_C) from every better one. The
 /// `refine` best hits get their view refined ([`refine_view`]) before the choice. With
 /// `top > 1` the shortlist is at least 64 and the exact hits 16 a wanted explanation; fewer come
 /// back when those hold fewer distinct ones.
-#[allow(clippy::too_many_arguments)]
 pub fn explain(
     samples: &[Sample],
     index: &Index,
     query: &Ic,
-    top: usize,
-    min_dc: f64,
-    search: &SearchSettings,
-    refine: usize,
+    settings: &ExplainSettings,
     buf: &mut ExplainScratch,
 ) -> Vec<Explanation> {
+    let ExplainSettings {
+        top,
+        min_dc,
+        ref search,
+        refine,
+    } = *settings;
     let many = top > 1;
     let s = SearchSettings {
         shortlist: if many {

@@ -6,7 +6,7 @@
 //!
 //! ```
 //! use pairlift::core::{knowledge::KnowledgeBase, likelihood::{Candidates, Likelihood}};
-//! use pairlift::core::{pose::gauge_params, sampler::run::{run, SampleSettings, VecSink}, view::{ViewKde, SIGMA_V}};
+//! use pairlift::core::{pose::gauge_params, sampler::run::{run, Density, SampleSettings, Session, VecSink}, view::{ViewKde, SIGMA_V}};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! # let dir = std::env::temp_dir().join(format!("pairlift-doc-{}", std::process::id()));
 //! # std::fs::create_dir_all(&dir)?;
@@ -30,7 +30,9 @@
 //! let settings = SampleSettings { chains: 2, steps: 50, views: 4, ..SampleSettings::default() };
 //! let mut samples = VecSink::default();
 //! let stop = std::sync::atomic::AtomicBool::new(false);
-//! let chains = run(&prior, &likelihood, &kde, &[seed], &settings, None, &mut samples, &stop, &mut |_| {})?;
+//! let density = Density { prior: &prior, likelihood: &likelihood, kde: &kde };
+//! let session = Session { resume: None, sink: &mut samples, stop: &stop, progress: &mut |_| {} };
+//! let chains = run(&density, &[seed], &settings, session)?;
 //! assert_eq!(samples.records.len(), 100);
 //! println!("acceptance {:.2}, first sample's pelvis {:?}", chains[0].acceptance, samples.records[0].joints[0]);
 //! # Ok(())

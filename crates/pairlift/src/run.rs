@@ -12,7 +12,9 @@ use pairlift_core::likelihood::{
 use pairlift_core::pose::{Params, Skeleton, fk, gauge_params};
 use pairlift_core::sampler::diagnostics::{bulk_ess, rank_rhat, split_rhat, tail_ess};
 use pairlift_core::sampler::pair::{Checkpoint, Record};
-use pairlift_core::sampler::run::{ChainSummary, Progress, SampleSettings, Sink, SinkError, run};
+use pairlift_core::sampler::run::{
+    ChainSummary, Density, Progress, SampleSettings, Session, Sink, SinkError, run,
+};
 use pairlift_core::skeleton::{NJ, joint};
 use pairlift_core::view::{SIGMA_V, ViewKde};
 use pairlift_io::run::{
@@ -462,20 +464,24 @@ fn run_loaded<D: Dissimilarity>(
     let interrupt_after = interrupt_after_blocks;
     let mut blocks_done = 0u64;
     let result = run(
-        &prior,
-        lik,
-        kde,
+        &Density {
+            prior: &prior,
+            likelihood: lik,
+            kde,
+        },
         &thetas,
         &settings,
-        resume.as_deref(),
-        &mut sink,
-        stop,
-        &mut |p| {
-            blocks_done += 1;
-            if interrupt_after.is_some_and(|k| blocks_done >= k) {
-                stop.store(true, Ordering::SeqCst);
-            }
-            progress(p);
+        Session {
+            resume: resume.as_deref(),
+            sink: &mut sink,
+            stop,
+            progress: &mut |p| {
+                blocks_done += 1;
+                if interrupt_after.is_some_and(|k| blocks_done >= k) {
+                    stop.store(true, Ordering::SeqCst);
+                }
+                progress(p);
+            },
         },
     );
     let summaries = match result {
@@ -547,15 +553,19 @@ mod tests {
         let seed = gauge_params(&pairlift_core::demo::couple(4.0));
         let stop = AtomicBool::new(false);
         run(
-            &crate::default_prior(),
-            &lik,
-            &kde,
+            &Density {
+                prior: &crate::default_prior(),
+                likelihood: &lik,
+                kde: &kde,
+            },
             &[seed],
             settings,
-            resume,
-            sink,
-            &stop,
-            &mut |_| {},
+            Session {
+                resume,
+                sink,
+                stop: &stop,
+                progress: &mut |_| {},
+            },
         )
     }
 

@@ -33,6 +33,17 @@ mod shape_context;
 pub use cartesian::Cartesian;
 pub use shape_context::{ShapeContext2d, ShapeDescriptor};
 
+/// The views of one block of lanes, as [`Dissimilarity::dissimilarity_within_lanes`] reads them:
+/// their projections laid out lane by lane, one query each and its prepared data.
+pub struct Lanes<'a, Q> {
+    /// The block's projections, laid out for the lanes.
+    pub block: &'a interaction::ViewBlock,
+    /// One query a lane.
+    pub queries: &'a [interaction::Query],
+    /// One prepared query a lane ([`Dissimilarity::prepare_query`]).
+    pub prepared: &'a [Q],
+}
+
 /// A 2D dissimilarity between a normalised annotation and a projection (d_I by default).
 ///
 /// The search prepares each annotation once ([`Dissimilarity::Annotation`], kept by the
@@ -63,20 +74,21 @@ pub trait Dissimilarity: Send + Sync {
         bound: f64,
     ) -> Option<f64>;
     /// [`Dissimilarity::dissimilarity_within`] of one annotation against the views of a block
-    /// (`queries` and `prepared` are the block's), for the lanes set in `active`. Default: one
-    /// at a time.
-    #[allow(clippy::too_many_arguments)]
+    /// (`lanes`), for the lanes set in `active`. Default: one at a time.
     fn dissimilarity_within_lanes(
         &self,
         p: &Entry,
         pa: &Self::Annotation,
-        block: &interaction::ViewBlock,
-        queries: &[interaction::Query],
-        prepared: &[Self::Query],
+        lanes: &Lanes<'_, Self::Query>,
         bounds: &[f64; interaction::LANES],
         active: [bool; interaction::LANES],
         out: &mut [Option<f64>; interaction::LANES],
     ) {
+        let Lanes {
+            block,
+            queries,
+            prepared,
+        } = *lanes;
         for l in 0..block.len() {
             if active[l] {
                 out[l] = self.dissimilarity_within(p, pa, &queries[l], &prepared[l], bounds[l]);
@@ -148,14 +160,20 @@ impl Dissimilarity for InteractionCoordinates {
         &self,
         p: &Entry,
         _: &(),
-        block: &interaction::ViewBlock,
-        queries: &[interaction::Query],
-        _: &[()],
+        lanes: &Lanes<'_, ()>,
         bounds: &[f64; interaction::LANES],
         active: [bool; interaction::LANES],
         out: &mut [Option<f64>; interaction::LANES],
     ) {
-        interaction::d_i_within_lanes(&p.ic, &p.weights, block, queries, bounds, active, out);
+        interaction::d_i_within_lanes(
+            &p.ic,
+            &p.weights,
+            lanes.block,
+            lanes.queries,
+            bounds,
+            active,
+            out,
+        );
     }
 }
 
@@ -466,9 +484,13 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                     continue;
                 }
                 let mut out = [None; interaction::LANES];
-                self.dissim.dissimilarity_within_lanes(
-                    entry, pa, block, qs, qas, &bounds, active, &mut out,
-                );
+                let lanes = Lanes {
+                    block,
+                    queries: qs,
+                    prepared: qas,
+                };
+                self.dissim
+                    .dissimilarity_within_lanes(entry, pa, &lanes, &bounds, active, &mut out);
                 for (l, s) in ss.iter_mut().enumerate() {
                     if active[l] {
                         take(s, k, out[l]);

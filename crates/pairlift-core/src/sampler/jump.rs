@@ -177,29 +177,55 @@ impl<M: DominantView> Kernel<M> for JumpMove {
 /// The reprojection noise of the pool's lifts, template metres.
 pub const POOL_SIGMA_R: f64 = 0.005;
 
-/// The jump pool of a seed: `n` annotations spread evenly over the knowledge base, each lifted
-/// ([`crate::lift::lift`]), moved into the gauge, refit to `skeleton` and put in `chart`'s
-/// coordinates, with the view it was annotated under (refined by compass search on l), kept
-/// where a state holding it on its dominant view is inside the truncation window
-/// (log prior + l - log m >= log f0 - log c); the seed itself (at `seed_view`) is entry 0.
+/// The seed a jump pool is built around: its skeleton, its chart, its parameters in that chart
+/// and the view it is seen under.
+pub struct PoolSeed<'a> {
+    /// The bone lengths every pooled lift is refit to.
+    pub skeleton: &'a crate::pose::Skeleton,
+    /// The chart (B's root rotation centred on the seed) pooled states are put in.
+    pub chart: &'a crate::pose::Chart,
+    /// The seed's parameters in `chart` (pool entry 0).
+    pub theta: Params,
+    /// The seed's view (pool entry 0's).
+    pub view: View,
+}
+
+/// How large a pool to build and what it keeps.
+pub struct PoolSize {
+    /// Annotations to lift, spread evenly over the knowledge base.
+    pub lifts: usize,
+    /// The run's number of view samples m.
+    pub views: usize,
+    /// The least log prior + l - log m a pooled state may have (log f0 - log c).
+    pub floor: f64,
+}
+
+/// The jump pool of a seed: `size.lifts` annotations spread evenly over the knowledge base,
+/// each lifted ([`crate::lift::lift`]), moved into the gauge, refit to the seed's skeleton and
+/// put in its chart's coordinates, with the view it was annotated under (refined by compass
+/// search on l), kept where a state holding it on its dominant view is inside the truncation
+/// window (log prior + l - log m >= `size.floor`); the seed itself is entry 0.
 /// Deterministic, and built from the annotations and the seed alone.
-#[allow(clippy::too_many_arguments)]
 pub fn lifted_pool<L: crate::prior::JointLimits, D: crate::likelihood::Dissimilarity>(
     prior: &crate::prior::PhysicalPrior<L>,
     likelihood: &crate::likelihood::Likelihood<'_, D>,
-    skeleton: &crate::pose::Skeleton,
-    chart: &crate::pose::Chart,
-    seed: (Params, View),
-    n: usize,
-    m: usize,
-    floor: f64,
+    seed: &PoolSeed<'_>,
+    size: &PoolSize,
 ) -> Vec<PoolEntry> {
+    let &PoolSeed {
+        skeleton,
+        chart,
+        theta,
+        view,
+    } = seed;
+    let &PoolSize {
+        lifts: n,
+        views: m,
+        floor,
+    } = size;
     use crate::pose::{fk, gauge_params, log_haar};
     let kb = likelihood.knowledge();
-    let mut pool = vec![PoolEntry {
-        theta: seed.0,
-        view: seed.1,
-    }];
+    let mut pool = vec![PoolEntry { theta, view }];
     let total = kb.len();
     let picks: Vec<usize> = (0..n.min(total))
         .map(|i| i * total / n.min(total))

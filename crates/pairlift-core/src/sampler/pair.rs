@@ -83,61 +83,76 @@ pub struct Record {
     pub joints: [[f32; 3]; crate::skeleton::NJ2],
 }
 
-/// Advances one chain by `n` applications of `kernel`, recording every `thin`-th step; the
-/// first counter's acceptances mark a record accepted.
-#[allow(clippy::too_many_arguments)]
-pub fn run_block<M, K>(
-    model: &M,
-    kernel: &K,
-    state: &mut State<PairEval>,
-    counts: &mut [MoveCount],
-    steps: &mut u64,
-    rng: &mut ChaCha8Rng,
-    chain: usize,
-    n: u64,
-    thin: u64,
-) -> Vec<Record>
-where
-    M: Model<Eval = PairEval>,
-    K: Kernel<M> + ?Sized,
-{
-    let mut out = Vec::with_capacity((n / thin.max(1)) as usize + 1);
-    for _ in 0..n {
-        *steps += 1;
-        let before = counts.first().map_or(0, |c| c.accepted);
-        kernel.apply(model, state, rng, *steps, Phase::Sampling, counts);
-        let acc = counts.first().map_or(0, |c| c.accepted) > before;
-        if (*steps).is_multiple_of(thin.max(1)) {
-            let e = &state.eval;
-            out.push(Record {
-                chain,
-                step: *steps,
-                accepted: acc,
-                log_prior: e.prior.log_prior,
-                log_likelihood: e.log_likelihood,
-                log_posterior: e.log_posterior,
-                joints: e.pair.to_stored(),
-            });
-        }
-    }
-    out
+/// One chain as it moves: its state, its moves' counters, the steps it has taken and its
+/// random stream (the parts a block of steps changes).
+pub struct Walker {
+    /// The chain's index (its random stream and its rows in the run).
+    pub index: usize,
+    /// Where the chain is: theta, its views and their evaluation.
+    pub state: State<PairEval>,
+    /// Each move's proposed and accepted counts and its adapted scale.
+    pub counts: Vec<MoveCount>,
+    /// Sampling steps taken.
+    pub steps: u64,
+    /// Warm-up steps taken.
+    pub warm: u64,
+    /// The chain's random stream ([`chain_rng`]).
+    pub rng: ChaCha8Rng,
 }
 
-/// Advances one chain by `n` warm-up steps (adapting, recording nothing); `done` counts them.
-pub fn warm_up<M, K>(
-    model: &M,
-    kernel: &K,
-    state: &mut State<PairEval>,
-    counts: &mut [MoveCount],
-    done: &mut u64,
-    rng: &mut ChaCha8Rng,
-    n: u64,
-) where
-    M: Model<Eval = PairEval>,
-    K: Kernel<M> + ?Sized,
-{
-    for _ in 0..n {
-        *done += 1;
-        kernel.apply(model, state, rng, *done, Phase::Warmup(*done), counts);
+impl Walker {
+    /// Advances the chain by `n` applications of `kernel`, recording every `thin`-th step; the
+    /// first counter's acceptances mark a record accepted.
+    pub fn run_block<M, K>(&mut self, model: &M, kernel: &K, n: u64, thin: u64) -> Vec<Record>
+    where
+        M: Model<Eval = PairEval>,
+        K: Kernel<M> + ?Sized,
+    {
+        let mut out = Vec::with_capacity((n / thin.max(1)) as usize + 1);
+        for _ in 0..n {
+            self.steps += 1;
+            let before = self.counts.first().map_or(0, |c| c.accepted);
+            kernel.apply(
+                model,
+                &mut self.state,
+                &mut self.rng,
+                self.steps,
+                Phase::Sampling,
+                &mut self.counts,
+            );
+            let acc = self.counts.first().map_or(0, |c| c.accepted) > before;
+            if self.steps.is_multiple_of(thin.max(1)) {
+                let e = &self.state.eval;
+                out.push(Record {
+                    chain: self.index,
+                    step: self.steps,
+                    accepted: acc,
+                    log_prior: e.prior.log_prior,
+                    log_likelihood: e.log_likelihood,
+                    log_posterior: e.log_posterior,
+                    joints: e.pair.to_stored(),
+                });
+            }
+        }
+        out
+    }
+
+    /// Advances the chain by `n` warm-up steps (adapting, recording nothing).
+    pub fn warm_up<M, K>(&mut self, model: &M, kernel: &K, n: u64)
+    where
+        M: Model<Eval = PairEval>,
+        K: Kernel<M> + ?Sized,
+    {
+        for _ in 0..n {
+            self.warm += 1;
+            kernel.apply(
+                model,
+                &mut self.state,
+                &mut self.rng,
+                self.warm,
+                Phase::Warmup(self.warm),
+                &mut self.counts,
+            );
+        }
     }
 }

@@ -4,16 +4,15 @@
 
 use super::clip::{ClipSettings, clip_move};
 use super::gaussian::{Gaussian, Widths};
-use super::jump::{JumpMove, JumpSettings, PoolEntry, lifted_pool};
+use super::jump::{JumpMove, JumpSettings, PoolEntry, PoolSeed, PoolSize, lifted_pool};
 use super::kernel::{Cycle, DiagonalMove, MoveCount, State, ViewMoves};
-use super::pair::{Checkpoint, Record, chain_rng, run_block, warm_up};
+use super::pair::{Checkpoint, Record, Walker, chain_rng};
 use super::velocity::{VelocityBiased, VelocitySettings};
 use crate::likelihood::{Dissimilarity, Likelihood};
 use crate::pose::{Chart, NP2, Params, Skeleton, free_mask};
 use crate::posterior::{C, PairEval, PairPosterior, Truncation, reference_level};
 use crate::prior::{JointLimits, PhysicalPrior};
 use crate::view::{View, ViewKde};
-use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -239,14 +238,9 @@ pub struct ChainSummary {
 }
 
 struct Chain<'a, L: JointLimits, D: Dissimilarity> {
-    index: usize,
     seed_index: usize,
     target: PairPosterior<'a, L, D>,
-    state: State<PairEval>,
-    counts: Vec<MoveCount>,
-    steps: u64,
-    warm: u64,
-    rng: ChaCha8Rng,
+    walker: Walker,
     log_f0: f64,
 }
 
@@ -307,21 +301,50 @@ where
     }
 }
 
-/// Runs the chains from seeds (parameters in the gauge of [`crate::pose::gauge_params`]);
-/// `resume` continues from checkpoints. Stops early (after a whole block) when `stop` is set.
-/// Returns each chain's summary.
-#[allow(clippy::too_many_arguments)]
+/// The density a run samples (eqs. 1-11): the physical prior, the likelihood over the
+/// knowledge base and the view density.
+pub struct Density<'a, L: JointLimits, D: Dissimilarity> {
+    /// The physical prior (eq. 2, SPEC 7).
+    pub prior: &'a PhysicalPrior<L>,
+    /// The likelihood of a pose-pair under views (eqs. 5-8).
+    pub likelihood: &'a Likelihood<'a, D>,
+    /// The density of the annotations' views (SPEC 6).
+    pub kde: &'a ViewKde,
+}
+
+/// What belongs to this session of a run: the checkpoints it resumes from (`None` for a new
+/// run), where its samples go, the flag that stops it (after a whole block), whom to tell of
+/// its progress.
+pub struct Session<'a> {
+    /// Every chain's checkpoint to continue from, or `None` to start at the seeds.
+    pub resume: Option<&'a [Checkpoint]>,
+    /// Takes each block's records and checkpoints.
+    pub sink: &'a mut dyn Sink,
+    /// Set to stop the run after the block under way.
+    pub stop: &'a AtomicBool,
+    /// Called after every block.
+    pub progress: &'a mut dyn FnMut(&Progress),
+}
+
+/// Runs the chains from seeds (parameters in the gauge of [`crate::pose::gauge_params`]) on
+/// `density`, writing to `session`'s sink. Returns each chain's summary.
 pub fn run<L: JointLimits, D: Dissimilarity>(
-    prior: &PhysicalPrior<L>,
-    likelihood: &Likelihood<'_, D>,
-    kde: &ViewKde,
+    density: &Density<'_, L, D>,
     seeds: &[Params],
     settings: &SampleSettings,
-    resume: Option<&[Checkpoint]>,
-    sink: &mut dyn Sink,
-    stop: &AtomicBool,
-    progress: &mut dyn FnMut(&Progress),
+    session: Session<'_>,
 ) -> Result<Vec<ChainSummary>, RunError> {
+    let &Density {
+        prior,
+        likelihood,
+        kde,
+    } = density;
+    let Session {
+        resume,
+        sink,
+        stop,
+        progress,
+    } = session;
     if seeds.is_empty() {
         return Err(RunError::NoSeeds);
     }
@@ -368,12 +391,17 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                 Some((f0, Some(v))) if jumps => lifted_pool(
                     prior,
                     likelihood,
-                    &Skeleton::of(&seeds[k]),
-                    &charts[k],
-                    (starts[k], v),
-                    settings.jump.pool,
-                    m,
-                    f0 - settings.c.ln(),
+                    &PoolSeed {
+                        skeleton: &Skeleton::of(&seeds[k]),
+                        chart: &charts[k],
+                        theta: starts[k],
+                        view: v,
+                    },
+                    &PoolSize {
+                        lifts: settings.jump.pool,
+                        views: m,
+                        floor: f0 - settings.c.ln(),
+                    },
                 ),
                 _ => Vec::new(),
             };
@@ -431,14 +459,16 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                     });
                 }
                 Chain {
-                    index,
                     seed_index,
                     target,
-                    state,
-                    counts: kernels[seed_index].counters(),
-                    steps: 0,
-                    warm: 0,
-                    rng,
+                    walker: Walker {
+                        index,
+                        state,
+                        counts: kernels[seed_index].counters(),
+                        steps: 0,
+                        warm: 0,
+                        rng,
+                    },
                     log_f0,
                 }
             }
@@ -465,14 +495,16 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                 let mut rng = chain_rng(settings.seed, index);
                 rng.set_word_pos(cp.word_pos);
                 Chain {
-                    index,
                     seed_index,
                     target,
-                    state,
-                    counts: cp.moves.clone(),
-                    steps: cp.steps,
-                    warm: cp.warmup,
-                    rng,
+                    walker: Walker {
+                        index,
+                        state,
+                        counts: cp.moves.clone(),
+                        steps: cp.steps,
+                        warm: cp.warmup,
+                        rng,
+                    },
                     log_f0: cp.log_f0,
                 }
             }
@@ -483,25 +515,17 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
         (settings.warmup.saturating_add(settings.steps)).saturating_mul(settings.chains as u64);
     let seed_of = |i: usize| i % seeds.len();
     loop {
-        let (warm, done) = (chains[0].warm, chains[0].steps);
+        let (warm, done) = (chains[0].walker.warm, chains[0].walker.steps);
         if done >= settings.steps || stop.load(Ordering::SeqCst) {
             break;
         }
         let records: Vec<Record> = if warm < settings.warmup {
             let n = settings.block.max(1).min(settings.warmup - warm);
             chains.par_iter_mut().for_each(|c| {
-                warm_up(
-                    &c.target,
-                    &kernels[c.seed_index],
-                    &mut c.state,
-                    &mut c.counts,
-                    &mut c.warm,
-                    &mut c.rng,
-                    n,
-                );
-                if c.warm == settings.warmup {
+                c.walker.warm_up(&c.target, &kernels[c.seed_index], n);
+                if c.walker.warm == settings.warmup {
                     // Sampling statistics start afresh; the adapted scales stay.
-                    for m in &mut c.counts {
+                    for m in &mut c.walker.counts {
                         m.proposed = 0;
                         m.accepted = 0;
                     }
@@ -513,17 +537,8 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
             let blocks: Vec<Vec<Record>> = chains
                 .par_iter_mut()
                 .map(|c| {
-                    run_block(
-                        &c.target,
-                        &kernels[c.seed_index],
-                        &mut c.state,
-                        &mut c.counts,
-                        &mut c.steps,
-                        &mut c.rng,
-                        c.index,
-                        n,
-                        settings.thin,
-                    )
+                    c.walker
+                        .run_block(&c.target, &kernels[c.seed_index], n, settings.thin)
                 })
                 .collect();
             // Rows step by step, chain by chain within a step (the chains go in lockstep): so
@@ -537,21 +552,21 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
         let cps: Vec<Checkpoint> = chains.iter().map(checkpoint_of).collect();
         sink.block(&records, &cps).map_err(RunError::Sink)?;
         progress(&Progress {
-            steps: chains.iter().map(|c| c.warm + c.steps).sum(),
+            steps: chains.iter().map(|c| c.walker.warm + c.walker.steps).sum(),
             total,
-            accepted: chains.iter().map(|c| c.counts[0].accepted).sum(),
+            accepted: chains.iter().map(|c| c.walker.counts[0].accepted).sum(),
         });
     }
     Ok(chains
         .iter()
         .map(|c| ChainSummary {
-            chain: c.index,
-            steps: c.steps,
-            accepted: c.counts[0].accepted,
-            acceptance: c.counts[0].acceptance(),
+            chain: c.walker.index,
+            steps: c.walker.steps,
+            accepted: c.walker.counts[0].accepted,
+            acceptance: c.walker.counts[0].acceptance(),
             log_f0: c.log_f0,
-            seed_index: seed_of(c.index),
-            moves: c.counts.clone(),
+            seed_index: seed_of(c.walker.index),
+            moves: c.walker.counts.clone(),
             jump_pool: pool_sizes[c.seed_index],
         })
         .collect())
@@ -559,15 +574,15 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
 
 fn checkpoint_of<L: JointLimits, D: Dissimilarity>(c: &Chain<'_, L, D>) -> Checkpoint {
     Checkpoint {
-        chain: c.index,
-        theta: c.state.theta.0.to_vec(),
-        steps: c.steps,
-        accepted: c.counts[0].accepted,
-        word_pos: c.rng.get_word_pos(),
-        views: c.state.views.clone(),
+        chain: c.walker.index,
+        theta: c.walker.state.theta.0.to_vec(),
+        steps: c.walker.steps,
+        accepted: c.walker.counts[0].accepted,
+        word_pos: c.walker.rng.get_word_pos(),
+        views: c.walker.state.views.clone(),
         log_f0: c.log_f0,
-        moves: c.counts.clone(),
-        warmup: c.warm,
+        moves: c.walker.counts.clone(),
+        warmup: c.walker.warm,
     }
 }
 

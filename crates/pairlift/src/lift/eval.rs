@@ -2,7 +2,7 @@
 //! `pairlift lift bench`: retrieval speed and recall@1 against brute force.
 
 use anyhow::{Context, Result, bail};
-use pairlift::explain::{ExplainScratch, build_index, explain};
+use pairlift::explain::{ExplainScratch, ExplainSettings, build_index, explain};
 use pairlift::reference::{ClipSettings, close, salsa_clips};
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::interaction::Ic;
@@ -13,7 +13,7 @@ use pairlift_core::pose::{NP, Params, bone_offset, fk, ik};
 use pairlift_core::retrieval::{
     BuildSettings, Index, Sample, Scratch, SearchSettings, ViewSetSpec, brute_force, refine_view,
 };
-use pairlift_core::sampler::run::{SampleSettings, VecSink, run as sample_run};
+use pairlift_core::sampler::run::{Density, SampleSettings, Session, VecSink, run as sample_run};
 use pairlift_core::skeleton::{NJ, NJ2, PosePair};
 use pairlift_core::synth::realistic_view;
 use pairlift_core::view::{Camera, SIGMA_V, ViewKde};
@@ -302,16 +302,13 @@ fn top1(
     q: &Ic,
     buf: &mut ExplainScratch,
 ) -> ((f64, f64), f64) {
-    let best = explain(
-        samples,
-        index,
-        q,
-        1,
-        0.0,
-        &SearchSettings::default(),
-        REFINE,
-        buf,
-    );
+    let wanted = ExplainSettings {
+        top: 1,
+        min_dc: 0.0,
+        search: SearchSettings::default(),
+        refine: REFINE,
+    };
+    let best = explain(samples, index, q, &wanted, buf);
     best.first().map_or(((f64::NAN, f64::NAN), f64::NAN), |e| {
         (errors(g, &PosePair::from_stored(&samples[e.sample])), e.d_i)
     })
@@ -387,15 +384,19 @@ pub fn run(a: Args) -> Result<()> {
     let stop = std::sync::atomic::AtomicBool::new(false);
     let t_sample = Instant::now();
     let chains = sample_run(
-        &prior,
-        &likelihood,
-        &kde,
+        &Density {
+            prior: &prior,
+            likelihood: &likelihood,
+            kde: &kde,
+        },
         &seeds,
         &settings,
-        None,
-        &mut sink,
-        &stop,
-        &mut |_| {},
+        Session {
+            resume: None,
+            sink: &mut sink,
+            stop: &stop,
+            progress: &mut |_| {},
+        },
     )?;
     let sample_secs = t_sample.elapsed().as_secs_f64();
     let run_dir = a.out.join("run");

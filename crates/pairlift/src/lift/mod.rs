@@ -4,7 +4,7 @@
 mod eval;
 
 use anyhow::{Context, Result, bail};
-use pairlift::explain::{ExplainScratch, Opened, build_index, explain, open};
+use pairlift::explain::{ExplainScratch, ExplainSettings, Opened, build_index, explain, open};
 use pairlift_core::interaction::Ic;
 use pairlift_core::knowledge::pixels_to_camera;
 use pairlift_core::retrieval::{BuildSettings, SearchSettings, ViewSetSpec};
@@ -227,20 +227,17 @@ fn run_lift(a: LiftArgs) -> Result<()> {
             db.index.len()
         );
     }
+    let wanted = ExplainSettings {
+        top: a.top,
+        min_dc: a.distinct,
+        search,
+        refine: a.refine,
+    };
     let t = std::time::Instant::now();
     let explained: Vec<_> = frames
         .par_iter()
         .map_init(ExplainScratch::default, |buf, (_, _, q)| {
-            explain(
-                &db.samples,
-                &db.index,
-                q,
-                a.top,
-                a.distinct,
-                &search,
-                a.refine,
-                buf,
-            )
+            explain(&db.samples, &db.index, q, &wanted, buf)
         })
         .collect();
     let secs = t.elapsed().as_secs_f64();
