@@ -1,20 +1,37 @@
-//! Where the real data sets live: one setting, `PAIRLIFT_DATA` (default `../shared/data`
-//! beside the checkout). The data are read in place, never copied into the repository.
+//! Where the real data sets live: one setting, `PAIRLIFT_DATA` (default `../shared/data` from
+//! the current folder). The data are read in place, never copied into the repository.
+//!
+//! The helpers for tests ([`test_data`], [`python`]) are behind the `test-support` feature:
+//! they are for this workspace's tests, not for the library's users.
 
-use std::path::{Path, PathBuf};
+#[cfg(any(test, feature = "test-support"))]
+use std::path::Path;
+use std::path::PathBuf;
 
-/// The data folder: `$PAIRLIFT_DATA`, else `shared/data` beside the workspace root.
+/// The data folder: `$PAIRLIFT_DATA`, else `../shared/data` from the current folder (the layout
+/// of a checkout with `shared/` beside it, run from the checkout's root).
 pub fn data_dir() -> PathBuf {
     match std::env::var_os("PAIRLIFT_DATA") {
         Some(d) => PathBuf::from(d),
-        None => PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
+        None => PathBuf::from("../shared/data"),
     }
 }
 
+/// The data folder for this workspace's tests and benchmarks: `$PAIRLIFT_DATA`, else
+/// `shared/data` beside the workspace (cargo runs tests in the crate's folder, not the root).
+#[cfg(any(test, feature = "test-support"))]
+pub fn test_data_dir() -> PathBuf {
+    match std::env::var_os("PAIRLIFT_DATA") {
+        Some(d) => PathBuf::from(d),
+        None => Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"),
+    }
+}
+
+#[cfg(any(test, feature = "test-support"))]
 /// A data set folder for a test: `Some` where present; where absent, a visible skip message
 /// and `None`, unless `PAIRLIFT_REQUIRE_DATA=1` (set by `.ci/run`), which makes it a failure.
 pub fn test_data(set: &str) -> Option<PathBuf> {
-    let dir = data_dir().join(set);
+    let dir = test_data_dir().join(set);
     if dir.is_dir() {
         return Some(dir);
     }
@@ -31,6 +48,7 @@ pub fn test_data(set: &str) -> Option<PathBuf> {
     None
 }
 
+#[cfg(any(test, feature = "test-support"))]
 /// For tests that check a file with a Python reader: runs `python3 -c script args..` and returns
 /// its stdout (a failing script fails the test, with its output); `None` with a visible SKIPPED
 /// line where python3 or one of `modules` is missing, unless `PAIRLIFT_REQUIRE_PYTHON=1` (set

@@ -5,7 +5,7 @@
 //! Needs the salsa data (`$PAIRLIFT_DATA/cmu-salsa`); without it the benchmarks are skipped.
 
 use divan::Bencher;
-use pairlift::reference::{Fixture, all_takes, fixture, salsa_dir};
+use pairlift::reference::{Fixture, all_takes, fixture};
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::interaction::{self, Query, Weights};
 use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood};
@@ -46,6 +46,12 @@ fn views_and_queries(fx: &Fixture) -> (Vec<View>, Vec<Query>) {
         })
         .collect();
     (views, qs)
+}
+
+/// The `cmu-salsa` folder of the tests' data folder, where it holds the takes.
+fn salsa_dir() -> Option<std::path::PathBuf> {
+    let d = pairlift_io::data::test_data_dir().join("cmu-salsa");
+    d.join("60").is_dir().then_some(d)
 }
 
 fn main() {

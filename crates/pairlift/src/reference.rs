@@ -107,13 +107,9 @@ pub fn salsa_clips(
     Ok((seqs, views, starts.len()))
 }
 
-/// The `cmu-salsa` folder: `$PAIRLIFT_DATA/cmu-salsa`, else `../shared/data/cmu-salsa` beside
-/// the repository.
+/// The `cmu-salsa` folder of [`pairlift_io::data::data_dir`], where it holds the takes.
 pub fn salsa_dir() -> Option<PathBuf> {
-    let base = std::env::var_os("PAIRLIFT_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/data"));
-    let d = base.join("cmu-salsa");
+    let d = pairlift_io::data::data_dir().join("cmu-salsa");
     d.join("60").is_dir().then_some(d)
 }
 

@@ -247,6 +247,18 @@ fn quick_held_out_evaluation_writes_its_table() {
             && md.contains("Machine:")
             && md.contains("git revision")
     );
+    // The revision is the build's (build.rs), whatever folder the binary runs in.
+    let head = std::process::Command::new("git")
+        .args(["rev-parse", "--short=12", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    match head {
+        Some(h) => assert!(md.contains(&format!("git revision {h}")), "{h}: {md}"),
+        None => eprintln!("SKIPPED: the revision check (not a git checkout)"),
+    }
     let rows: Vec<&str> = md.lines().filter(|l| l.starts_with("| (")).collect();
     assert_eq!(
         rows.len(),

@@ -58,7 +58,7 @@ fn pruned_exact_search_equals_brute_force_on_salsa() {
     use pairlift_core::frame::LocalFrame;
     use pairlift_core::interaction::Query;
     use pairlift_core::likelihood::InteractionCoordinates;
-    let Some(dir) = pairlift::reference::salsa_dir() else {
+    let Some(dir) = pairlift_io::data::test_data("cmu-salsa") else {
         return;
     };
     let takes = pairlift::reference::all_takes(&dir).unwrap();

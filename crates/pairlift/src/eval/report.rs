@@ -148,24 +148,10 @@ pub fn machine() -> String {
     format!("{cpu}, {cores} cores, {mem}")
 }
 
-/// The git revision of the working directory, marked `-dirty` with uncommitted changes.
+/// The source revision this binary was built from (embedded by build.rs; `-dirty` with
+/// uncommitted changes at build time).
 pub fn revision() -> String {
-    let run = |args: &[&str]| {
-        std::process::Command::new("git")
-            .args(args)
-            .output()
-            .ok()
-            .filter(|o| o.status.success())
-            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-    };
-    match run(&["rev-parse", "--short=12", "HEAD"]) {
-        Some(rev) => {
-            let dirty = run(&["status", "--porcelain", "--untracked-files=no"])
-                .is_some_and(|s| !s.is_empty());
-            if dirty { format!("{rev}-dirty") } else { rev }
-        }
-        None => "unknown (not a git checkout)".into(),
-    }
+    env!("PAIRLIFT_REVISION").to_string()
 }
 
 const METRICS: [&str; 3] = ["D_I3", "D_C", "D_S"];
