@@ -3,7 +3,6 @@
 pub mod akhter;
 pub mod asfamc;
 pub mod bvh;
-pub mod bvh_write;
 pub mod data;
 pub mod index;
 pub mod json;

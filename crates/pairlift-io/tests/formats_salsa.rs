@@ -4,8 +4,8 @@
 
 use pairlift_core::skeleton::PosePair;
 use pairlift_io::asfamc::{cmu_mapping, parse_amc, parse_asf};
+use pairlift_io::bvh::write::{BvhExport, export_mapping, pairs_bvh, pairs_bvh_split};
 use pairlift_io::bvh::{self, JointMapping, pair_takes};
-use pairlift_io::bvh_write::{BvhExport, export_mapping, pairs_bvh, pairs_bvh_split};
 use pairlift_io::json::{posepairs_json, read_posepairs, write_atomic};
 use pairlift_io::npy;
 use proptest::prelude::*;

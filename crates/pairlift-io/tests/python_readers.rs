@@ -6,7 +6,7 @@
 use glam::DVec3;
 use pairlift_core::demo::animation;
 use pairlift_core::skeleton::{NJ2, PosePair};
-use pairlift_io::bvh_write::{BvhExport, pairs_bvh, pairs_bvh_split};
+use pairlift_io::bvh::write::{BvhExport, pairs_bvh, pairs_bvh_split};
 use pairlift_io::data::python;
 use pairlift_io::json::posepairs_json;
 use pairlift_io::npy;

@@ -4,8 +4,8 @@ use anyhow::{Context, Result, bail};
 use pairlift_core::knowledge::{KnowledgeBase, Sequence};
 use pairlift_core::skeleton::{Person, PosePair};
 use pairlift_io::asfamc;
+use pairlift_io::bvh::write::{BvhExport, pairs_bvh, pairs_bvh_split};
 use pairlift_io::bvh::{JointMapping, pair_takes};
-use pairlift_io::bvh_write::{BvhExport, pairs_bvh, pairs_bvh_split};
 use pairlift_io::json::{
     annotations_json, posepairs_json, read_annotations, read_posepairs, write_atomic,
 };

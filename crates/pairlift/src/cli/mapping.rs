@@ -3,8 +3,8 @@
 
 use anyhow::{Result, bail};
 use pairlift_core::skeleton::Person;
+use pairlift_io::bvh::write::export_mapping;
 use pairlift_io::bvh::{self, JointMapping};
-use pairlift_io::bvh_write::export_mapping;
 use std::path::{Path, PathBuf};
 
 /// The built-in mappings, as `--mapping` takes them.

@@ -8,7 +8,7 @@ use pairlift::explain::{ExplainScratch, ExplainSettings, Opened, build_index, ex
 use pairlift_core::interaction::Ic;
 use pairlift_core::knowledge::pixels_to_camera;
 use pairlift_core::retrieval::{BuildSettings, SearchSettings, ViewSetSpec};
-use pairlift_io::bvh_write::{BvhExport, pairs_bvh};
+use pairlift_io::bvh::write::{BvhExport, pairs_bvh};
 use pairlift_io::json::{posepairs_json, read_annotations, write_atomic};
 use rayon::prelude::*;
 use serde_json::{Value, json};
