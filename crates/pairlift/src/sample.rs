@@ -15,6 +15,10 @@ use std::path::PathBuf;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
+/// The library's defaults, which the flags' defaults are.
+static DEFAULTS: std::sync::LazyLock<SampleSettings> =
+    std::sync::LazyLock::new(SampleSettings::default);
+
 /// Sample 3D pose-pairs by Metropolis-Hastings from seeds, guided by 2D annotations.
 #[derive(clap::Args)]
 #[command(after_help = "Examples:
@@ -57,32 +61,29 @@ pub struct Args {
     #[arg(long, required_unless_present = "resume")]
     out: Option<PathBuf>,
     /// Chains, run in parallel.
-    #[arg(long, default_value_t = 2, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = DEFAULTS.chains, value_parser = crate::cli::args::count::<usize>)]
     chains: usize,
     /// Steps a chain [default: 1000]; with --resume, extends the run to this many.
     #[arg(long, value_parser = crate::cli::args::count::<u64>)]
     steps: Option<u64>,
     /// Steps between writes and checkpoints.
-    #[arg(long, default_value_t = 100, value_parser = crate::cli::args::count::<u64>)]
+    #[arg(long, default_value_t = DEFAULTS.block, value_parser = crate::cli::args::count::<u64>)]
     block: u64,
     /// Warm-up steps a chain before sampling: the proposal scale adapts, nothing is recorded.
-    #[arg(long, default_value_t = 500)]
+    #[arg(long, default_value_t = DEFAULTS.warmup)]
     warmup: u64,
     /// Keep every N-th step.
-    #[arg(long, default_value_t = 1, value_parser = crate::cli::args::count::<u64>)]
+    #[arg(long, default_value_t = DEFAULTS.thin, value_parser = crate::cli::args::count::<u64>)]
     thin: u64,
     /// View samples m a likelihood (auxiliary variables of each chain).
-    #[arg(long, default_value_t = 16, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = DEFAULTS.views, value_parser = crate::cli::args::count::<usize>)]
     views: usize,
-    /// auxiliary: the views move with the chain (the paper's view-marginalised posterior);
-    /// frozen: drawn once a chain and kept (pairlift 0.1).
-    #[arg(long, default_value = "auxiliary", value_parser = ["auxiliary", "frozen"])]
-    views_mode: String,
-    /// The truncation's reference log f0: best-view (log prior + the seed's best l over all
-    /// views - log m, the same for every chain) or chain-views (the seed under the chain's
-    /// first views, pairlift 0.1).
-    #[arg(long, default_value = "best-view", value_parser = ["best-view", "chain-views"])]
-    reference: String,
+    /// How each chain's view samples move.
+    #[arg(long, value_enum, default_value_t = DEFAULTS.views_mode)]
+    views_mode: ViewsMode,
+    /// The truncation's reference level log f0 (eq. 11).
+    #[arg(long, value_enum, default_value_t = DEFAULTS.reference)]
+    reference: Reference,
     /// With --reference best-view: how much worse than the seed's best view (in d_I) a
     /// sample's best view may match at the reference level log f0.
     #[arg(long, default_value_t = pairlift_core::sampler::run::REFERENCE_MARGIN,
@@ -90,7 +91,7 @@ pub struct Args {
     reference_margin: f64,
     /// A clip-following move every N steps (0: none, the default): from the annotation the
     /// state matches best, towards its clip's next or previous frame.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = DEFAULTS.clip.every)]
     clip_every: u64,
     /// The clip move's Gaussian widths as a fraction of the Gaussian proposal's.
     #[arg(long, default_value_t = pairlift_core::sampler::clip::CLIP_WIDTH_SCALE,
@@ -99,13 +100,13 @@ pub struct Args {
     /// A data-driven jump every N steps (0: none, the default): to a pose lifted from one of
     /// --jump-pool annotations, refit to the run's skeleton, with the view it was annotated
     /// under (only lifts inside the truncation window enter the pool; run.json says how many).
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = DEFAULTS.jump.every)]
     jump_every: u64,
     /// Annotations lifted for the jump pool (spread evenly over the knowledge base).
-    #[arg(long, default_value_t = 200, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = DEFAULTS.jump.pool, value_parser = crate::cli::args::count::<usize>)]
     jump_pool: usize,
     /// A sweep of view moves every N steps.
-    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u64).range(1..))]
+    #[arg(long, default_value_t = DEFAULTS.view_moves.every, value_parser = clap::value_parser!(u64).range(1..))]
     view_every: u64,
     /// Bone lengths for both persons (pairlift.skeleton JSON, as run.json's "skeleton");
     /// the seeds are refit to it. Default: each seed's own.
@@ -116,32 +117,30 @@ pub struct Args {
     #[arg(long, value_name = "METRES", value_parser = crate::cli::args::positive)]
     bone_tolerance: Option<f64>,
     /// Random seed; with the chain index it fixes every random stream.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = DEFAULTS.seed)]
     seed: u64,
     /// Truncation constant c of eq. 11 (above 1; inf: no truncation).
-    #[arg(long, default_value_t = 100.0, value_parser = crate::cli::args::above_one)]
+    #[arg(long, default_value_t = DEFAULTS.c, value_parser = crate::cli::args::above_one)]
     c: f64,
-    /// Proposal: velocity (eq. 12) or gaussian.
-    #[arg(long, default_value = "velocity", value_parser = ["velocity", "gaussian"])]
-    proposal: String,
+    /// The theta proposal.
+    #[arg(long, value_enum, default_value_t = DEFAULTS.proposal)]
+    proposal: ProposalKind,
     /// Scale the proposal widths sigma_0.
     #[arg(long, default_value_t = 1.0, value_parser = crate::cli::args::positive)]
     width_scale: f64,
     /// The likelihood bandwidth sigma_l (the paper's and SPEC 6's is 0.01).
-    #[arg(long, default_value_t = 0.01, value_parser = crate::cli::args::positive)]
+    #[arg(long, default_value_t = DEFAULTS.sigma_l, value_parser = crate::cli::args::positive)]
     sigma_l: f64,
     /// Scale of the lifted annotated motion in the velocity-biased proposal (1 = eq. 12 as
     /// written, which stalls: see docs/sampler.md).
-    #[arg(long, default_value_t = 0.1, value_parser = crate::cli::args::non_negative)]
+    #[arg(long, default_value_t = DEFAULTS.velocity.scale, value_parser = crate::cli::args::non_negative)]
     velocity_scale: f64,
     /// Use Akhter & Black's joint-angle limits from this jointAngleModel_v2.mat (your copy).
     #[arg(long, value_name = "MAT")]
     akhter_black: Option<PathBuf>,
-    /// The likelihood's 2D dissimilarity: interaction-coordinates (the paper's d_I), cartesian
-    /// or shape-context (the alternatives of the paper's Fig. 9).
-    #[arg(long, default_value = "interaction-coordinates",
-        value_parser = clap::builder::PossibleValuesParser::new(DissimilarityKind::ALL.map(DissimilarityKind::name)))]
-    dissimilarity: String,
+    /// The likelihood's 2D dissimilarity (the paper's Fig. 9 compares them).
+    #[arg(long, value_enum, default_value_t = DEFAULTS.dissimilarity)]
+    dissimilarity: DissimilarityKind,
     /// Sample the prior alone (no likelihood; Gaussian proposal), the paper's Fig. 6(a).
     #[arg(long)]
     prior_only: bool,
@@ -425,25 +424,12 @@ pub fn run_cmd(a: Args) -> Result<()> {
                 views: a.views,
                 seed: a.seed,
                 c: a.c,
-                proposal: if a.proposal == "gaussian" {
-                    ProposalKind::Gaussian
-                } else {
-                    ProposalKind::Velocity
-                },
+                proposal: a.proposal,
                 prior_only: a.prior_only,
                 sigma_l: a.sigma_l,
-                dissimilarity: DissimilarityKind::parse(&a.dissimilarity)
-                    .context("clap checks --dissimilarity")?,
-                views_mode: if a.views_mode == "frozen" {
-                    ViewsMode::Frozen
-                } else {
-                    ViewsMode::Auxiliary
-                },
-                reference: if a.reference == "chain-views" {
-                    Reference::ChainViews
-                } else {
-                    Reference::BestView
-                },
+                dissimilarity: a.dissimilarity,
+                views_mode: a.views_mode,
+                reference: a.reference,
                 bone_tolerance: a.bone_tolerance,
                 reference_margin: a.reference_margin,
                 warmup: a.warmup,

@@ -99,6 +99,7 @@ pub trait Dissimilarity: Send + Sync {
 
 /// Which 2D dissimilarity a run's likelihood uses (the paper's Fig. 9 compares them).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum DissimilarityKind {
     /// d_I of eq. 8 (the paper's method).

@@ -18,6 +18,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Which proposal the chains use.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum ProposalKind {
     /// The velocity-biased proposal of eq. 12 (the paper's default with a likelihood).
@@ -86,6 +87,7 @@ pub const REFERENCE_MARGIN: f64 = 0.01;
 
 /// Whether a chain's view samples move.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum ViewsMode {
     /// Views are auxiliary variables of the chain with their own moves: the theta-marginal is
@@ -101,12 +103,13 @@ impl ViewsMode {
     }
 }
 
-/// The reference level log f0 of eq. 11.
+/// The reference level log f0 of eq. 11 ([`crate::posterior::reference_level`] computes the
+/// best-view one).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "kebab-case")]
 pub enum Reference {
-    /// log prior(seed) + max_v l(seed, v) - log m, the same for every chain
-    /// ([`crate::posterior::reference_level`]).
+    /// log prior(seed) + max_v l(seed, v) - log m, the same for every chain.
     BestView,
     /// The seed's log posterior under the chain's own first views (pairlift 0.1).
     ChainViews,
