@@ -9,18 +9,24 @@ pub const DEGENERATE: f64 = 1e-9;
 /// The orthonormal frame (i, j, k) of a pose-pair: i from A's root to B's, j the mean backbone.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LocalFrame {
+    /// Unit vector from A's pelvis to B's pelvis (world coordinates).
     pub i: DVec3,
+    /// Unit mean backbone made orthogonal to `i` (Gram-Schmidt, SPEC 3).
     pub j: DVec3,
+    /// `i x j`, completing the right-handed frame.
     pub k: DVec3,
 }
 
 /// Why a pose-pair has no local frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, thiserror::Error)]
 pub enum FrameError {
+    /// `r_B - r_A` is shorter than 1e-9 m, so `i` is undefined.
     #[error("the two pelvises coincide (closer than 1e-9 m)")]
     PelvisesCoincide,
+    /// One person's pelvis -> thorax vector is shorter than 1e-9 m.
     #[error("a backbone (pelvis -> thorax) has zero length")]
     ZeroBackbone,
+    /// `u - (u.i) i` is shorter than 1e-9: the backbones lie along `i`, so `j` is undefined.
     #[error("the mean backbone is parallel to the pelvis-pelvis line")]
     BackboneAlongPelvisLine,
 }

@@ -148,7 +148,9 @@ pub fn delaunay_edges(pts: &[DVec2; NJ2]) -> Edges {
 /// A normalised 2D pose-pair with its Delaunay edges and their lengths: what d_I reads.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Ic {
+    /// The 34 normalised points (centroid 0, RMS distance 1; SPEC 5).
     pub pts: [DVec2; NJ2],
+    /// The undirected Delaunay edges T(x) of `pts`.
     pub edges: Edges,
     /// Edge lengths |u_e|, in edge order.
     pub lens: [f64; MAX_EDGES],
@@ -233,7 +235,9 @@ pub fn d_i(p: &Ic, q: &Ic) -> f64 {
 /// divider with the square root).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Weights {
+    /// The sum of the weights, the first term's denominator.
     pub den: f64,
+    /// `1 / max(beta, |u_e|)` for each edge, in edge order (unused slots 0).
     pub w: [f64; MAX_EDGES],
 }
 
@@ -254,7 +258,9 @@ impl Weights {
 /// alignment's denominator, the same for every annotation).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Query {
+    /// The projection's IC.
     pub ic: Ic,
+    /// The sum of squared lengths of `ic.pts`, the alignment's denominator.
     pub qq: f64,
 }
 

@@ -9,34 +9,47 @@ use glam::{DVec2, DVec3};
 /// One annotated frame: two persons, 17 points each, in pixels (x right, y down).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
+    /// The video frame number (consecutive numbers are consecutive frames; SPEC 2).
     pub frame: i64,
+    /// Persons A and B, 17 points each, pixels (x right, y down).
     pub persons: [[DVec2; NJ]; 2],
 }
 
 /// A sequence of frames in time order (a video clip).
 #[derive(Clone, Debug, PartialEq)]
 pub struct Sequence {
+    /// The sequence's name in the annotation file, e.g. `clip-07`.
     pub name: String,
+    /// Its frames, in time order.
     pub frames: Vec<Frame>,
 }
 
 /// Why annotations cannot enter the knowledge base; names the sequence and frame.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum AnnotationError {
+    /// A frame that breaks SPEC 2 (a point not finite, or no local frame, ...).
     #[error("sequence {sequence:?}, frame {frame}: {what}")]
     BadFrame {
+        /// The sequence's name.
         sequence: String,
+        /// The frame number.
         frame: i64,
+        /// What is wrong with it.
         what: String,
     },
+    /// A frame number that is not after its predecessor's.
     #[error(
         "sequence {sequence:?}: frame {frame} follows frame {prev}; frames must be in time order"
     )]
     OutOfOrder {
+        /// The sequence's name.
         sequence: String,
+        /// The frame out of order.
         frame: i64,
+        /// The frame number before it.
         prev: i64,
     },
+    /// No sequence holds a frame.
     #[error("no annotations: the knowledge base needs at least one frame")]
     Empty,
 }
@@ -56,8 +69,10 @@ pub struct Entry {
     pub view: View,
     /// Unit direction of the estimated view, local coordinates.
     pub view_dir: DVec3,
-    /// The entries of frame - 1 and frame + 1 of the same sequence, where annotated.
+    /// The entry of frame - 1 of the same sequence, where annotated (the velocity-biased
+    /// proposal and the clip move follow it).
     pub prev: Option<usize>,
+    /// The entry of frame + 1 of the same sequence, where annotated.
     pub next: Option<usize>,
 }
 

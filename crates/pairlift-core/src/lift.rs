@@ -50,14 +50,17 @@ pub struct Lifted {
     pub prior: PriorEval,
     /// The energy minimised, at the start and at the end.
     pub energy: (f64, f64),
+    /// Levenberg-Marquardt iterations run.
     pub iterations: usize,
 }
 
 /// Why an annotation could not be lifted to a valid seed.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum LiftError {
+    /// No torso or scale can be estimated from the 2D points.
     #[error("the 2D points are degenerate: no torso or scale can be estimated from them")]
     Degenerate,
+    /// The lifted pair breaks the prior (too many invalid joints, or too much penetration).
     #[error("the lifted pair is not a valid seed: {0}")]
     Invalid(String),
 }

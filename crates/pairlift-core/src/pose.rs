@@ -209,6 +209,7 @@ pub fn bone_lengths(person: &Person) -> [f64; NJ] {
 /// Each person's bone lengths, metres, by child joint (index 0 unused): fixed for a whole run.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Skeleton {
+    /// `lengths[p][c]`: person `p`'s bone ending at joint `c`, metres (`lengths[p][0]` unused).
     pub lengths: [[f64; NJ]; 2],
 }
 
@@ -290,6 +291,7 @@ pub fn free_mask(bones: bool) -> [bool; NP2] {
 /// vectors it would sit on that edge). Every other parameter is as [`Params`] has it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Chart {
+    /// B's root rotation at the seed: the chart's centre, where the chain's r_B is 0.
     pub q_b: DQuat,
 }
 

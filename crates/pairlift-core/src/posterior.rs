@@ -53,6 +53,7 @@ use crate::view::{View, ViewKde};
 pub struct PairEval {
     /// The pair's joint positions.
     pub pair: PosePair,
+    /// The prior's terms at the pair (eq. 2).
     pub prior: PriorEval,
     /// log L-hat_V = logsumexp_i(l_i) - log m over the state's views; -infinity where the pair
     /// has no local frame.
@@ -81,11 +82,15 @@ pub struct PairEval {
 /// in the chain's [`Chart`] (person A's root is the gauge and never moves), see
 /// [`crate::pose::log_haar`].
 pub struct PairPosterior<'a, L: JointLimits, D: Dissimilarity> {
+    /// The prior f(theta) of eq. 2.
     pub prior: &'a PhysicalPrior<L>,
+    /// The likelihood L(theta) of eq. 6.
     pub likelihood: &'a Likelihood<'a, D>,
+    /// The view density p(v) of eq. 5, for the view samples' factor.
     pub kde: &'a ViewKde,
     /// `false`: no likelihood term (prior only, as in the paper's Fig. 6a).
     pub use_likelihood: bool,
+    /// The window of eq. 11 about the seed (`None`: untruncated).
     pub truncation: Option<Truncation>,
     /// Bone lengths may move within this box about `skeleton` (metres); `None`: the moves
     /// never change them.

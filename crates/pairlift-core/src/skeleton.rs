@@ -11,22 +11,39 @@ pub const NB: usize = NJ - 1;
 
 /// Joint indices of one person, in SPEC order.
 pub mod joint {
+    /// Pelvis, the root (the "hip joint").
     pub const PELVIS: usize = 0;
+    /// Right hip.
     pub const R_HIP: usize = 1;
+    /// Right knee.
     pub const R_KNEE: usize = 2;
+    /// Right ankle.
     pub const R_ANKLE: usize = 3;
+    /// Left hip.
     pub const L_HIP: usize = 4;
+    /// Left knee.
     pub const L_KNEE: usize = 5;
+    /// Left ankle.
     pub const L_ANKLE: usize = 6;
+    /// Spine.
     pub const SPINE: usize = 7;
+    /// Thorax (the "chest joint"); the backbone is pelvis -> thorax.
     pub const THORAX: usize = 8;
+    /// Neck.
     pub const NECK: usize = 9;
+    /// Head.
     pub const HEAD: usize = 10;
+    /// Left shoulder.
     pub const L_SHOULDER: usize = 11;
+    /// Left elbow.
     pub const L_ELBOW: usize = 12;
+    /// Left wrist.
     pub const L_WRIST: usize = 13;
+    /// Right shoulder.
     pub const R_SHOULDER: usize = 14;
+    /// Right elbow.
     pub const R_ELBOW: usize = 15;
+    /// Right wrist.
     pub const R_WRIST: usize = 16;
 }
 

@@ -21,7 +21,9 @@ pub fn realistic_view<R: Rng + ?Sized>(rng: &mut R) -> View {
 /// Pixels a metre and the image centre of a synthetic camera.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pixels {
+    /// Pixels a metre.
     pub per_metre: f64,
+    /// Where the camera's optical axis meets the image, pixels (x right, y down).
     pub centre: DVec2,
 }
 
@@ -38,6 +40,7 @@ impl Default for Pixels {
 /// A clip rendered by one world-fixed camera.
 #[derive(Clone, Debug)]
 pub struct Clip {
+    /// The annotated frames, pixels (x right, y down), numbered from 0.
     pub frames: Vec<Frame>,
     /// The true view of each frame in that frame's own local frame (the pair turns, the camera does not).
     pub views: Vec<View>,

@@ -11,7 +11,9 @@ use std::f64::consts::PI;
 /// A view (psi, phi) in radians, in the pair's local frame (SPEC 4).
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct View {
+    /// Azimuth about j, radians: `atan2(c, a)` of the direction.
     pub psi: f64,
+    /// Polar angle from j, radians: `arccos(b)` of the direction.
     pub phi: f64,
 }
 
@@ -48,8 +50,11 @@ impl View {
 /// An orthographic camera in world coordinates: it sits along +d and looks along -d.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
+    /// Unit direction to the camera (it looks along -d).
     pub d: DVec3,
+    /// Image right: `up x d`.
     pub right: DVec3,
+    /// Image up: j made orthogonal to `d` (i where that is degenerate).
     pub up: DVec3,
 }
 
@@ -227,10 +232,13 @@ pub fn estimate_view(pts: &[DVec2; NJ2]) -> Option<View> {
 pub struct TorsoEstimate {
     /// Image units a template metre.
     pub scale: f64,
+    /// The local axis i (A's pelvis towards B's), unit.
     pub i: DVec3,
+    /// The local axis j (the mean backbone, orthogonal to i), unit.
     pub j: DVec3,
-    /// Each person's backbone (pelvis -> thorax) and facing direction, unit vectors.
+    /// Each person's backbone (pelvis -> thorax), unit.
     pub back: [DVec3; 2],
+    /// Each person's facing direction, unit.
     pub facing: [DVec3; 2],
     /// B's pelvis relative to A's, template metres.
     pub delta: DVec3,

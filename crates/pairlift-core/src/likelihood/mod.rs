@@ -19,7 +19,10 @@ pub enum Candidates {
     Exact,
     /// Annotations whose estimated view lies within `max_angle` radians of the view sample (the
     /// paper's speed-up); all of them where none does.
-    SimilarView { max_angle: f64 },
+    SimilarView {
+        /// The largest angle, radians, between an annotation's estimated view and the sample.
+        max_angle: f64,
+    },
 }
 
 impl Candidates {
@@ -162,6 +165,7 @@ impl Dissimilarity for InteractionCoordinates {
 /// The best annotation for one view sample.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct ViewMatch {
+    /// The view sample.
     pub view: View,
     /// Index of the best annotation in the knowledge base.
     pub best: usize,

@@ -222,31 +222,53 @@ pub enum AkhterError {
         "Akhter & Black model: {what}{{{index}}} must be {want:?}, found {found:?} with {values} values"
     )]
     CellShape {
+        /// The cell array's name in the file.
         what: String,
+        /// The cell, 1-based.
         index: usize,
+        /// The dimensions the release has.
         want: Vec<usize>,
+        /// The dimensions found.
         found: Vec<usize>,
+        /// How many values the cell holds.
         values: usize,
     },
     /// Cell `index` (1-based) of cell array `what` is empty.
     #[error("Akhter & Black model: {what}{{{index}}} is missing")]
-    CellMissing { what: String, index: usize },
+    CellMissing {
+        /// The cell array's name in the file.
+        what: String,
+        /// The cell, 1-based.
+        index: usize,
+    },
+    /// The bin width `jmp` (degrees) is not finite or not in [0.5, 90].
     #[error("Akhter & Black model: jmp = {0} degrees is not usable")]
     Step(f64),
+    /// `edges` is not the release's 17-joint skeleton (holds what was found).
     #[error("Akhter & Black model: edges {0:?} are not the release's 17-joint skeleton")]
     Edges(Vec<[usize; 2]>),
+    /// `chlds` / `prnts` are not the release's tested bones and parents.
     #[error("Akhter & Black model: chlds {chlds:?} / prnts {prnts:?} are not the release's")]
     Tree {
+        /// The tested bones found, 1-based.
         chlds: Vec<usize>,
+        /// Their parent bones found, 1-based.
         prnts: Vec<usize>,
     },
+    /// The torso axis `a` is not a finite non-zero 3-vector.
     #[error("Akhter & Black model: a must be a finite non-zero 3-vector")]
     Axis,
+    /// The bone directions `di` are not 16 finite 3-vectors.
     #[error("Akhter & Black model: di must hold 16 finite 3-vectors")]
     Directions,
     /// angleSprd{index} (1-based) of the named bone has no usable bin.
     #[error("Akhter & Black model: angleSprd{{{index}}} ({bone}) has no usable bin")]
-    NoBin { index: usize, bone: &'static str },
+    NoBin {
+        /// The cell of `angleSprd`, 1-based.
+        index: usize,
+        /// The bone's name in [`BONE_NAMES`], e.g. "R-Uarm".
+        bone: &'static str,
+    },
 }
 
 /// A separating plane with its box, for one parent bin.

@@ -60,6 +60,7 @@ struct BoneLimit {
 pub struct Violation {
     /// The bone's child joint.
     pub joint: usize,
+    /// What it breaks, e.g. "95 degrees from rest".
     pub why: String,
 }
 

@@ -49,8 +49,11 @@ pub struct PriorEval {
 
 /// f(theta) of eq. 2: a joint-limit model, capsules, and the settings.
 pub struct PhysicalPrior<L: JointLimits> {
+    /// The joint-limit model (isvalid and theta_bar of eq. 2).
     pub limits: L,
+    /// The bone capsules whose penetration depths make eta.
     pub capsules: Capsules,
+    /// alpha, sigma_p and the invalid-joint cut-off.
     pub settings: PriorSettings,
 }
 

@@ -73,6 +73,7 @@ pub trait Drift<M: Model>: Sync {
 /// Metropolis-Hastings over the drift mixture of the module's doc, the views kept. Its widths
 /// are fixed (no adaptation).
 pub struct DriftMove<F> {
+    /// The displacements the proposal is centred on.
     pub drift: F,
     sigma: [f64; NP2],
     hastings: bool,

@@ -27,9 +27,13 @@ pub trait Model: Sync {
 /// A chain's state: the parameters, the view samples and their evaluation.
 #[derive(Clone, Debug)]
 pub struct State<E> {
+    /// The parameters (108, in the chain's coordinates).
     pub theta: Params,
+    /// The auxiliary view samples v_1..v_m (SPEC 6).
     pub views: Vec<View>,
+    /// The model's evaluation at (theta, views).
     pub eval: E,
+    /// `model.log_target(&eval)`, kept so that a move need not recompute it.
     pub log_target: f64,
     /// A state-dependent proposal's widths at this state, kept until the state changes.
     pub widths: Option<Box<[f64; NP2]>>,
@@ -64,8 +68,11 @@ impl<E> State<E> {
 /// Proposals and acceptances of one move type, and its adapted log step scale.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MoveCount {
+    /// The move type's name, as [`Kernel::moves`] gives it.
     pub name: String,
+    /// Proposals made.
     pub proposed: u64,
+    /// Proposals accepted.
     pub accepted: u64,
     /// log of the factor on the move's widths, adapted during warm-up and then frozen.
     #[serde(default)]
@@ -204,6 +211,7 @@ pub trait Widths<M: Model>: Sync {
 /// (the counter's `log_scale`) adapts during warm-up towards [`TARGET_ACCEPTANCE`] and is
 /// fixed while sampling.
 pub struct DiagonalMove<W> {
+    /// The proposal's per-parameter widths sigma(theta).
     pub widths: W,
     hastings: bool,
 }
@@ -311,7 +319,9 @@ fn wrap(a: f64) -> f64 {
 /// mixture: Hastings term 0).
 #[derive(Clone, Debug)]
 pub struct ViewMoves {
+    /// The probability of a fresh draw from the KDE rather than a local step.
     pub independence: f64,
+    /// The local steps' widths in radians, one drawn uniformly a proposal.
     pub scales: Vec<f64>,
     hastings: bool,
 }
