@@ -17,10 +17,20 @@ pub enum AkhterLoadError {
     Mat(#[from] MatError),
     /// A variable is missing or has the wrong shape.
     #[error("{}: {what}", path.display())]
-    Layout { path: PathBuf, what: String },
+    Layout {
+        /// The model file.
+        path: PathBuf,
+        /// Which variable, and what is wrong with it.
+        what: String,
+    },
     /// The arrays do not make a model.
     #[error("{}: {err}", path.display())]
-    Model { path: PathBuf, err: AkhterError },
+    Model {
+        /// The model file.
+        path: PathBuf,
+        /// What does not fit the release's layout.
+        err: AkhterError,
+    },
 }
 
 /// Loads the model from a `jointAngleModel*.mat` file.

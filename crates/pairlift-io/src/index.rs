@@ -19,13 +19,28 @@ const ROW_BYTES: usize = NJ2 * 3 * 4;
 /// An index-file or samples error that names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum IndexFileError {
+    /// The file could not be read or written.
     #[error("{path}: {err}")]
-    Io { path: PathBuf, err: std::io::Error },
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the operating system said.
+        err: std::io::Error,
+    },
+    /// What a file holds is wrong: not a pairlift index, or not a run's samples.
     #[error("{path}: {what}")]
-    Invalid { path: PathBuf, what: String },
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        what: String,
+    },
+    /// The index was built over other samples or views than those given.
     #[error("{path}: stale index: {what}; {advice}")]
     Stale {
+        /// The index file.
         path: PathBuf,
+        /// What differs.
         what: String,
         /// What to do: the command that rebuilds it so that the same lift then works.
         advice: String,
@@ -115,8 +130,11 @@ pub fn read_samples(run: &Path) -> Result<(Vec<Sample>, u64), IndexFileError> {
 /// What an index was built over, as its header records.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Header {
+    /// How many samples the index holds.
     pub n_samples: u64,
+    /// FNV-1a hash of the samples' bytes, to tell a stale index.
     pub samples_hash: u64,
+    /// The views each sample was projected under.
     pub views: ViewSetSpec,
 }
 

@@ -23,10 +23,20 @@ use std::path::{Path, PathBuf};
 pub enum FileError {
     /// The operating system refused (missing, no permission, disk full).
     #[error("{path}: {err}")]
-    Io { path: PathBuf, err: std::io::Error },
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// What the operating system said.
+        err: std::io::Error,
+    },
     /// The file's content is wrong, or a file is where a folder should be.
     #[error("{path}: {what}")]
-    Invalid { path: PathBuf, what: String },
+    Invalid {
+        /// The file or folder.
+        path: PathBuf,
+        /// What is wrong with it.
+        what: String,
+    },
 }
 
 impl FileError {

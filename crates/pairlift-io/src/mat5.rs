@@ -79,7 +79,12 @@ pub enum Loc {
     /// A byte offset in the file.
     File(usize),
     /// A byte offset in the data inflated from the compressed element whose tag is at `element`.
-    Inflated { element: usize, offset: usize },
+    Inflated {
+        /// Byte offset in the file of the compressed element's tag.
+        element: usize,
+        /// Byte offset in the inflated data.
+        offset: usize,
+    },
 }
 
 impl fmt::Display for Loc {
@@ -99,21 +104,44 @@ impl fmt::Display for Loc {
 pub enum MatError {
     /// The file could not be read from disk.
     #[error("cannot read {}: {err}", path.display())]
-    Io { path: PathBuf, err: std::io::Error },
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the operating system said.
+        err: std::io::Error,
+    },
     /// A parse error in a named file.
     #[error("{}: {err}", path.display())]
-    InFile { path: PathBuf, err: Box<MatError> },
+    InFile {
+        /// The file.
+        path: PathBuf,
+        /// The parse error, located in it.
+        err: Box<MatError>,
+    },
     /// The bytes break the format.
     #[error("{at}: {what}")]
-    Malformed { at: Loc, what: String },
+    Malformed {
+        /// Where.
+        at: Loc,
+        /// What is wrong.
+        what: String,
+    },
     /// Valid MAT data this reader does not handle.
     #[error("{at}: unsupported: {what}")]
-    Unsupported { at: Loc, what: String },
+    Unsupported {
+        /// Where.
+        at: Loc,
+        /// What it is.
+        what: String,
+    },
     /// A [`Limits`] cap was reached.
     #[error("{at}: {what} exceeds the limit of {limit}")]
     TooLarge {
+        /// Where the cap was reached.
         at: Loc,
+        /// What was too large, e.g. "the number of values in the file".
         what: &'static str,
+        /// The cap of [`Limits`] it exceeded.
         limit: usize,
     },
 }
@@ -121,15 +149,25 @@ pub enum MatError {
 /// The numeric class an array was stored as (its values are converted to f64).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum NumClass {
+    /// IEEE double (`mxDOUBLE_CLASS`).
     Double,
+    /// IEEE single (`mxSINGLE_CLASS`).
     Single,
+    /// Signed 8-bit integer (`mxINT8_CLASS`).
     Int8,
+    /// Unsigned 8-bit integer (`mxUINT8_CLASS`).
     UInt8,
+    /// Signed 16-bit integer (`mxINT16_CLASS`).
     Int16,
+    /// Unsigned 16-bit integer (`mxUINT16_CLASS`).
     UInt16,
+    /// Signed 32-bit integer (`mxINT32_CLASS`).
     Int32,
+    /// Unsigned 32-bit integer (`mxUINT32_CLASS`).
     UInt32,
+    /// Signed 64-bit integer (`mxINT64_CLASS`; values past 2^53 lose precision in f64).
     Int64,
+    /// Unsigned 64-bit integer (`mxUINT64_CLASS`; values past 2^53 lose precision in f64).
     UInt64,
     /// A logical array (stored as uint8 with the logical flag); values are 0 or 1.
     Logical,
@@ -158,26 +196,38 @@ impl NumClass {
 pub enum MatValue {
     /// A numeric or logical array; `imag` holds the imaginary parts of a complex array.
     Numeric {
+        /// Its storage class.
         class: NumClass,
+        /// Dimensions, as the file gives them.
         dims: Vec<usize>,
+        /// The real parts, column-major, converted to f64.
         data: Vec<f64>,
+        /// The imaginary parts of a complex array, same layout.
         imag: Option<Vec<f64>>,
     },
     /// A char array; the rows of a multi-row array are joined with `'\n'`.
     Char(String),
     /// A cell array, items column-major.
     Cell {
+        /// Dimensions of the cell array.
         dims: Vec<usize>,
+        /// The cells, column-major.
         items: Vec<MatValue>,
     },
     /// A struct array: `values[e * fields.len() + f]` is field `f` of element `e` (column-major).
     Struct {
+        /// Dimensions of the struct array.
         dims: Vec<usize>,
+        /// The field names, in file order.
         fields: Vec<String>,
+        /// The field values, element-major (see above).
         values: Vec<MatValue>,
     },
     /// A class this reader skips (sparse, object, function handle, opaque), by MATLAB class number.
-    Unsupported { class: u8 },
+    Unsupported {
+        /// MATLAB's class number (e.g. 5 sparse, 16 object).
+        class: u8,
+    },
 }
 
 impl MatValue {

@@ -504,8 +504,11 @@ pub fn read_checkpoints(dir: &Path) -> Result<Vec<Checkpoint>, FileError> {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Status {
+    /// A session is sampling it now, or one died without saying otherwise.
     Running,
+    /// Stopped before its steps (Ctrl-C or a limit); it can be resumed.
     Interrupted,
+    /// Every chain reached its steps.
     Complete,
 }
 
@@ -524,7 +527,9 @@ pub struct Inputs {
 pub struct LikelihoodMeta {
     /// "interaction-coordinates", "cartesian", "shape-context" or "none" (prior only).
     pub dissimilarity: String,
+    /// Which annotations competed for a view sample: "exact" (SPEC 6).
     pub candidates: String,
+    /// The view KDE's bandwidth sigma_v, radians (eq. 5).
     pub sigma_v: f64,
 }
 
@@ -533,9 +538,13 @@ pub struct LikelihoodMeta {
 pub struct PriorMeta {
     /// "anatomical" or "akhter-black".
     pub limits: String,
+    /// Which bone pairs the penetration eta counts: "one-bone-apart" (those sharing no joint).
     pub capsules: String,
+    /// alpha of eq. 2, the penetration term's weight.
     pub alpha: f64,
+    /// sigma_p of eq. 2.
     pub sigma_p: f64,
+    /// Above this many invalid joints the prior is zero (eq. 2).
     pub max_invalid: u64,
     /// The jointAngleModel_v2.mat a run with Akhter & Black's limits read.
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -545,10 +554,14 @@ pub struct PriorMeta {
 /// One move type's statistics in run.json.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct MoveStats {
+    /// The move type (JSON key "move").
     #[serde(rename = "move")]
     pub name: String,
+    /// Proposals made.
     pub proposed: u64,
+    /// Proposals accepted.
     pub accepted: u64,
+    /// accepted / proposed (0 before any proposal; null reads as NaN).
     #[serde(deserialize_with = "f64_or_nan")]
     pub acceptance: f64,
 }
@@ -556,13 +569,19 @@ pub struct MoveStats {
 /// One chain's statistics in run.json.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct ChainStats {
+    /// The chain's index, 0-based.
     pub chain: usize,
+    /// Sampling steps taken (warm-up not counted).
     pub steps: u64,
+    /// Steps whose theta move was accepted.
     pub accepted: u64,
+    /// accepted / steps (0 before any step).
     #[serde(deserialize_with = "f64_or_nan")]
     pub acceptance: f64,
+    /// log f0, the chain seed's log posterior: the centre of the truncation window (eq. 11).
     #[serde(deserialize_with = "f64_or_nan")]
     pub log_f0: f64,
+    /// Each move type's statistics.
     #[serde(default)]
     pub moves: Vec<MoveStats>,
 }
@@ -600,12 +619,16 @@ pub struct SummaryDiagnostics {
     /// The rank R-hat of Vehtari et al. (2021), ArviZ's default.
     #[serde(default = "nan", deserialize_with = "f64_or_nan")]
     pub rhat: f64,
+    /// Rank-normalised split R-hat without folding, `az.rhat(method="z_scale")`.
     #[serde(default = "nan", deserialize_with = "f64_or_nan")]
     pub split_rhat: f64,
+    /// Bulk effective sample size, `az.ess(method="bulk")`.
     #[serde(default = "nan", deserialize_with = "f64_or_nan")]
     pub bulk_ess: f64,
+    /// Tail effective sample size (5 % and 95 % quantiles), `az.ess(method="tail")`.
     #[serde(default = "nan", deserialize_with = "f64_or_nan")]
     pub tail_ess: f64,
+    /// Bulk ESS a second of sampling.
     #[serde(default = "nan", deserialize_with = "f64_or_nan")]
     pub ess_per_s: f64,
 }
@@ -613,7 +636,9 @@ pub struct SummaryDiagnostics {
 /// A chain's mean joint distance from its seed: at its last sample and at most.
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 pub struct Travel {
+    /// At the chain's last sample, metres.
     pub last: f64,
+    /// The largest over its samples, metres.
     pub max: f64,
 }
 
@@ -623,6 +648,7 @@ pub struct Diagnostics {
     /// Each chain's thinning of the series (1 below the diagnostics' cap).
     #[serde(default)]
     pub thinned_every: Vec<u64>,
+    /// Each chain's distance from its seed.
     #[serde(default)]
     pub distance_from_seed_m: Vec<Travel>,
     /// By summary name (root_distance, a_l_knee_angle, ...).
@@ -644,26 +670,38 @@ pub struct RunMeta {
     /// The command line that started it.
     #[serde(default)]
     pub command: Vec<String>,
+    /// What the run was made from.
     pub inputs: Inputs,
+    /// The sampler's settings, as asked for.
     pub settings: pairlift_core::sampler::run::SampleSettings,
+    /// The likelihood sampled.
     pub likelihood: LikelihoodMeta,
+    /// The prior sampled.
     pub prior: PriorMeta,
     /// The seeds in the samples' gauge, 34 joints each.
     pub seed_pairs: Vec<Vec<[f64; 3]>>,
     /// Each seed's skeleton (`pairlift.skeleton` objects).
     #[serde(default)]
     pub skeletons: Vec<serde_json::Value>,
+    /// The frame the samples' coordinates are in, in words (person A's root frame).
     #[serde(default)]
     pub gauge: String,
+    /// Whether the run is running, interrupted or complete.
     pub status: Status,
+    /// Rows in samples.npy.
     pub samples: u64,
+    /// Seconds of sampling, earlier sessions of a resumed run included.
     pub elapsed_s: f64,
+    /// Each chain's statistics at the last commit.
     #[serde(default)]
     pub chains: Vec<ChainStats>,
+    /// Steps a second of all chains together, written when a session ends.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub steps_per_s: Option<f64>,
+    /// Accepted steps a second of all chains together, written when a session ends.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub accepted_per_s: Option<f64>,
+    /// Convergence diagnostics, written when a session ends.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub diagnostics: Option<Diagnostics>,
     /// Each chain's jump-pool size (0 without jumps).

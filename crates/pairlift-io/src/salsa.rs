@@ -12,7 +12,9 @@ pub const TAKES: [&str; 14] = [
 /// One take: its number and its frames as pose-pairs (A = lead 60, B = follow 61).
 #[derive(Clone, Debug)]
 pub struct Take {
+    /// The take's number, e.g. "01" (of 60_01 and 61_01).
     pub name: String,
+    /// One pose-pair a mocap frame, metres (SPEC 9).
     pub pairs: Vec<PosePair>,
 }
 

@@ -22,9 +22,13 @@ use std::path::{Path, PathBuf};
 /// An array's element type, as Zarr v2 (numpy) spells it; little-endian throughout.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Dtype {
+    /// 32-bit float (`<f4`).
     F4,
+    /// 64-bit float (`<f8`).
     F8,
+    /// 64-bit signed integer (`<i8`).
     I8,
+    /// Boolean, one byte (`|b1`).
     Bool,
     /// Fixed-length unicode of this many characters (numpy `<U`, UTF-32LE, zero-padded).
     Str(usize),
@@ -75,8 +79,11 @@ pub fn encode_strings(names: &[String]) -> (Dtype, Vec<u8>) {
 /// An array's shape, chunk shape and element type.
 #[derive(Clone, Debug)]
 pub struct ArraySpec {
+    /// Its dimensions.
     pub shape: Vec<u64>,
+    /// The chunk shape (one per dimension).
     pub chunks: Vec<u64>,
+    /// The element type.
     pub dtype: Dtype,
 }
 
