@@ -115,7 +115,9 @@ impl Set {
 /// Prunes counted by a coverage run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Work {
+    /// Sample-to-ground-truth pairs considered (each under a lower bound first).
     pub pairs: u64,
+    /// Of those, the pairs whose bound did not prune them, scored exactly.
     pub exact: u64,
 }
 

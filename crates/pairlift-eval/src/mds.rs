@@ -5,15 +5,30 @@ use nalgebra::{DMatrix, SymmetricEigen};
 /// Why an embedding could not be made.
 #[derive(Debug, thiserror::Error, PartialEq)]
 pub enum MdsError {
+    /// The row-major matrix does not hold n x n entries.
     #[error("the dissimilarity matrix has {got} entries, not {n} x {n}")]
-    Shape { n: usize, got: usize },
+    Shape {
+        /// The number of items.
+        n: usize,
+        /// The number of entries given.
+        got: usize,
+    },
+    /// An entry is negative, infinite or NaN.
     #[error("dissimilarity ({i}, {j}) is {value}: it must be finite and non-negative")]
-    Bad { i: usize, j: usize, value: f64 },
+    Bad {
+        /// Its row.
+        i: usize,
+        /// Its column.
+        j: usize,
+        /// The entry.
+        value: f64,
+    },
 }
 
 /// A 2D embedding and how much of the (positive) spectrum its two axes carry.
 #[derive(Clone, Debug)]
 pub struct Embedding {
+    /// Each item's 2D coordinates, in input order.
     pub points: Vec<[f64; 2]>,
     /// The two largest eigenvalues over the sum of the positive ones.
     pub explained: f64,

@@ -65,13 +65,17 @@ pub fn pa_mpjpe(g: &[DVec3], s: &[DVec3]) -> f64 {
 /// A pose prepared for D_C and D_I3: centred joints, distances to the centroid, Delaunay edges.
 #[derive(Clone, Debug)]
 pub struct Prepared {
+    /// The joints minus their centroid, metres.
     pub centred: [DVec3; NJ2],
     /// |joint - centroid|, for the D_C lower bound.
     pub radial: [f32; NJ2],
     /// 3D Delaunay edges (i < j), their lengths and weights 1 / max(beta, length).
     pub edges: Vec<(u8, u8)>,
+    /// Each edge's length, metres.
     pub lens: Vec<f64>,
+    /// Each edge's weight 1 / max(beta, length), beta = 0.05 m (SPEC 8).
     pub weights: Vec<f64>,
+    /// The sum of `weights`, the D_I3 term's denominator.
     pub wsum: f64,
     /// Every pairwise joint distance (i < j, row-major upper triangle), for the D_I3 bound.
     pub pairwise: Box<[f32; PAIRS]>,
@@ -229,7 +233,9 @@ pub fn d_i3_lower_fast(g: &Prepared, s: &Prepared) -> f64 {
 
 /// Shape-context bins: 5 log-radius x 8 azimuth x 4 elevation = 160.
 pub const SC_R: usize = 5;
+/// Azimuth bins of a shape context (the full circle about the local j axis).
 pub const SC_AZ: usize = 8;
+/// Elevation bins of a shape context (-90 to +90 degrees from the i-k plane).
 pub const SC_EL: usize = 4;
 
 /// A pose's 3D shape contexts: for each joint, the bins of the 33 others, in the pair's own

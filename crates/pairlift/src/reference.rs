@@ -119,7 +119,9 @@ pub fn salsa_dir() -> Option<PathBuf> {
 
 /// The reference data: a knowledge base and the seed pose-pair.
 pub struct Fixture {
+    /// The knowledge base of the salsa clips.
     pub kb: KnowledgeBase,
+    /// The seed pose-pair: take 01, frame 1200, metres.
     pub seed: PosePair,
 }
 

@@ -201,12 +201,19 @@ pub fn continuation(dir: &Path) -> Result<Start> {
 
 /// A sampling run to start or continue, however it was asked for (CLI, demo).
 pub struct Job {
+    /// The run folder.
     pub dir: PathBuf,
+    /// Its run.json as it is to be written at the start.
     pub meta: RunMeta,
+    /// The sampler's settings.
     pub settings: SampleSettings,
+    /// New, begun again, or resumed.
     pub start: Start,
+    /// The seed pose-pairs, one a chain (metres).
     pub seeds: Vec<PosePair>,
+    /// The 2D annotations file, read into the knowledge base.
     pub annotations: PathBuf,
+    /// Stop after this many blocks as Ctrl-C would (for tests of interruption).
     pub interrupt_after_blocks: Option<u64>,
 }
 
@@ -364,6 +371,7 @@ pub struct Outcome {
     pub warnings: Vec<String>,
     /// Steps of every chain together (warm-up not counted).
     pub steps: u64,
+    /// Steps of every chain whose theta move was accepted.
     pub accepted: u64,
     /// Rows in samples.npy.
     pub samples: u64,
