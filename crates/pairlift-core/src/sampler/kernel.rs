@@ -10,6 +10,60 @@ use rand_distr::StandardNormal;
 use std::f64::consts::PI;
 
 /// What the kernels need of a target over (theta, views).
+///
+/// # Example
+///
+/// A 1-D standard normal on theta's first coordinate, with no view samples, drawn with the
+/// crate's Gaussian random walk ([`DiagonalMove`] over [`crate::sampler::gaussian::Gaussian`]):
+///
+/// ```
+/// use pairlift_core::pose::{NP2, Params};
+/// use pairlift_core::sampler::gaussian::{Gaussian, Widths as GaussianWidths};
+/// use pairlift_core::sampler::pair::chain_rng;
+/// use pairlift_core::sampler::{DiagonalMove, Kernel, Model, MoveCount, Phase, State};
+/// use pairlift_core::view::{View, ViewKde};
+///
+/// /// N(x; 0, 1) with x = theta[0]; an evaluation is x itself.
+/// struct Normal {
+///     kde: ViewKde,
+/// }
+///
+/// impl Model for Normal {
+///     type Eval = f64;
+///     fn evaluate(&self, theta: &Params, _views: &[View], _near: Option<&f64>) -> f64 {
+///         theta.0[0]
+///     }
+///     fn evaluate_view(&self, _theta: &Params, e: &f64, _i: usize, _v: View) -> f64 {
+///         *e // the target does not depend on views
+///     }
+///     fn log_target(&self, x: &f64) -> f64 {
+///         -0.5 * x * x
+///     }
+///     fn kde(&self) -> &ViewKde {
+///         &self.kde // unused without view samples, but every model has one
+///     }
+/// }
+///
+/// let model = Normal { kde: ViewKde::new(vec![View::new(0.0, 1.5)], 0.5).unwrap() };
+/// // Only parameter 0 (a root-rotation component of person A) moves, with width 1.
+/// let mut free = [false; NP2];
+/// free[0] = true;
+/// let widths = GaussianWidths { root_rotation: 1.0, ..GaussianWidths::DEFAULT };
+/// let kernel = DiagonalMove::new(Gaussian::new(widths, &free));
+///
+/// let mut state = State::new(&model, Params([0.0; NP2]), vec![]);
+/// let mut counts = vec![MoveCount::default(); 1]; // one counter a move type: "gaussian"
+/// let mut rng = chain_rng(7, 0);
+/// let n = 20_000;
+/// let mut sum = 0.0;
+/// for step in 1..=n {
+///     kernel.apply(&model, &mut state, &mut rng, step, Phase::Sampling, &mut counts);
+///     sum += state.theta.0[0];
+/// }
+/// let mean = sum / n as f64;
+/// assert!(mean.abs() < 0.1, "mean {mean}");
+/// assert!(counts[0].acceptance() > 0.5, "{:?}", counts[0]);
+/// ```
 pub trait Model: Sync {
     /// One evaluation (the target and whatever was found on the way).
     type Eval: Clone + Send + Sync;
@@ -117,6 +171,86 @@ impl MoveCount {
 }
 
 /// A transition kernel that leaves the model's target invariant.
+///
+/// # Example
+///
+/// An independence sampler on theta's first coordinate: x' ~ N(0, 2^2) whatever the state,
+/// accepted with pi(x') q(x) / (pi(x) q(x')); then composed with the Gaussian random walk in a
+/// [`Cycle`]. `Normal` is the 1-D standard normal of [`Model`]'s example.
+///
+/// ```
+/// # use pairlift_core::sampler::gaussian::{Gaussian, Widths as GaussianWidths};
+/// # use pairlift_core::sampler::pair::chain_rng;
+/// # use pairlift_core::sampler::{Cycle, DiagonalMove};
+/// # use pairlift_core::pose::{NP2, Params};
+/// # use pairlift_core::sampler::Model;
+/// # use pairlift_core::view::{View, ViewKde};
+/// # struct Normal { kde: ViewKde }
+/// # impl Model for Normal {
+/// #     type Eval = f64;
+/// #     fn evaluate(&self, theta: &Params, _: &[View], _: Option<&f64>) -> f64 { theta.0[0] }
+/// #     fn evaluate_view(&self, _: &Params, e: &f64, _: usize, _: View) -> f64 { *e }
+/// #     fn log_target(&self, x: &f64) -> f64 { -0.5 * x * x }
+/// #     fn kde(&self) -> &ViewKde { &self.kde }
+/// # }
+/// # let model = Normal { kde: ViewKde::new(vec![View::new(0.0, 1.5)], 0.5).unwrap() };
+/// use pairlift_core::sampler::{Kernel, MoveCount, Phase, State};
+/// use rand::RngExt;
+/// use rand_chacha::ChaCha8Rng;
+/// use rand_distr::StandardNormal;
+///
+/// struct Independence;
+///
+/// impl<M: Model> Kernel<M> for Independence {
+///     fn moves(&self) -> Vec<&'static str> {
+///         vec!["independence"]
+///     }
+///     fn apply(
+///         &self,
+///         model: &M,
+///         s: &mut State<M::Eval>,
+///         rng: &mut ChaCha8Rng,
+///         _step: u64,
+///         _phase: Phase,
+///         counts: &mut [MoveCount],
+///     ) -> bool {
+///         let log_q = |x: f64| -x * x / 8.0; // N(x; 0, 2^2) without its constant
+///         let mut y = s.theta;
+///         y.0[0] = 2.0 * rng.sample::<f64, _>(StandardNormal);
+///         let u: f64 = rng.random();
+///         counts[0].proposed += 1;
+///         let e = model.evaluate(&y, &s.views, Some(&s.eval));
+///         let lt = model.log_target(&e);
+///         if u.ln() < lt - s.log_target + log_q(s.theta.0[0]) - log_q(y.0[0]) {
+///             s.accept(y, e, lt, None);
+///             counts[0].accepted += 1;
+///             true
+///         } else {
+///             false
+///         }
+///     }
+/// }
+///
+/// let mut free = [false; NP2];
+/// free[0] = true;
+/// let walk = GaussianWidths { root_rotation: 1.0, ..GaussianWidths::DEFAULT };
+/// let cycle = Cycle::new()
+///     .with(Independence, 1)
+///     .with(DiagonalMove::new(Gaussian::new(walk, &free)), 2); // every other step
+/// let mut counts = cycle.counters();
+/// assert_eq!(cycle.moves(), ["independence", "gaussian"]);
+///
+/// let mut state = State::new(&model, Params([0.0; NP2]), vec![]);
+/// let mut rng = chain_rng(7, 0);
+/// let n = 10_000;
+/// let mut sum = 0.0;
+/// for step in 1..=n {
+///     cycle.apply(&model, &mut state, &mut rng, step, Phase::Sampling, &mut counts);
+///     sum += state.theta.0[0];
+/// }
+/// assert!((sum / n as f64).abs() < 0.1);
+/// assert_eq!((counts[0].proposed, counts[1].proposed), (n, n / 2));
+/// ```
 pub trait Kernel<M: Model>: Sync {
     /// The move types it counts, in the order of its counters.
     fn moves(&self) -> Vec<&'static str>;
@@ -196,6 +330,60 @@ impl<M: Model> Kernel<M> for Cycle<'_, M> {
 
 /// Per-parameter widths of a diagonal Gaussian proposal on theta, possibly state-dependent.
 /// A width of 0 holds that parameter fixed (the gauge, fixed bone lengths).
+///
+/// # Example
+///
+/// Widths that grow away from the mode, 0.3 + 0.8 |x| on theta's first coordinate: state
+/// dependent, so [`DiagonalMove`] computes them at both ends for its Hastings term, and the
+/// chain still has the target's moments. `Normal` is the 1-D standard normal of [`Model`]'s
+/// example.
+///
+/// ```
+/// # use pairlift_core::sampler::pair::chain_rng;
+/// # use pairlift_core::pose::{NP2, Params};
+/// # use pairlift_core::sampler::Model;
+/// # use pairlift_core::view::{View, ViewKde};
+/// # struct Normal { kde: ViewKde }
+/// # impl Model for Normal {
+/// #     type Eval = f64;
+/// #     fn evaluate(&self, theta: &Params, _: &[View], _: Option<&f64>) -> f64 { theta.0[0] }
+/// #     fn evaluate_view(&self, _: &Params, e: &f64, _: usize, _: View) -> f64 { *e }
+/// #     fn log_target(&self, x: &f64) -> f64 { -0.5 * x * x }
+/// #     fn kde(&self) -> &ViewKde { &self.kde }
+/// # }
+/// # let model = Normal { kde: ViewKde::new(vec![View::new(0.0, 1.5)], 0.5).unwrap() };
+/// use pairlift_core::sampler::{DiagonalMove, Kernel, MoveCount, Phase, State, Widths};
+///
+/// struct Widening;
+///
+/// impl<M: Model> Widths<M> for Widening {
+///     fn name(&self) -> &'static str {
+///         "widening"
+///     }
+///     fn state_dependent(&self) -> bool {
+///         true
+///     }
+///     fn widths(&self, _model: &M, theta: &Params, _e: &M::Eval) -> [f64; NP2] {
+///         let mut w = [0.0; NP2]; // 0: every other parameter stays fixed
+///         w[0] = 0.3 + 0.8 * theta.0[0].abs();
+///         w
+///     }
+/// }
+///
+/// let kernel = DiagonalMove::new(Widening);
+/// let mut state = State::new(&model, Params([0.0; NP2]), vec![]);
+/// let mut counts = vec![MoveCount::default(); 1];
+/// let mut rng = chain_rng(7, 0);
+/// let xs: Vec<f64> = (1..=20_000)
+///     .map(|step| {
+///         kernel.apply(&model, &mut state, &mut rng, step, Phase::Sampling, &mut counts);
+///         state.theta.0[0]
+///     })
+///     .collect();
+/// let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+/// let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
+/// assert!(mean.abs() < 0.1 && (var - 1.0).abs() < 0.15, "mean {mean}, var {var}");
+/// ```
 pub trait Widths<M: Model>: Sync {
     /// The move's name in the statistics.
     fn name(&self) -> &'static str;
