@@ -41,6 +41,62 @@ pub use shape_context::{ShapeContext2d, ShapeDescriptor};
 /// The search prepares each annotation once ([`Dissimilarity::Annotation`], kept by the
 /// [`Likelihood`]) and each view sample's projection once an evaluation
 /// ([`Dissimilarity::Query`]), then compares them many times.
+///
+/// # Example
+///
+/// The worst joint's distance after the similarity alignment of SPEC 5 (nothing to prepare),
+/// used by a [`Likelihood`] over a rendered clip of the demo couple: a frame's own pose-pair,
+/// seen under that frame's true view, matches its annotation.
+///
+/// ```
+/// use pairlift_core::frame::LocalFrame;
+/// use pairlift_core::interaction::{self, Ic};
+/// use pairlift_core::knowledge::{Entry, KnowledgeBase, Sequence};
+/// use pairlift_core::likelihood::{Candidates, Dissimilarity, Likelihood, SIGMA_L};
+/// use pairlift_core::synth::{Pixels, render_clip};
+/// use pairlift_core::{demo, view::View};
+///
+/// struct WorstJoint;
+///
+/// impl Dissimilarity for WorstJoint {
+///     type Annotation = ();
+///     type Query = ();
+///     fn name(&self) -> &str {
+///         "worst-joint"
+///     }
+///     fn prepare_annotation(&self, _: &Entry) {}
+///     fn prepare_query(&self, _: &interaction::Query) {}
+///     fn dissimilarity(&self, p: &Ic, q: &Ic) -> f64 {
+///         let m = interaction::align(&p.pts, &q.pts); // (s cos, s sin) taking q onto p
+///         let gaps = p.pts.iter().zip(&q.pts).map(|(a, b)| (*a - m.rotate(*b)).length());
+///         gaps.fold(0.0, f64::max)
+///     }
+///     fn dissimilarity_within(
+///         &self,
+///         p: &Entry,
+///         _: &(),
+///         q: &interaction::Query,
+///         _: &(),
+///         bound: f64,
+///     ) -> Option<f64> {
+///         // No cheaper bound here: compute it, and skip only what is above `bound`.
+///         let d = self.dissimilarity(&p.ic, &q.ic);
+///         (d <= bound).then_some(d)
+///     }
+/// }
+///
+/// let pairs = demo::animation(1.0); // 30 frames
+/// let clip = render_clip(&pairs, View::new(0.3, 1.4), Pixels::default(), 0).unwrap();
+/// let kb = KnowledgeBase::new(&[Sequence { name: "demo".into(), frames: clip.frames }]).unwrap();
+/// let lik = Likelihood::with(&kb, WorstJoint, SIGMA_L, Candidates::Exact);
+///
+/// let (k, view) = (10, clip.views[10]);
+/// let frame = LocalFrame::of(&pairs[k]).unwrap();
+/// let q = Likelihood::<WorstJoint>::project(&pairs[k], &frame, view);
+/// let m = lik.best_match(&q, view);
+/// assert_eq!((m.best, m.scored), (k, 30));
+/// assert!(m.d < 1e-6, "d {}", m.d);
+/// ```
 pub trait Dissimilarity: Send + Sync {
     /// Per-annotation data prepared when the likelihood is built (`()` for d_I).
     type Annotation: Send + Sync;

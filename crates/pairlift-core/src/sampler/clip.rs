@@ -63,6 +63,63 @@ impl Default for ClipSettings {
 
 /// Two state-dependent displacements of theta (forward, backward), either of which may be
 /// absent at a state.
+///
+/// # Example
+///
+/// A pull towards the mode of a 1-D standard normal (theta's first coordinate): the forward
+/// drift is -x / 2, the backward one absent, so half the proposals stay put. [`DriftMove`]
+/// adds the Hastings term from the reverse drift at the proposed state, and the chain keeps
+/// the target's moments.
+///
+/// ```
+/// use pairlift_core::pose::{NP2, Params};
+/// use pairlift_core::sampler::clip::{Drift, DriftMove};
+/// use pairlift_core::sampler::pair::chain_rng;
+/// use pairlift_core::sampler::{Kernel, Model, MoveCount, Phase, State};
+/// use pairlift_core::view::{View, ViewKde};
+///
+/// # struct Normal { kde: ViewKde }
+/// # impl Model for Normal {
+/// #     type Eval = f64;
+/// #     fn evaluate(&self, theta: &Params, _: &[View], _: Option<&f64>) -> f64 { theta.0[0] }
+/// #     fn evaluate_view(&self, _: &Params, e: &f64, _: usize, _: View) -> f64 { *e }
+/// #     fn log_target(&self, x: &f64) -> f64 { -0.5 * x * x }
+/// #     fn kde(&self) -> &ViewKde { &self.kde }
+/// # }
+/// // `Normal`: N(x; 0, 1) on theta[0], as in the example of `sampler::Model`.
+/// let model = Normal { kde: ViewKde::new(vec![View::new(0.0, 1.5)], 0.5).unwrap() };
+///
+/// struct TowardsZero;
+///
+/// impl<M: Model> Drift<M> for TowardsZero {
+///     fn name(&self) -> &'static str {
+///         "towards-zero"
+///     }
+///     fn drifts(&self, _model: &M, theta: &Params, _e: &M::Eval) -> [Option<[f64; NP2]>; 2] {
+///         let mut d = [0.0; NP2];
+///         d[0] = -0.5 * theta.0[0];
+///         [Some(d), None]
+///     }
+/// }
+///
+/// let mut sigma = [0.0; NP2]; // 0: the parameter stays fixed
+/// sigma[0] = 0.8;
+/// let kernel = DriftMove::new(TowardsZero, sigma);
+/// let mut state = State::new(&model, Params([0.0; NP2]), vec![]);
+/// let mut counts = vec![MoveCount::default(); 1];
+/// let mut rng = chain_rng(7, 0);
+/// let xs: Vec<f64> = (1..=20_000)
+///     .map(|step| {
+///         kernel.apply(&model, &mut state, &mut rng, step, Phase::Sampling, &mut counts);
+///         state.theta.0[0]
+///     })
+///     .collect();
+/// let mean = xs.iter().sum::<f64>() / xs.len() as f64;
+/// let var = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / xs.len() as f64;
+/// assert!(mean.abs() < 0.1 && (var - 1.0).abs() < 0.15, "mean {mean}, var {var}");
+/// // Only the forward half of the mixture proposes anything.
+/// assert!(counts[0].proposed > 9_000 && counts[0].proposed < 11_000);
+/// ```
 pub trait Drift<M: Model>: Sync {
     /// The move's name in the statistics.
     fn name(&self) -> &'static str;
