@@ -1,10 +1,13 @@
 //! Report pictures as PNG: coverage curves (the paper's Fig. 9) and MDS scatter plots
-//! (Fig. 8). Axes and labels are drawn here on a plotters bitmap; text uses the public-domain
-//! 8x8 glyphs of `font8x8`, since plotters' own text needs system font libraries.
+//! (Fig. 8), drawn with plotters' charts: its axes, ticks, labels and legends. Text is set in
+//! DejaVu Sans, embedded in the library (`fonts/`, with its licence) and rendered in pure Rust by
+//! plotters' `ab_glyph` feature, so no system font library is needed.
 
-use font8x8::UnicodeFonts;
+use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use std::path::Path;
+use std::sync::OnceLock;
 
 /// Writing a picture failed.
 #[derive(Debug, thiserror::Error)]
@@ -42,63 +45,41 @@ pub struct Group {
 
 const W: i32 = 440;
 const H: i32 = 340;
-const LEFT: i32 = 70;
-const RIGHT: i32 = 24;
-const TOP: i32 = 30;
-const BOTTOM: i32 = 44;
+/// The margins of a panel's plotting area: the y axis's label and ticks on the left, the x
+/// axis's on the bottom.
+const LEFT: u32 = 70;
+const RIGHT: u32 = 24;
+const BOTTOM: u32 = 44;
 
-type Area<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+/// The colour of axes and text.
+pub(crate) const INK: RGBColor = RGBColor(40, 40, 40);
+
+/// The family name the embedded font is registered under with plotters.
+pub(crate) const FONT: &str = "sans-serif";
+const DEJAVU_SANS: &[u8] = include_bytes!("../fonts/DejaVuSans.ttf");
+
+/// Registers the embedded font with plotters (once a process); text drawn before this fails.
+pub(crate) fn register_font() -> Result<(), String> {
+    static REGISTERED: OnceLock<bool> = OnceLock::new();
+    let ok = REGISTERED.get_or_init(|| {
+        plotters::style::register_font(FONT, FontStyle::Normal, DEJAVU_SANS).is_ok()
+    });
+    if *ok {
+        Ok(())
+    } else {
+        Err("the embedded font fonts/DejaVuSans.ttf is not a font plotters reads".into())
+    }
+}
+
+/// Text of `size` pixels in the embedded font.
+pub(crate) fn font(size: u32, c: RGBColor) -> TextStyle<'static> {
+    (FONT, size).into_font().color(&c)
+}
+
+type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
 fn rgb(c: (u8, u8, u8)) -> RGBColor {
     RGBColor(c.0, c.1, c.2)
-}
-
-/// Draws `s` with its top-left corner at (x, y), each glyph pixel `scale` pixels wide.
-pub(crate) fn text<DB: DrawingBackend>(
-    area: &DrawingArea<DB, plotters::coord::Shift>,
-    s: &str,
-    x: i32,
-    y: i32,
-    scale: i32,
-    c: RGBColor,
-) -> Result<(), String> {
-    for (i, ch) in s.chars().enumerate() {
-        let glyph = font8x8::BASIC_FONTS.get(ch).unwrap_or([0; 8]);
-        for (row, bits) in glyph.iter().enumerate() {
-            for col in 0..8 {
-                if bits & (1 << col) != 0 {
-                    let (px, py) = (x + (i as i32 * 8 + col) * scale, y + row as i32 * scale);
-                    for dy in 0..scale {
-                        for dx in 0..scale {
-                            area.draw_pixel((px + dx, py + dy), &c)
-                                .map_err(|e| e.to_string())?;
-                        }
-                    }
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
-/// Draws `s` turned a quarter left (reading upwards), its first glyph's bottom-left at (x, y).
-fn text_up(area: &Area, s: &str, x: i32, y: i32, c: RGBColor) -> Result<(), String> {
-    for (i, ch) in s.chars().enumerate() {
-        let glyph = font8x8::BASIC_FONTS.get(ch).unwrap_or([0; 8]);
-        for (row, bits) in glyph.iter().enumerate() {
-            for col in 0..8 {
-                if bits & (1 << col) != 0 {
-                    area.draw_pixel((x + row as i32, y - i as i32 * 8 - col), &c)
-                        .map_err(|e| e.to_string())?;
-                }
-            }
-        }
-    }
-    Ok(())
-}
-
-pub(crate) fn text_width(s: &str, scale: i32) -> i32 {
-    s.chars().count() as i32 * 8 * scale
 }
 
 /// A short label for an axis value: 1k, 10k, 0.152, ...
@@ -116,86 +97,28 @@ fn tick_label(v: f64) -> String {
     }
 }
 
-/// Evenly spaced "nice" ticks covering [lo, hi].
-fn nice_ticks(lo: f64, hi: f64, n: usize) -> Vec<f64> {
-    let span = (hi - lo).max(1e-12);
-    let raw = span / n as f64;
-    let mag = 10f64.powf(raw.log10().floor());
-    let step = [1.0, 2.0, 2.5, 5.0, 10.0]
-        .iter()
-        .map(|m| m * mag)
-        .find(|s| *s >= raw)
-        .unwrap_or(10.0 * mag);
-    let mut t = (lo / step).ceil() * step;
-    let mut out = Vec::new();
-    while t <= hi + 1e-9 * span {
-        out.push(t);
-        t += step;
+/// The label of a tick on a log axis: decades only (100, 1k, 10k), the ticks between unlabelled.
+fn decade_label(v: f64) -> String {
+    let e = v.log10();
+    if (e - e.round()).abs() < 1e-9 {
+        tick_label(v)
+    } else {
+        String::new()
     }
-    out
 }
 
-/// The frame of a panel: maps data to pixels, draws the box, ticks and title.
-struct Frame {
-    x: (f64, f64),
-    y: (f64, f64),
-    log_x: bool,
-}
-
-impl Frame {
-    fn px(&self, x: f64, y: f64) -> (i32, i32) {
-        let fx = if self.log_x {
-            (x.log10() - self.x.0.log10()) / (self.x.1.log10() - self.x.0.log10())
-        } else {
-            (x - self.x.0) / (self.x.1 - self.x.0)
-        };
-        let fy = (y - self.y.0) / (self.y.1 - self.y.0);
-        (
-            LEFT + (fx * (W - LEFT - RIGHT) as f64) as i32,
-            H - BOTTOM - (fy * (H - TOP - BOTTOM) as f64) as i32,
-        )
-    }
-
-    fn draw(
-        &self,
-        area: &Area,
-        title: &str,
-        x_ticks: &[f64],
-        y_ticks: &[f64],
-    ) -> Result<(), String> {
-        let e = |e: DrawingAreaErrorKind<_>| e.to_string();
-        let black = RGBColor(40, 40, 40);
-        area.draw(&Rectangle::new(
-            [(LEFT, TOP), (W - RIGHT, H - BOTTOM)],
-            black.stroke_width(1),
-        ))
-        .map_err(e)?;
-        for &t in x_ticks {
-            let (px, _) = self.px(t, self.y.0);
-            area.draw(&PathElement::new(
-                vec![(px, H - BOTTOM), (px, H - BOTTOM + 5)],
-                black,
-            ))
-            .map_err(e)?;
-            let l = tick_label(t);
-            text(
-                area,
-                &l,
-                px - text_width(&l, 1) / 2,
-                H - BOTTOM + 9,
-                1,
-                black,
-            )?;
-        }
-        for &t in y_ticks {
-            let (_, py) = self.px(self.x.0, t);
-            area.draw(&PathElement::new(vec![(LEFT - 5, py), (LEFT, py)], black))
-                .map_err(e)?;
-            let l = tick_label(t);
-            text(area, &l, LEFT - 8 - text_width(&l, 1), py - 4, 1, black)?;
-        }
-        text(area, title, (W - text_width(title, 2)) / 2, 6, 2, black)
-    }
+/// A panel's chart: its title above, room for the axes' ticks and labels left and below.
+fn chart_builder<'a, 'b>(
+    area: &'a Area<'b>,
+    title: &str,
+) -> ChartBuilder<'a, 'b, BitMapBackend<'b>> {
+    let mut b = ChartBuilder::on(area);
+    b.caption(title, font(20, INK))
+        .margin_top(4)
+        .margin_right(RIGHT)
+        .x_label_area_size(BOTTOM)
+        .y_label_area_size(LEFT);
+    b
 }
 
 fn save(
@@ -207,6 +130,7 @@ fn save(
         path: path.display().to_string(),
         what,
     };
+    register_font().map_err(err)?;
     let tmp = path.with_extension("tmp.png");
     {
         let root =
@@ -223,6 +147,7 @@ fn save(
 /// axis's label and unit and a legend. Lower is better coverage.
 pub fn write_coverage(path: &Path, panels: &[Panel], x_label: &str) -> Result<(), PlotError> {
     save(path, panels.len().max(1), |areas| {
+        let e = |e: DrawingAreaErrorKind<_>| e.to_string();
         for (area, p) in areas.iter().zip(panels) {
             let pts = p.series.iter().flat_map(|s| s.points.iter());
             let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
@@ -236,76 +161,58 @@ pub fn write_coverage(path: &Path, panels: &[Panel], x_label: &str) -> Result<()
                 x1 = x0 * 10.0;
             }
             let pad = ((y1 - y0) * 0.08).max(1e-6);
-            let frame = Frame {
-                x: (x0, x1),
-                y: (y0 - pad, y1 + pad),
-                log_x: true,
-            };
-            let mut xt = Vec::new();
-            let mut d = 10f64.powf(x0.log10().ceil());
-            while d <= x1 * 1.0001 {
-                xt.push(d);
-                d *= 10.0;
-            }
-            frame.draw(area, &p.title, &xt, &nice_ticks(frame.y.0, frame.y.1, 5))?;
-            let grey = RGBColor(40, 40, 40);
-            text(
-                area,
-                x_label,
-                (W - text_width(x_label, 1)) / 2,
-                H - 18,
-                1,
-                grey,
-            )?;
-            let y_mid = TOP + (H - TOP - BOTTOM) / 2;
-            text_up(
-                area,
-                &p.y_label,
-                4,
-                y_mid + text_width(&p.y_label, 1) / 2,
-                grey,
-            )?;
+            let mut chart = chart_builder(area, &p.title)
+                .build_cartesian_2d((x0..x1).log_scale(), (y0 - pad)..(y1 + pad))
+                .map_err(e)?;
+            chart
+                .configure_mesh()
+                .disable_mesh()
+                .axis_style(INK)
+                .label_style(font(13, INK))
+                .axis_desc_style(font(13, INK))
+                .x_labels(10)
+                .y_labels(6)
+                .x_label_formatter(&|v| decade_label(*v))
+                .y_label_formatter(&|v| tick_label(*v))
+                .x_desc(x_label)
+                .y_desc(&p.y_label)
+                .draw()
+                .map_err(e)?;
             for s in &p.series {
-                let line: Vec<(i32, i32)> =
-                    s.points.iter().map(|(x, y)| frame.px(*x, *y)).collect();
-                let style = rgb(s.colour).stroke_width(2);
-                if s.dashed {
-                    for seg in line.windows(2) {
-                        let (a, b) = (seg[0], seg[1]);
-                        for k in (0..10).step_by(2) {
-                            let at = |t: f64| {
-                                (
-                                    a.0 + ((b.0 - a.0) as f64 * t) as i32,
-                                    a.1 + ((b.1 - a.1) as f64 * t) as i32,
-                                )
-                            };
-                            area.draw(&PathElement::new(
-                                vec![at(k as f64 / 10.0), at((k + 1) as f64 / 10.0)],
-                                style,
-                            ))
-                            .map_err(|e| e.to_string())?;
-                        }
-                    }
-                } else {
-                    area.draw(&PathElement::new(line.clone(), style))
-                        .map_err(|e| e.to_string())?;
-                }
-                for p in &line {
-                    area.draw(&Circle::new(*p, 3, rgb(s.colour).filled()))
-                        .map_err(|e| e.to_string())?;
-                }
-            }
-        }
-        for (area, p) in areas.iter().zip(panels) {
-            for (i, s) in p.series.iter().enumerate() {
-                let y = TOP + 8 + 13 * i as i32;
                 let c = rgb(s.colour);
-                area.draw(&PathElement::new(
-                    vec![(W - RIGHT - 150, y + 4), (W - RIGHT - 132, y + 4)],
-                    c.stroke_width(2),
-                ))
-                .map_err(|e| e.to_string())?;
-                text(area, &s.label, W - RIGHT - 126, y, 1, c)?;
+                let style = c.stroke_width(2);
+                let line = s.points.iter().copied();
+                let drawn = if s.dashed {
+                    chart
+                        .draw_series(std::iter::once(DashedPathElement::new(line, 6, 4, style)))
+                        .map_err(e)?
+                        .legend(move |(x, y)| {
+                            DashedPathElement::new([(x, y), (x + 20, y)], 6, 4, style)
+                        })
+                } else {
+                    chart
+                        .draw_series(std::iter::once(PathElement::new(
+                            line.collect::<Vec<_>>(),
+                            style,
+                        )))
+                        .map_err(e)?
+                        .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style))
+                };
+                drawn.label(&s.label);
+                chart
+                    .draw_series(s.points.iter().map(|p| Circle::new(*p, 3, c.filled())))
+                    .map_err(e)?;
+            }
+            if !p.series.is_empty() {
+                chart
+                    .configure_series_labels()
+                    .position(SeriesLabelPosition::UpperRight)
+                    .legend_area_size(26)
+                    .background_style(WHITE.mix(0.75))
+                    .border_style(RGBColor(200, 200, 200))
+                    .label_font(font(12, INK))
+                    .draw()
+                    .map_err(e)?;
             }
         }
         Ok(())
@@ -328,41 +235,48 @@ pub fn write_scatter(path: &Path, panels: &[(String, Vec<Group>)]) -> Result<(),
         (lo, hi) = ([0.0; 2], [1.0; 2]);
     }
     let pad = |k: usize| ((hi[k] - lo[k]) * 0.05).max(1e-9);
-    let frame = Frame {
-        x: (lo[0] - pad(0), hi[0] + pad(0)),
-        y: (lo[1] - pad(1), hi[1] + pad(1)),
-        log_x: false,
-    };
+    let (x, y) = (
+        (lo[0] - pad(0))..(hi[0] + pad(0)),
+        (lo[1] - pad(1))..(hi[1] + pad(1)),
+    );
     save(path, panels.len().max(1), |areas| {
+        let e = |e: DrawingAreaErrorKind<_>| e.to_string();
         for (area, (title, groups)) in areas.iter().zip(panels) {
-            frame.draw(
-                area,
-                title,
-                &nice_ticks(frame.x.0, frame.x.1, 4),
-                &nice_ticks(frame.y.0, frame.y.1, 4),
-            )?;
+            let mut chart = chart_builder(area, title)
+                .build_cartesian_2d(x.clone(), y.clone())
+                .map_err(e)?;
+            chart
+                .configure_mesh()
+                .disable_mesh()
+                .axis_style(INK)
+                .label_style(font(13, INK))
+                .x_labels(5)
+                .y_labels(5)
+                .x_label_formatter(&|v| tick_label(*v))
+                .y_label_formatter(&|v| tick_label(*v))
+                .draw()
+                .map_err(e)?;
             for g in groups {
                 let c = rgb(g.colour);
-                for p in &g.points {
-                    let (x, y) = frame.px(p[0], p[1]);
-                    if g.cross {
-                        for (a, b) in [((-6, -6), (6, 6)), ((-6, 6), (6, -6))] {
-                            area.draw(&PathElement::new(
-                                vec![(x + a.0, y + a.1), (x + b.0, y + b.1)],
-                                c.stroke_width(3),
-                            ))
-                            .map_err(|e| e.to_string())?;
-                        }
-                    } else {
-                        area.draw(&Circle::new((x, y), 2, c.filled()))
-                            .map_err(|e| e.to_string())?;
-                    }
+                let at = g.points.iter().map(|p| (p[0], p[1]));
+                if g.cross {
+                    chart
+                        .draw_series(at.map(|p| Cross::new(p, 6, c.stroke_width(3))))
+                        .map_err(e)?;
+                } else {
+                    chart
+                        .draw_series(at.map(|p| Circle::new(p, 2, c.filled())))
+                        .map_err(e)?;
                 }
             }
-            let mut x = LEFT;
+            // The legend: each group's name in its colour, in a row under the x axis.
+            let mut x = LEFT as i32;
             for g in groups {
-                text(area, &g.label, x, H - 18, 1, rgb(g.colour))?;
-                x += text_width(&g.label, 1) + 16;
+                let style = font(13, rgb(g.colour));
+                area.draw(&Text::new(g.label.as_str(), (x, H - 18), style.clone()))
+                    .map_err(e)?;
+                let (w, _) = area.estimate_text_size(&g.label, &style).map_err(e)?;
+                x += w as i32 + 16;
             }
         }
         Ok(())
@@ -370,7 +284,7 @@ pub fn write_scatter(path: &Path, panels: &[(String, Vec<Group>)]) -> Result<(),
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     fn tmp(name: &str) -> std::path::PathBuf {
@@ -381,6 +295,12 @@ mod tests {
     fn has_colour(path: &Path, c: (u8, u8, u8)) -> bool {
         let img = image::open(path).unwrap().to_rgb8();
         img.pixels().any(|p| p.0 == [c.0, c.1, c.2])
+    }
+
+    /// Whether a pixel is text's ink: grey, darker than the background (text is anti-aliased,
+    /// so only the glyphs' cores are exactly [`INK`]).
+    pub(crate) fn inked(p: [u8; 3]) -> bool {
+        p[0] == p[1] && p[1] == p[2] && p[0] < 160
     }
 
     #[test]
@@ -405,11 +325,12 @@ mod tests {
         }];
         let p = tmp("cov");
         write_coverage(&p, &panels, "samples").unwrap();
-        // The y axis's label, read upwards in the left margin.
+        // The y axis's label, read upwards in the left margin (anti-aliased: ink over white).
         let img = image::open(&p).unwrap().to_rgb8();
-        let label = (0..img.height())
-            .filter(|y| (4..12).any(|x| img.get_pixel(x, *y).0 == [40, 40, 40]))
-            .count();
+        let rows: Vec<u32> = (0..img.height())
+            .filter(|y| (0..16).any(|x| inked(img.get_pixel(x, *y).0)))
+            .collect();
+        let label = rows.last().unwrap_or(&0) - rows.first().unwrap_or(&0);
         assert!(label > 150, "y label drawn over {label} rows");
         assert!(has_colour(&p, (220, 30, 30)));
         assert!(has_colour(&p, (40, 40, 40)), "axes and labels");
@@ -446,13 +367,12 @@ mod tests {
     }
 
     #[test]
-    fn ticks_are_nice_and_cover_the_range() {
-        assert_eq!(
-            nice_ticks(0.0, 1.0, 5),
-            vec![0.0, 0.2, 0.4, 0.6000000000000001, 0.8, 1.0]
-        );
+    fn tick_labels_are_short() {
         assert_eq!(tick_label(10000.0), "10k");
         assert_eq!(tick_label(0.1523), "0.152");
         assert_eq!(tick_label(-1e-17), "0.000");
+        assert_eq!(decade_label(1000.0), "1k");
+        assert_eq!(decade_label(100.0), "100");
+        assert_eq!(decade_label(200.0), "");
     }
 }

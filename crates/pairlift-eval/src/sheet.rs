@@ -1,6 +1,6 @@
 //! A sheet of samples beside the 2D annotations that support them (the paper's Fig. 11), PNG.
 
-use crate::plots::text;
+use crate::plots::{INK, font, register_font};
 use glam::DVec2;
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::interaction::d_i;
@@ -70,8 +70,18 @@ pub struct SheetError {
 const PANEL: u32 = 240;
 /// Height of the header strip naming the columns.
 const HEADER: u32 = 20;
-const INK: RGBColor = RGBColor(40, 40, 40);
 const PERSON: [RGBColor; 2] = [RGBColor(30, 90, 200), RGBColor(210, 50, 40)];
+
+/// Writes `s` in ink with its top-left corner at (x, y) of `area`.
+fn label<DB: DrawingBackend>(
+    area: &DrawingArea<DB, plotters::coord::Shift>,
+    s: &str,
+    x: i32,
+    y: i32,
+) -> Result<(), String> {
+    area.draw(&Text::new(s, (x, y), font(13, INK)))
+        .map_err(|e| e.to_string())
+}
 
 fn draw_pair<DB: DrawingBackend>(
     area: &DrawingArea<DB, plotters::coord::Shift>,
@@ -118,6 +128,7 @@ pub fn write_sheet(path: &Path, rows: &[Row]) -> Result<(), SheetError> {
         path: path.display().to_string(),
         what,
     };
+    register_font().map_err(err)?;
     let cols = 1 + rows.iter().map(|r| r.annotations.len()).max().unwrap_or(0) as u32;
     let tmp = path.with_extension("tmp.png");
     {
@@ -131,19 +142,19 @@ pub fn write_sheet(path: &Path, rows: &[Row]) -> Result<(), SheetError> {
             } else {
                 format!("nearest annotation {c}")
             };
-            text(&header, &name, (c * PANEL) as i32 + 8, 6, 1, INK).map_err(err)?;
+            label(&header, &name, (c * PANEL) as i32 + 8, 6).map_err(err)?;
         }
         let panels = body.split_evenly((rows.len().max(1), cols as usize));
         for (r, row) in rows.iter().enumerate() {
             let c0 = r * cols as usize;
             let area = panels[c0].margin(4, 4, 4, 4);
             draw_pair(&area, &row.sample, false).map_err(err)?;
-            text(&area, &row.label, 4, 4, 1, INK).map_err(err)?;
+            label(&area, &row.label, 4, 4).map_err(err)?;
             for (k, a) in row.annotations.iter().enumerate() {
                 let area = panels[c0 + 1 + k].margin(4, 4, 4, 4);
                 draw_pair(&area, a, true).map_err(err)?;
                 if let Some(d) = row.d_i.get(k) {
-                    text(&area, &format!("d_I {d:.3}"), 4, 4, 1, INK).map_err(err)?;
+                    label(&area, &format!("d_I {d:.3}"), 4, 4).map_err(err)?;
                 }
             }
         }
@@ -155,6 +166,7 @@ pub fn write_sheet(path: &Path, rows: &[Row]) -> Result<(), SheetError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::plots::tests::inked;
 
     #[test]
     fn a_sheet_is_a_png_with_drawn_pixels() {
@@ -179,13 +191,13 @@ mod tests {
         let bytes = std::fs::read(&p).unwrap();
         assert_eq!(&bytes[1..4], b"PNG");
         assert!(bytes.len() > 2000, "something was drawn");
-        // The header and the labels are written in ink.
+        // The header and the labels are written in ink (anti-aliased).
         let img = image::open(&p).unwrap().to_rgb8();
         assert_eq!(img.height(), HEADER + 2 * PANEL);
         let ink = |y0: u32, y1: u32| {
             (y0..y1)
                 .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
-                .filter(|&(x, y)| img.get_pixel(x, y).0 == [40, 40, 40])
+                .filter(|&(x, y)| inked(img.get_pixel(x, y).0))
                 .count()
         };
         assert!(ink(0, HEADER) > 100, "column headers");
