@@ -2,11 +2,18 @@
 //! the Akhter & Black joint-angle model: zlib-compressed variables, numeric arrays of any
 //! rank, logical, char, cell and struct arrays.
 //!
-//! Why hand-written: of the crates on crates.io, `matfile` 0.5.0 reads numeric arrays only
-//! and skips cell, struct and char arrays (its README says so), and `mat5` 0.1.0 reads dense
-//! and sparse numeric matrices but refuses cells, structs, chars and arrays of rank above 2
-//! (read in their sources). The model keeps its grids in cells of 121x61x4 arrays, so
-//! neither reads it. Whether they are maintained was not judged, only what they read.
+//! Why hand-written, measured on the model's four files (both model versions, staticPose.mat,
+//! testPose.mat; each crate's values compared with this reader's, NaN for NaN): `matfile` 0.5.0
+//! (25 dependencies) reads the numeric arrays (`jmp`, `edges`, `chlds`, `prnts`, `a`, `di`, the
+//! poses) and silently leaves out the cell arrays `angleSprd`, `sepPlane`, `E2` and `bounds`, and
+//! a truncated file parses without error with fewer arrays; `mat5` 0.1.0 (6 dependencies) refuses
+//! the model, "unsupported array class 1 (only dense and sparse real arrays)"; `matrw` 0.1.4 (30
+//! dependencies) reads every variable of both model versions and of the pose files, the same
+//! values as this reader (the 121x61x121x61 logical grid too), but panics on a truncated or
+//! corrupt file (`unwrap` of the inflate result in its compressed_array.rs, for any cut of the
+//! model after the 128-byte header) instead of returning an error. So this reader stays for its
+//! errors on bad input; matrw reads the model and would replace it once it errs instead of
+//! panicking. `matio-rs` binds the C library matio, not tried.
 //!
 //! Hostile input gives a [`MatError`] naming the byte offset, never a panic: every length is
 //! checked against the bytes present, array sizes are checked for overflow and against the
