@@ -13,13 +13,17 @@ use std::sync::OnceLock;
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: {what}")]
 pub struct PlotError {
+    /// The picture's file.
     pub path: String,
+    /// What went wrong.
     pub what: String,
 }
 
 /// One line of a coverage panel.
 pub struct Series {
+    /// The legend's text.
     pub label: String,
+    /// Line colour, RGB.
     pub colour: (u8, u8, u8),
     /// Dashed instead of solid.
     pub dashed: bool,
@@ -29,17 +33,23 @@ pub struct Series {
 
 /// One panel: a title, what its y axis measures (with unit), and its lines.
 pub struct Panel {
+    /// Drawn above the panel.
     pub title: String,
+    /// The y axis's label, with unit.
     pub y_label: String,
+    /// Its lines.
     pub series: Vec<Series>,
 }
 
 /// One group of an MDS scatter plot.
 pub struct Group {
+    /// The legend's text.
     pub label: String,
+    /// Marker colour, RGB.
     pub colour: (u8, u8, u8),
     /// Drawn as crosses (the seed) instead of dots.
     pub cross: bool,
+    /// The embedded points.
     pub points: Vec<[f64; 2]>,
 }
 

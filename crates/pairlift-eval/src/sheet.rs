@@ -16,8 +16,11 @@ use std::path::Path;
 pub struct Row {
     /// Which sample this is, e.g. "chain 0, step 667".
     pub label: String,
+    /// The sample's normalised projection (SPEC 5) under its best view.
     pub sample: [DVec2; NJ2],
+    /// The nearest annotations, normalised, best first.
     pub annotations: Vec<[DVec2; NJ2]>,
+    /// d_I from the sample to each annotation.
     pub d_i: Vec<f64>,
 }
 
@@ -63,7 +66,9 @@ pub fn nearest_row(
 #[derive(Debug, thiserror::Error)]
 #[error("{path}: {what}")]
 pub struct SheetError {
+    /// The picture's file.
     pub path: String,
+    /// What went wrong.
     pub what: String,
 }
 

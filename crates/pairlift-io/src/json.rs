@@ -10,16 +10,29 @@ use std::path::{Path, PathBuf};
 #[derive(Debug, thiserror::Error)]
 pub enum FormatError {
     #[error("{path}: {err}")]
-    Io { path: PathBuf, err: std::io::Error },
+    /// The file could not be read.
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's error.
+        err: std::io::Error,
+    },
+    /// The file is not JSON.
     #[error("{path}: not valid JSON: {err}")]
     Json {
+        /// The file.
         path: PathBuf,
+        /// serde_json's error, with its line and column.
         err: serde_json::Error,
     },
+    /// The JSON is not the format.
     #[error("{path}: {at}: {what}")]
     Invalid {
+        /// The file.
         path: PathBuf,
+        /// Where in the file (a JSON path such as `sequences[2].frames[7]`).
         at: String,
+        /// What is wrong there.
         what: String,
     },
 }

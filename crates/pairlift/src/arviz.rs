@@ -31,8 +31,11 @@ const BAND_BYTES: u64 = 32 << 20;
 /// What was written.
 #[derive(Debug)]
 pub struct Export {
+    /// The Zarr store written.
     pub store: PathBuf,
+    /// Chains in it.
     pub chains: usize,
+    /// Draws a chain.
     pub draws: u64,
 }
 

@@ -15,7 +15,9 @@ use std::path::Path;
 
 /// A run's samples and their retrieval index.
 pub struct Database {
+    /// The run's samples, as stored.
     pub samples: Vec<Sample>,
+    /// The retrieval index over them.
     pub index: Index,
 }
 
@@ -80,9 +82,13 @@ pub fn d_c(g: &PosePair, s: &PosePair) -> f64 {
 /// placed in the annotation's camera ([`place`]).
 #[derive(Clone, Debug)]
 pub struct Explanation {
+    /// Index of the sample in the run.
     pub sample: usize,
+    /// The view it is seen under.
     pub view: View,
+    /// d_I of its projection to the query.
     pub d_i: f64,
+    /// The sample placed onto the query (its 3D pose-pair in camera coordinates).
     pub pair: PosePair,
 }
 

@@ -7,6 +7,7 @@ use super::*;
 /// How to build an index.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct BuildSettings {
+    /// The fixed views every sample is projected under.
     pub views: ViewSetSpec,
     /// Coarse lists; `None` chooses sqrt(entries / 100), between 1 and 1024.
     pub lists: Option<usize>,
@@ -29,7 +30,9 @@ impl Default for BuildSettings {
 pub struct IndexParts {
     /// Samples the index was built over (entries name samples below this).
     pub n_samples: usize,
+    /// The fixed views of the index.
     pub views: ViewSetSpec,
+    /// The descriptor the lists were built in.
     pub encoder: Encoder,
     /// Centres of the coarse lists, `DIM` floats each.
     pub centroids: Vec<[f32; DIM]>,
@@ -72,8 +75,11 @@ impl Default for SearchSettings {
 /// One retrieved explanation: a sample, a view of the index's set, and its exact d_I.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Hit {
+    /// Index of the sample in the database.
     pub sample: usize,
+    /// Index of the view in the index's view set.
     pub view: usize,
+    /// The exact d_I of the sample's projection under the view to the query.
     pub d_i: f64,
 }
 

@@ -47,8 +47,11 @@ const KMEANS_ITERS: usize = 10;
 /// zone `phi_min <= phi <= phi_max` of the view sphere (SPEC 4), psi all round.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ViewSetSpec {
+    /// Views in the lattice.
     pub count: usize,
+    /// Lowest elevation phi, radians (SPEC 4).
     pub phi_min: f64,
+    /// Highest elevation phi, radians.
     pub phi_max: f64,
 }
 
@@ -109,12 +112,21 @@ pub fn project(sample: &Sample, view: View) -> Option<Ic> {
 /// Why an index could not be built or read.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum RetrievalError {
+    /// No sample can be indexed.
     #[error("no sample has a defined local frame and a non-degenerate projection")]
     Empty,
+    /// No views to project under.
     #[error("the view set is empty")]
     NoViews,
     #[error("{samples} samples x {views} views is more than 2^32 entries")]
-    TooLarge { samples: usize, views: usize },
+    /// More entries than the index addresses.
+    TooLarge {
+        /// Samples given.
+        samples: usize,
+        /// Views given.
+        views: usize,
+    },
+    /// A stored index whose parts do not fit together.
     #[error("inconsistent index: {0}")]
     Inconsistent(String),
 }

@@ -58,7 +58,9 @@ impl Default for JumpSettings {
 /// One pool entry: parameters in the chain's coordinates and the view that sees it best.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PoolEntry {
+    /// Parameters in the chain's chart.
     pub theta: Params,
+    /// The view that sees the entry best.
     pub view: View,
 }
 

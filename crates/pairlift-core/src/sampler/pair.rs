@@ -51,13 +51,17 @@ pub fn chain_rng(seed: u64, index: usize) -> ChaCha8Rng {
 /// statistics.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Checkpoint {
+    /// The chain's index.
     pub chain: usize,
+    /// The parameters theta in the chain's chart (108 numbers).
     pub theta: Vec<f64>,
+    /// Sampling steps taken.
     pub steps: u64,
     /// Steps whose theta move was accepted.
     pub accepted: u64,
     /// ChaCha8 word position of the chain's stream.
     pub word_pos: u128,
+    /// The chain's view samples.
     pub views: Vec<View>,
     /// The reference level log f0 of the chain's truncation window.
     pub log_f0: f64,
@@ -72,12 +76,17 @@ pub struct Checkpoint {
 /// One recorded step of one chain.
 #[derive(Clone, Debug)]
 pub struct Record {
+    /// The chain's index.
     pub chain: usize,
+    /// The step (1-based, sampling steps only).
     pub step: u64,
     /// Whether the step's theta move was accepted.
     pub accepted: bool,
+    /// log prior (eq. 2) of the state.
     pub log_prior: f64,
+    /// log L (eq. 5) of the state under its views.
     pub log_likelihood: f64,
+    /// log prior + log L.
     pub log_posterior: f64,
     /// Joint positions, float32 as stored (person A's root frame: the gauge).
     pub joints: [[f32; 3]; crate::skeleton::NJ2],

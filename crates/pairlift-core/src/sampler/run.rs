@@ -30,6 +30,7 @@ pub enum ProposalKind {
 /// Everything a run needs besides its data.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct SampleSettings {
+    /// Chains; chain k starts from seed k mod the seeds given.
     pub chains: usize,
     /// Steps a chain.
     pub steps: u64,
@@ -37,14 +38,17 @@ pub struct SampleSettings {
     pub block: u64,
     /// Record every `thin`-th step.
     pub thin: u64,
-    /// View samples m a likelihood (fixed per chain).
+    /// View samples m a likelihood (auxiliary variables of each chain, SPEC 6).
     pub views: usize,
+    /// Random seed; with the chain index it fixes every random stream.
     pub seed: u64,
     /// Truncation constant c of eq. 11.
     pub c: f64,
+    /// The theta proposal.
     pub proposal: ProposalKind,
     /// Widths of the Gaussian proposal.
     pub widths: Widths,
+    /// The velocity-biased proposal of eq. 12.
     pub velocity: VelocitySettings,
     /// Sample the prior alone (no likelihood), as in the paper's Fig. 6(a).
     pub prior_only: bool,
@@ -177,6 +181,7 @@ pub struct Progress {
     pub steps: u64,
     /// Steps asked for, all chains together.
     pub total: u64,
+    /// Accepted theta moves of every chain together.
     pub accepted: u64,
 }
 
@@ -190,23 +195,42 @@ pub trait Sink {
 /// Why a run could not start or go on.
 #[derive(Debug, thiserror::Error)]
 pub enum RunError {
+    /// The seed is outside the density (a chain could not start).
     #[error("seed {seed} has density zero under chain {chain}'s views: {why}")]
     SeedDensityZero {
+        /// Index of the seed.
         seed: usize,
+        /// Index of the chain.
         chain: usize,
+        /// Which part of the density is zero.
         why: String,
     },
+    /// No seed was given.
     #[error("no seeds: a run needs at least one seed pose-pair")]
     NoSeeds,
     #[error("resume: no checkpoint for chain {chain}")]
-    NoCheckpoint { chain: usize },
+    /// A resumed run lacks a chain's checkpoint.
+    NoCheckpoint {
+        /// The chain.
+        chain: usize,
+    },
     #[error("resume: chain {chain}: {found} parameters, {NP2} expected")]
-    ParameterCount { chain: usize, found: usize },
+    /// A checkpoint's theta has the wrong length.
+    ParameterCount {
+        /// The chain.
+        chain: usize,
+        /// Parameters in the checkpoint.
+        found: usize,
+    },
     #[error(
         "resume: chain {chain}: the checkpoint's move statistics do not match this run's moves \
          (a checkpoint of another sampler version)"
     )]
-    OtherMoves { chain: usize },
+    /// A checkpoint's moves are not this run's.
+    OtherMoves {
+        /// The chain.
+        chain: usize,
+    },
     /// (chain, step, warm-up steps) of the first chain and of one at another moment.
     #[error(
         "resume: chain {} is at step {} (warm-up {}), chain {} at step {} (warm-up {}): the \
@@ -214,7 +238,9 @@ pub enum RunError {
         first.0, first.1, first.2, odd.0, odd.1, odd.2
     )]
     NotOneMoment {
+        /// (chain, steps, warm-up steps) of the first chain.
         first: (usize, u64, u64),
+        /// (chain, steps, warm-up steps) of a chain at another moment.
         odd: (usize, u64, u64),
     },
     /// (The sink's error is the source: `{:#}` shows it after this.)
@@ -228,11 +254,17 @@ pub type SinkError = Box<dyn std::error::Error + Send + Sync>;
 /// One chain's final figures.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct ChainSummary {
+    /// The chain's index.
     pub chain: usize,
+    /// Sampling steps taken.
     pub steps: u64,
+    /// Accepted theta moves.
     pub accepted: u64,
+    /// Accepted over proposed theta moves.
     pub acceptance: f64,
+    /// The reference level log f0 of the chain's truncation window.
     pub log_f0: f64,
+    /// The seed the chain started from.
     pub seed_index: usize,
     /// Each move type's proposals and acceptances.
     pub moves: Vec<MoveCount>,
@@ -592,7 +624,9 @@ fn checkpoint_of<L: JointLimits, D: Dissimilarity>(c: &Chain<'_, L, D>) -> Check
 /// A sink that keeps every record in memory (for library use and tests; a run folder streams).
 #[derive(Default)]
 pub struct VecSink {
+    /// Every record, chain by chain within a step.
     pub records: Vec<Record>,
+    /// The last checkpoint of every chain.
     pub checkpoints: Vec<Checkpoint>,
 }
 
