@@ -19,22 +19,10 @@ const ROW_BYTES: usize = NJ2 * 3 * 4;
 /// An index-file or samples error that names the file.
 #[derive(Debug, thiserror::Error)]
 pub enum IndexFileError {
-    /// The file could not be read or written.
-    #[error("{path}: {err}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// What the operating system said.
-        err: std::io::Error,
-    },
-    /// What a file holds is wrong: not a pairlift index, or not a run's samples.
-    #[error("{path}: {what}")]
-    Invalid {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong with it.
-        what: String,
-    },
+    /// The file could not be read or written, or what it holds is wrong (not a pairlift
+    /// index, or not a run's samples).
+    #[error(transparent)]
+    File(#[from] crate::FileError),
     /// The index was built over other samples or views than those given.
     #[error("{path}: stale index: {what}; {advice}")]
     Stale {
@@ -45,9 +33,6 @@ pub enum IndexFileError {
         /// What to do: the command that rebuilds it so that the same lift then works.
         advice: String,
     },
-    /// The run's samples could not be read (the message names the file).
-    #[error("{0}")]
-    Samples(String),
 }
 
 /// The `pairlift lift index` command line that builds an index over `views`.
@@ -84,14 +69,18 @@ const FNV_START: u64 = 0xcbf2_9ce4_8422_2325;
 /// A run's samples (samples.npy, float32 [N, 34, 3]) and the hash of their bytes.
 pub fn read_samples(run: &Path) -> Result<(Vec<Sample>, u64), IndexFileError> {
     let path = run.join("samples.npy");
-    let invalid = |what: String| IndexFileError::Invalid {
-        path: path.clone(),
-        what,
+    let invalid = |what: String| {
+        IndexFileError::File(crate::FileError::Invalid {
+            path: path.clone(),
+            what,
+        })
     };
     const RUN: &str = "a run folder, written by `pairlift sample`, holds run.json and samples.npy";
-    let not_run = |why: &str| IndexFileError::Invalid {
-        path: run.into(),
-        what: format!("not a run folder: {why} ({RUN})"),
+    let not_run = |why: &str| {
+        IndexFileError::File(crate::FileError::Invalid {
+            path: run.into(),
+            what: format!("not a run folder: {why} ({RUN})"),
+        })
     };
     if run.is_file() {
         return Err(not_run("a file, not a folder"));
@@ -102,10 +91,12 @@ pub fn read_samples(run: &Path) -> Result<(Vec<Sample>, u64), IndexFileError> {
     if !path.is_file() {
         return Err(not_run("it has no samples.npy"));
     }
-    let rows = npy_rows(&path).map_err(|e| IndexFileError::Samples(e.to_string()))? as usize;
-    let bytes = std::fs::read(&path).map_err(|err| IndexFileError::Io {
-        path: path.clone(),
-        err,
+    let rows = npy_rows(&path)? as usize;
+    let bytes = std::fs::read(&path).map_err(|err| {
+        IndexFileError::File(crate::FileError::Io {
+            path: path.clone(),
+            err,
+        })
     })?;
     let data = bytes
         .get(NPY_HEADER..NPY_HEADER + rows * ROW_BYTES)
@@ -205,9 +196,11 @@ impl R<'_> {
             .at
             .checked_add(n)
             .and_then(|end| self.b.get(self.at..end))
-            .ok_or_else(|| IndexFileError::Invalid {
-                path: self.path.into(),
-                what: format!("truncated at byte {} (field `{field}`)", self.at),
+            .ok_or_else(|| {
+                IndexFileError::File(crate::FileError::Invalid {
+                    path: self.path.into(),
+                    what: format!("truncated at byte {} (field `{field}`)", self.at),
+                })
             })?;
         self.at += n;
         Ok(s)
@@ -232,10 +225,10 @@ impl R<'_> {
         let n = self.u64(f)?;
         let left = (self.b.len() - self.at) as u64;
         if n.saturating_mul(each as u64) > left {
-            return Err(IndexFileError::Invalid {
+            return Err(IndexFileError::File(crate::FileError::Invalid {
                 path: self.path.into(),
                 what: format!("field `{f}` counts {n} items, more than the file holds"),
-            });
+            }));
         }
         Ok(n as usize)
     }
@@ -254,9 +247,11 @@ impl R<'_> {
 
 /// Parses index-file bytes (read from `path`, for messages): its header and the index.
 pub fn parse_index(path: &Path, b: &[u8]) -> Result<(Header, Index), IndexFileError> {
-    let invalid = |what: String| IndexFileError::Invalid {
-        path: path.into(),
-        what,
+    let invalid = |what: String| {
+        IndexFileError::File(crate::FileError::Invalid {
+            path: path.into(),
+            what,
+        })
     };
     let mut r = R { b, at: 0, path };
     if r.take(16, "magic")? != MAGIC {
@@ -350,15 +345,17 @@ pub fn write_index(
 ) -> Result<PathBuf, IndexFileError> {
     let path = index_path(run);
     let dir = path.parent().expect("index/ has a parent");
-    std::fs::create_dir_all(dir).map_err(|err| IndexFileError::Io {
-        path: dir.into(),
-        err,
+    std::fs::create_dir_all(dir).map_err(|err| {
+        IndexFileError::File(crate::FileError::Io {
+            path: dir.into(),
+            err,
+        })
     })?;
     write_atomic(&path, &index_bytes(index, samples_hash)).map_err(|e| {
-        IndexFileError::Invalid {
+        IndexFileError::File(crate::FileError::Invalid {
             path: path.clone(),
             what: e.to_string(),
-        }
+        })
     })?;
     Ok(path)
 }
@@ -372,9 +369,11 @@ pub fn read_index(
     views: Option<&ViewSetSpec>,
 ) -> Result<Index, IndexFileError> {
     let path = index_path(run);
-    let bytes = std::fs::read(&path).map_err(|err| IndexFileError::Io {
-        path: path.clone(),
-        err,
+    let bytes = std::fs::read(&path).map_err(|err| {
+        IndexFileError::File(crate::FileError::Io {
+            path: path.clone(),
+            err,
+        })
     })?;
     let (h, index) = parse_index(&path, &bytes)?;
     let stale = |what: String| IndexFileError::Stale {

@@ -111,6 +111,12 @@ fn point<const D: usize>(v: &Value) -> Result<[f64; D], String> {
 
 /// Reads a `pairlift.annotations2d` file; a bad frame is refused naming file, sequence and frame.
 ///
+/// Checked by hand rather than by `#[derive(Deserialize)]` with `serde_path_to_error`, measured:
+/// for a string coordinate the derive says `sequences[2].frames[7].persons[1][3][1]: invalid
+/// type: string "12", expected f64`, and for a third person `trailing characters`; this reader
+/// says `sequence "demo-clip-2", frame 67: person 1, joint 3 (r_ankle): coordinate "12" is not a
+/// finite number` and `exactly two persons are needed, found 3` (docs/refusals.md).
+///
 /// The `sequences` list is converted one sequence at a time as it is parsed: a whole file held
 /// as one `serde_json::Value` tree took about eight times the file's size (664 MB peak for the
 /// 80 MB file of 60,000 annotations).
@@ -151,6 +157,31 @@ pub fn read_annotations(path: &Path) -> Result<Vec<Sequence>, FormatError> {
         }
     }
     Ok(seqs)
+}
+
+/// The `visit_*` methods of a streaming visitor that take any JSON scalar and keep nothing
+/// (the checks after parsing say what was wrong).
+macro_rules! ignore_scalars {
+    () => {
+        fn visit_str<E: serde::de::Error>(self, _: &str) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_f64<E: serde::de::Error>(self, _: f64) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_i64<E: serde::de::Error>(self, _: i64) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_u64<E: serde::de::Error>(self, _: u64) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_bool<E: serde::de::Error>(self, _: bool) -> Result<(), E> {
+            Ok(())
+        }
+        fn visit_unit<E: serde::de::Error>(self) -> Result<(), E> {
+            Ok(())
+        }
+    };
 }
 
 /// The top level of an annotations file: small members kept as values, `sequences` streamed.
@@ -203,24 +234,7 @@ impl<'de> serde::de::Visitor<'de> for &mut Top<'_> {
         while seq.next_element::<serde::de::IgnoredAny>()?.is_some() {}
         Ok(())
     }
-    fn visit_str<E: serde::de::Error>(self, _: &str) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_f64<E: serde::de::Error>(self, _: f64) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_i64<E: serde::de::Error>(self, _: i64) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_u64<E: serde::de::Error>(self, _: u64) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_bool<E: serde::de::Error>(self, _: bool) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_unit<E: serde::de::Error>(self) -> Result<(), E> {
-        Ok(())
-    }
+    ignore_scalars!();
 }
 
 /// The `sequences` member, each element parsed as a value, converted and dropped.
@@ -265,24 +279,7 @@ impl<'de> serde::de::Visitor<'de> for &mut SequenceList<'_> {
         {}
         Ok(())
     }
-    fn visit_str<E: serde::de::Error>(self, _: &str) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_f64<E: serde::de::Error>(self, _: f64) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_i64<E: serde::de::Error>(self, _: i64) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_u64<E: serde::de::Error>(self, _: u64) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_bool<E: serde::de::Error>(self, _: bool) -> Result<(), E> {
-        Ok(())
-    }
-    fn visit_unit<E: serde::de::Error>(self) -> Result<(), E> {
-        Ok(())
-    }
+    ignore_scalars!();
 }
 
 /// One sequence of an annotations file (element `si` of `sequences`), checked.

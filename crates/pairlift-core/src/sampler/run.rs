@@ -459,7 +459,7 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
     for index in 0..settings.chains {
         let seed_index = index % seeds.len();
         let start = &starts[seed_index];
-        let chain = match resume {
+        let (target, state, counts, (steps, warm), rng, log_f0) = match resume {
             None => {
                 let mut rng = chain_rng(settings.seed, index);
                 let mut views: Vec<View> = (0..m).map(|_| kde.sample(&mut rng)).collect();
@@ -493,19 +493,8 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                         },
                     });
                 }
-                Chain {
-                    seed_index,
-                    target,
-                    walker: Walker {
-                        index,
-                        state,
-                        counts: kernels[seed_index].counters(),
-                        steps: 0,
-                        warm: 0,
-                        rng,
-                    },
-                    log_f0,
-                }
+                let counts = kernels[seed_index].counters();
+                (target, state, counts, (0, 0), rng, log_f0)
             }
             Some(cps) => {
                 let cp = cps
@@ -529,22 +518,29 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
                 let state = State::new(&target, theta, cp.views.clone());
                 let mut rng = chain_rng(settings.seed, index);
                 rng.set_word_pos(cp.word_pos);
-                Chain {
-                    seed_index,
+                (
                     target,
-                    walker: Walker {
-                        index,
-                        state,
-                        counts: cp.moves.clone(),
-                        steps: cp.steps,
-                        warm: cp.warmup,
-                        rng,
-                    },
-                    log_f0: cp.log_f0,
-                }
+                    state,
+                    cp.moves.clone(),
+                    (cp.steps, cp.warmup),
+                    rng,
+                    cp.log_f0,
+                )
             }
         };
-        chains.push(chain);
+        chains.push(Chain {
+            seed_index,
+            target,
+            walker: Walker {
+                index,
+                state,
+                counts,
+                steps,
+                warm,
+                rng,
+            },
+            log_f0,
+        });
     }
     let total =
         (settings.warmup.saturating_add(settings.steps)).saturating_mul(settings.chains as u64);
