@@ -1,6 +1,7 @@
 //! The salsa reference configuration of the benchmarks (docs/performance.md): the clip
 //! knowledge base of `pairlift prepare salsa` (6,000 annotations by default) and the seed of the
-//! README's sample command (takes 60_01 / 61_01, frame 1200).
+//! README's sample command (takes 60_01 / 61_01, frame 1200). Public for `pairlift bench` and the
+//! benchmarks; not a part of the method.
 
 use anyhow::{Context, Result, bail};
 use pairlift_core::knowledge::{KnowledgeBase, Sequence};
