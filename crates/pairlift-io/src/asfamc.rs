@@ -204,182 +204,293 @@ fn three(line: usize, w: &[&str], what: &str) -> Result<[f64; 3], AsfError> {
 
 /// Parses ASF text.
 pub fn parse_asf(text: &str) -> Result<Asf, AsfError> {
-    let mut section = String::new();
-    let mut length_unit = 1.0;
-    let mut radians = false;
-    let mut root_order: Option<Vec<(bool, Axis)>> = None;
-    let mut root_axis_order = vec![Axis::X, Axis::Y, Axis::Z];
-    let mut root_orientation = [0.0; 3];
-    let mut raw: Vec<RawBone> = Vec::new();
-    let mut in_bone = false;
-    let mut hierarchy: Vec<(usize, Vec<String>)> = Vec::new();
-    let mut in_hier = false;
-    let mut saw_hier = false;
-    let mut last_line = 1;
-    for (line, w) in lines(text) {
-        last_line = line;
-        let key = w[0];
-        if let Some(s) = key.strip_prefix(':') {
-            if in_bone {
-                return Err(perr(
-                    line,
-                    format!("section :{s} inside a bone's begin/end"),
-                ));
-            }
-            section = s.to_owned();
-            in_hier = false;
-            if s == "hierarchy" {
-                saw_hier = true;
-            }
-            continue;
-        }
-        match section.as_str() {
-            "units" => match key {
-                "length" if w.len() > 1 => {
-                    length_unit = number(line, w[1], "units length")?;
-                    if length_unit <= 0.0 {
-                        return Err(perr(line, "units length must be positive"));
-                    }
-                }
-                "angle" if w.len() > 1 => match w[1] {
-                    "deg" => radians = false,
-                    "rad" => radians = true,
-                    other => {
-                        return Err(perr(
-                            line,
-                            format!("units angle {} is not deg or rad", quote(other)),
-                        ));
-                    }
-                },
-                _ => {}
-            },
-            "root" => match key {
-                "order" => {
-                    let mut ord = Vec::new();
-                    for c in &w[1..] {
-                        let u = c.to_ascii_uppercase();
-                        let ax = u.chars().nth(1).and_then(Axis::from_letter);
-                        let ch = match (u.chars().next(), ax, u.len()) {
-                            (Some('T'), Some(a), 2) => (true, a),
-                            (Some('R'), Some(a), 2) => (false, a),
-                            _ => {
-                                return Err(perr(
-                                    line,
-                                    format!("root order: {} is not TX..TZ or RX..RZ", quote(c)),
-                                ));
-                            }
-                        };
-                        if ord.contains(&ch) {
-                            return Err(perr(line, format!("root order lists {} twice", quote(c))));
-                        }
-                        ord.push(ch);
-                    }
-                    root_order = Some(ord);
-                }
-                "axis" if w.len() > 1 => root_axis_order = axis_order(line, w[1])?,
-                "orientation" => root_orientation = three(line, &w, "root orientation")?,
-                _ => {}
-            },
-            "bonedata" => match key {
-                "begin" => {
-                    if in_bone {
-                        return Err(perr(line, "`begin` inside a bone: `end` is missing"));
-                    }
-                    in_bone = true;
-                    raw.push(RawBone {
-                        line,
-                        ..Default::default()
-                    });
-                }
-                "end" => {
-                    if !in_bone {
-                        return Err(perr(line, "`end` without `begin`"));
-                    }
-                    in_bone = false;
-                }
-                _ if !in_bone => {
-                    return Err(perr(
-                        line,
-                        format!("expected `begin`, found {}", quote(key)),
-                    ));
-                }
-                "name" if w.len() > 1 => {
-                    raw.last_mut().expect("in a bone").name = Some(w[1].into())
-                }
-                "direction" => {
-                    let d = DVec3::from_array(three(line, &w, "direction")?);
-                    raw.last_mut().expect("in a bone").direction = Some(d);
-                }
-                "length" if w.len() > 1 => {
-                    let l = number(line, w[1], "length")?;
-                    if l < 0.0 {
-                        return Err(perr(line, "length must not be negative"));
-                    }
-                    raw.last_mut().expect("in a bone").length = Some(l);
-                }
-                "axis" => {
-                    let a = three(line, &w, "axis")?;
-                    let order = axis_order(line, w.get(4).copied().unwrap_or(""))?;
-                    raw.last_mut().expect("in a bone").axis = Some((a, order));
-                }
-                "dof" => {
-                    let mut dof = Vec::new();
-                    for d in &w[1..] {
-                        let a = match *d {
-                            "rx" => Axis::X,
-                            "ry" => Axis::Y,
-                            "rz" => Axis::Z,
-                            other => {
-                                return Err(perr(
-                                    line,
-                                    format!(
-                                        "dof {} is not supported (only rx, ry, rz)",
-                                        quote(other)
-                                    ),
-                                ));
-                            }
-                        };
-                        if dof.contains(&a) {
-                            return Err(perr(line, format!("dof {} listed twice", quote(d))));
-                        }
-                        dof.push(a);
-                    }
-                    raw.last_mut().expect("in a bone").dof = dof;
-                }
-                _ => {} // id, limits and their continuation lines, bodymass, cofmass
-            },
-            "hierarchy" => match key {
-                "begin" => in_hier = true,
-                "end" => in_hier = false,
-                _ if in_hier => hierarchy.push((line, w.iter().map(|s| s.to_string()).collect())),
-                _ => {
-                    return Err(perr(
-                        line,
-                        format!("expected `begin`, found {}", quote(key)),
-                    ));
-                }
-            },
-            _ => {} // :version, :name, :documentation and unknown sections
-        }
-    }
-    if in_bone {
-        return Err(perr(
-            last_line,
-            "the file ends inside a bone: `end` is missing",
-        ));
-    }
-    if !saw_hier {
-        return Err(perr(last_line, "the file has no :hierarchy section"));
-    }
-    let root_order = root_order.unwrap_or_else(|| {
+    let t = AsfText::read(text)?;
+    let root_order = t.root_order.unwrap_or_else(|| {
         [true, true, true, false, false, false]
             .into_iter()
             .zip([Axis::X, Axis::Y, Axis::Z, Axis::X, Axis::Y, Axis::Z])
             .collect()
     });
-    let angle = |v: f64| if radians { v } else { v.to_radians() };
-
     // Bones in file order, then the tree.
+    let (file_bones, names) = file_bones(t.raw, t.radians)?;
+    let parent_of = parents(&t.hierarchy, &names, file_bones.len())?;
+    let order = breadth_first(&parent_of, &file_bones, t.last_line)?;
+    let bones = in_tree_order(&order, &parent_of, &file_bones);
+    let by_name = bones
+        .iter()
+        .enumerate()
+        .map(|(i, b)| (b.name.clone(), i))
+        .collect();
+    Ok(Asf {
+        bones,
+        by_name,
+        root_order,
+        root_axis: frame(&t.root_axis_order, t.root_orientation, t.radians),
+        length_unit: t.length_unit,
+        radians: t.radians,
+    })
+}
+
+/// What an ASF's sections say, gathered line by line; the bones are checked and put in tree
+/// order afterwards.
+struct AsfText {
+    /// The section being read (`units`, `root`, `bonedata`, `hierarchy`, ...).
+    section: String,
+    length_unit: f64,
+    radians: bool,
+    root_order: Option<Vec<(bool, Axis)>>,
+    root_axis_order: Vec<Axis>,
+    root_orientation: [f64; 3],
+    raw: Vec<RawBone>,
+    in_bone: bool,
+    hierarchy: Vec<(usize, Vec<String>)>,
+    in_hier: bool,
+    saw_hier: bool,
+    last_line: usize,
+}
+
+impl AsfText {
+    /// Reads every line into its section, then checks the file did not end inside a bone and
+    /// has a hierarchy.
+    fn read(text: &str) -> Result<AsfText, AsfError> {
+        let mut t = AsfText {
+            section: String::new(),
+            length_unit: 1.0,
+            radians: false,
+            root_order: None,
+            root_axis_order: vec![Axis::X, Axis::Y, Axis::Z],
+            root_orientation: [0.0; 3],
+            raw: Vec::new(),
+            in_bone: false,
+            hierarchy: Vec::new(),
+            in_hier: false,
+            saw_hier: false,
+            last_line: 1,
+        };
+        for (line, w) in lines(text) {
+            t.last_line = line;
+            t.line(line, &w)?;
+        }
+        if t.in_bone {
+            return Err(perr(
+                t.last_line,
+                "the file ends inside a bone: `end` is missing",
+            ));
+        }
+        if !t.saw_hier {
+            return Err(perr(t.last_line, "the file has no :hierarchy section"));
+        }
+        Ok(t)
+    }
+
+    /// One line: a `:section` keyword starts a section, any other line goes to its section.
+    fn line(&mut self, line: usize, w: &[&str]) -> Result<(), AsfError> {
+        if let Some(s) = w[0].strip_prefix(':') {
+            if self.in_bone {
+                return Err(perr(
+                    line,
+                    format!("section :{s} inside a bone's begin/end"),
+                ));
+            }
+            self.section = s.to_owned();
+            self.in_hier = false;
+            if s == "hierarchy" {
+                self.saw_hier = true;
+            }
+            return Ok(());
+        }
+        match self.section.as_str() {
+            "units" => self.units(line, w),
+            "root" => self.root(line, w),
+            "bonedata" => self.bonedata(line, w),
+            "hierarchy" => self.hierarchy(line, w),
+            _ => Ok(()), // :version, :name, :documentation and unknown sections
+        }
+    }
+
+    /// A `:units` line: `length` (positive) and `angle` (deg or rad); others (mass) ignored.
+    fn units(&mut self, line: usize, w: &[&str]) -> Result<(), AsfError> {
+        match w[0] {
+            "length" if w.len() > 1 => {
+                self.length_unit = number(line, w[1], "units length")?;
+                if self.length_unit <= 0.0 {
+                    return Err(perr(line, "units length must be positive"));
+                }
+            }
+            "angle" if w.len() > 1 => match w[1] {
+                "deg" => self.radians = false,
+                "rad" => self.radians = true,
+                other => {
+                    return Err(perr(
+                        line,
+                        format!("units angle {} is not deg or rad", quote(other)),
+                    ));
+                }
+            },
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// A `:root` line: its channel `order`, its `axis` order and its `orientation`.
+    fn root(&mut self, line: usize, w: &[&str]) -> Result<(), AsfError> {
+        match w[0] {
+            "order" => self.root_order = Some(root_order(line, &w[1..])?),
+            "axis" if w.len() > 1 => self.root_axis_order = axis_order(line, w[1])?,
+            "orientation" => self.root_orientation = three(line, w, "root orientation")?,
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// A `:bonedata` line: `begin`/`end` of a bone, or one of its fields.
+    fn bonedata(&mut self, line: usize, w: &[&str]) -> Result<(), AsfError> {
+        let key = w[0];
+        match key {
+            "begin" => {
+                if self.in_bone {
+                    return Err(perr(line, "`begin` inside a bone: `end` is missing"));
+                }
+                self.in_bone = true;
+                self.raw.push(RawBone {
+                    line,
+                    ..Default::default()
+                });
+            }
+            "end" => {
+                if !self.in_bone {
+                    return Err(perr(line, "`end` without `begin`"));
+                }
+                self.in_bone = false;
+            }
+            _ if !self.in_bone => {
+                return Err(perr(
+                    line,
+                    format!("expected `begin`, found {}", quote(key)),
+                ));
+            }
+            "name" if w.len() > 1 => self.bone().name = Some(w[1].into()),
+            "direction" => {
+                let d = DVec3::from_array(three(line, w, "direction")?);
+                self.bone().direction = Some(d);
+            }
+            "length" if w.len() > 1 => {
+                let l = number(line, w[1], "length")?;
+                if l < 0.0 {
+                    return Err(perr(line, "length must not be negative"));
+                }
+                self.bone().length = Some(l);
+            }
+            "axis" => {
+                let a = three(line, w, "axis")?;
+                let order = axis_order(line, w.get(4).copied().unwrap_or(""))?;
+                self.bone().axis = Some((a, order));
+            }
+            "dof" => self.bone().dof = dof(line, &w[1..])?,
+            _ => {} // id, limits and their continuation lines, bodymass, cofmass
+        }
+        Ok(())
+    }
+
+    /// The bone being read (between `begin` and `end`).
+    fn bone(&mut self) -> &mut RawBone {
+        self.raw.last_mut().expect("in a bone")
+    }
+
+    /// A `:hierarchy` line: `begin`, `end`, or a parent and its children between them.
+    fn hierarchy(&mut self, line: usize, w: &[&str]) -> Result<(), AsfError> {
+        match w[0] {
+            "begin" => self.in_hier = true,
+            "end" => self.in_hier = false,
+            _ if self.in_hier => self
+                .hierarchy
+                .push((line, w.iter().map(|s| s.to_string()).collect())),
+            key => {
+                return Err(perr(
+                    line,
+                    format!("expected `begin`, found {}", quote(key)),
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The root's channels (`order TX TY TZ RX RY RZ`): each a translation or rotation about an
+/// axis, none twice.
+fn root_order(line: usize, words: &[&str]) -> Result<Vec<(bool, Axis)>, AsfError> {
+    channels(
+        line,
+        words,
+        |c| {
+            let u = c.to_ascii_uppercase();
+            let ax = u.chars().nth(1).and_then(Axis::from_letter);
+            match (u.chars().next(), ax, u.len()) {
+                (Some('T'), Some(a), 2) => Some((true, a)),
+                (Some('R'), Some(a), 2) => Some((false, a)),
+                _ => None,
+            }
+        },
+        |q| format!("root order: {q} is not TX..TZ or RX..RZ"),
+        |q| format!("root order lists {q} twice"),
+    )
+}
+
+/// A bone's rotation channels (`dof rx ry rz`): rotations only, none twice.
+fn dof(line: usize, words: &[&str]) -> Result<Vec<Axis>, AsfError> {
+    channels(
+        line,
+        words,
+        |d| match d {
+            "rx" => Some(Axis::X),
+            "ry" => Some(Axis::Y),
+            "rz" => Some(Axis::Z),
+            _ => None,
+        },
+        |q| format!("dof {q} is not supported (only rx, ry, rz)"),
+        |q| format!("dof {q} listed twice"),
+    )
+}
+
+/// Channels, one a word as `channel` reads it, none twice; `unknown` and `twice` word the
+/// error about a word (given quoted) that is not a channel or repeats one.
+fn channels<T: PartialEq>(
+    line: usize,
+    words: &[&str],
+    channel: impl Fn(&str) -> Option<T>,
+    unknown: impl Fn(String) -> String,
+    twice: impl Fn(String) -> String,
+) -> Result<Vec<T>, AsfError> {
+    let mut out = Vec::new();
+    for w in words {
+        let c = channel(w).ok_or_else(|| perr(line, unknown(quote(w))))?;
+        if out.contains(&c) {
+            return Err(perr(line, twice(quote(w))));
+        }
+        out.push(c);
+    }
+    Ok(out)
+}
+
+/// The frame of three angles (`axis`, `orientation`; degrees unless `radians`) turned in `order`.
+fn frame(order: &[Axis], angles: [f64; 3], radians: bool) -> DMat3 {
+    let angle = |v: f64| if radians { v } else { v.to_radians() };
+    // The three numbers are the angles about x, y and z; the order says which turns first.
+    rotation(
+        order,
+        &order
+            .iter()
+            .map(|&ax| angle(angles[ax as usize]))
+            .collect::<Vec<_>>(),
+    )
+}
+
+/// The bones in file order, checked (a name not `root` nor taken, a direction not zero, a
+/// length), with each name's index; their parents are set from the hierarchy later.
+fn file_bones(
+    raw: Vec<RawBone>,
+    radians: bool,
+) -> Result<(Vec<Bone>, HashMap<String, usize>), AsfError> {
     let mut names: HashMap<String, usize> = HashMap::new();
     let mut file_bones = Vec::with_capacity(raw.len());
     for r in raw {
@@ -406,27 +517,28 @@ pub fn parse_asf(text: &str) -> Result<Asf, AsfError> {
         let (a, order) = r
             .axis
             .unwrap_or(([0.0; 3], vec![Axis::X, Axis::Y, Axis::Z]));
-        // The three numbers are the angles about x, y and z; the order says which turns first.
-        let c = rotation(
-            &order,
-            &order
-                .iter()
-                .map(|&ax| angle(a[ax as usize]))
-                .collect::<Vec<_>>(),
-        );
         names.insert(name.clone(), file_bones.len());
         file_bones.push(Bone {
             name,
             parent: None,
             direction: direction / n,
             length,
-            axis: c,
+            axis: frame(&order, a, radians),
             dof: r.dof,
         });
     }
-    // Parent of each bone in file order: None unassigned, Some(None) the root.
-    let mut parent_of: Vec<Option<Option<usize>>> = vec![None; file_bones.len()];
-    for (line, w) in &hierarchy {
+    Ok((file_bones, names))
+}
+
+/// Parent of each of `count` bones in file order from the hierarchy's lines: None unassigned,
+/// Some(None) the root.
+fn parents(
+    hierarchy: &[(usize, Vec<String>)],
+    names: &HashMap<String, usize>,
+    count: usize,
+) -> Result<Vec<Option<Option<usize>>>, AsfError> {
+    let mut parent_of: Vec<Option<Option<usize>>> = vec![None; count];
+    for (line, w) in hierarchy {
         let p =
             match w[0].as_str() {
                 "root" => None,
@@ -447,6 +559,16 @@ pub fn parse_asf(text: &str) -> Result<Asf, AsfError> {
             parent_of[ci] = Some(p);
         }
     }
+    Ok(parent_of)
+}
+
+/// The file-order indices of the bones breadth first from the root: an error names the first
+/// bone the root does not reach.
+fn breadth_first(
+    parent_of: &[Option<Option<usize>>],
+    file_bones: &[Bone],
+    last_line: usize,
+) -> Result<Vec<usize>, AsfError> {
     // Breadth first from the root: parents before children, cycles and orphans left out.
     let mut children: HashMap<Option<usize>, Vec<usize>> = HashMap::new();
     for (i, q) in parent_of.iter().enumerate() {
@@ -474,36 +596,26 @@ pub fn parse_asf(text: &str) -> Result<Asf, AsfError> {
             ),
         ));
     }
+    Ok(order)
+}
+
+/// The bones in `order` (file-order indices), each parent given as its index in that order.
+fn in_tree_order(
+    order: &[usize],
+    parent_of: &[Option<Option<usize>>],
+    file_bones: &[Bone],
+) -> Vec<Bone> {
     let mut new_index = vec![0; file_bones.len()];
     for (k, &i) in order.iter().enumerate() {
         new_index[i] = k;
     }
-    let bones: Vec<Bone> = order
+    order
         .iter()
         .map(|&i| Bone {
             parent: parent_of[i].flatten().map(|p| new_index[p]),
             ..file_bones[i].clone()
         })
-        .collect();
-    let by_name = bones
-        .iter()
-        .enumerate()
-        .map(|(i, b)| (b.name.clone(), i))
-        .collect();
-    Ok(Asf {
-        bones,
-        by_name,
-        root_order,
-        root_axis: rotation(
-            &root_axis_order,
-            &root_axis_order
-                .iter()
-                .map(|&ax| angle(root_orientation[ax as usize]))
-                .collect::<Vec<_>>(),
-        ),
-        length_unit,
-        radians,
-    })
+        .collect()
 }
 
 impl Asf {
