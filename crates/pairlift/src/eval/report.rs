@@ -225,6 +225,22 @@ fn ordering(p: &ProtocolResult, n: usize) -> String {
 pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -> String {
     let mut s = String::new();
     let w = &mut s;
+    head_section(w, r, machine, revision);
+    setup_section(w, r);
+    coverage_section(w, r);
+    gap_section(w, r);
+    plausibility_section(w, r);
+    proposal_section(w, r);
+    runs_section(w, r);
+    pictures_section(w, r);
+    if let Some(n) = notes {
+        let _ = writeln!(w, "## Discussion\n\n{}", n.trim_end());
+    }
+    s
+}
+
+/// The title, how to regenerate the report, and what made it (version, revision, machine, time).
+fn head_section(w: &mut String, r: &Results, machine: &str, revision: &str) {
     let _ = writeln!(w, "# Salsa evaluation: coverage, plausibility, ablation\n");
     let _ = writeln!(w, "Regenerate with:\n\n```\n{}\n```\n", r.command);
     if r.quick {
@@ -245,6 +261,10 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
         env!("CARGO_PKG_VERSION"),
         r.seconds
     );
+}
+
+/// The sampler's settings (paper sec. 6) and each protocol's knowledge base and ground truth.
+fn setup_section(w: &mut String, r: &Results) {
     let _ = writeln!(
         w,
         "Setup (paper sec. 6): every chain starts from salsa take {} frame {}. {} chains a density, \
@@ -276,54 +296,69 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
         );
     }
     let _ = writeln!(w);
+}
 
+/// A table's head and rule: the leading columns, then one column a metric and sample count.
+fn metric_table_head(w: &mut String, head: &str, rule: &str, at: &[usize]) {
+    let mut head = head.to_string();
+    let mut rule = rule.to_string();
+    for m in METRICS {
+        for n in at {
+            let _ = write!(head, " {m} {} |", count(*n));
+            rule.push_str("---:|");
+        }
+    }
+    let _ = writeln!(w, "{head}\n{rule}");
+}
+
+/// Coverage (eq. 13) of each protocol's references and runs, the ordering, and its pictures.
+fn coverage_section(w: &mut String, r: &Results) {
     let _ = writeln!(
         w,
         "## Coverage (eq. 13: mean distance from each ground-truth pair to its nearest sample; lower is better)\n"
     );
     for p in &r.protocols {
-        let _ = writeln!(w, "### {} protocol\n", p.name);
-        let mut head = "| density |".to_string();
-        let mut rule = "|---|".to_string();
-        for m in METRICS {
-            for n in &r.at {
-                let _ = write!(head, " {m} {} |", count(*n));
-                rule.push_str("---:|");
-            }
-        }
-        let _ = writeln!(w, "{head}\n{rule}");
-        for (label, refs) in [
-            ("*the seed alone*", &p.seed_coverage),
-            ("*oracle set (perfect lifting)*", &p.oracle_coverage),
-        ] {
-            let mut row = format!("| {label} |");
-            for m in METRICS {
-                let c = of(refs, m).unwrap_or(f64::NAN);
-                for _ in &r.at {
-                    let _ = write!(row, " {} |", f(c));
-                }
-            }
-            let _ = writeln!(w, "{row}");
-        }
-        for run in &p.runs {
-            let mut row = format!("| {} |", run.density.label);
-            for m in METRICS {
-                for n in &r.at {
-                    let _ = write!(row, " {} |", f(run.at(m, *n)));
-                }
-            }
-            let _ = writeln!(w, "{row}");
-        }
-        let _ = writeln!(w);
-        if let Some(n) = r.at.last() {
-            let _ = writeln!(w, "{}", ordering(p, *n));
-        }
+        coverage_table(w, r, p);
     }
     for (caption, file) in r.pictures.iter().filter(|p| p.1.contains("coverage")) {
         let _ = writeln!(w, "![{caption}]({file})\n\n*{caption}.*\n");
     }
-    gap_section(w, r);
+}
 
+/// One protocol's coverage table (the seed and the oracle set first), then which density is best.
+fn coverage_table(w: &mut String, r: &Results, p: &ProtocolResult) {
+    let _ = writeln!(w, "### {} protocol\n", p.name);
+    metric_table_head(w, "| density |", "|---|", &r.at);
+    for (label, refs) in [
+        ("*the seed alone*", &p.seed_coverage),
+        ("*oracle set (perfect lifting)*", &p.oracle_coverage),
+    ] {
+        let mut row = format!("| {label} |");
+        for m in METRICS {
+            let c = of(refs, m).unwrap_or(f64::NAN);
+            for _ in &r.at {
+                let _ = write!(row, " {} |", f(c));
+            }
+        }
+        let _ = writeln!(w, "{row}");
+    }
+    for run in &p.runs {
+        let mut row = format!("| {} |", run.density.label);
+        for m in METRICS {
+            for n in &r.at {
+                let _ = write!(row, " {} |", f(run.at(m, *n)));
+            }
+        }
+        let _ = writeln!(w, "{row}");
+    }
+    let _ = writeln!(w);
+    if let Some(n) = r.at.last() {
+        let _ = writeln!(w, "{}", ordering(p, *n));
+    }
+}
+
+/// Plausibility: the best d_I of each run's samples to the annotations, the ground truth's first.
+fn plausibility_section(w: &mut String, r: &Results) {
     let _ = writeln!(
         w,
         "## Plausibility (best d_I of a run's samples to the annotations; lower is more plausible)\n\n\
@@ -359,44 +394,51 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
         }
     }
     let _ = writeln!(w);
+}
 
-    if let Some(p) = r.protocols.first() {
-        let n = r.at.last().copied().unwrap_or(r.samples);
+/// The ablation (paper Figs. 6-7): velocity-biased vs unbiased proposal in the first protocol.
+fn proposal_section(w: &mut String, r: &Results) {
+    let Some(p) = r.protocols.first() else {
+        return;
+    };
+    let n = r.at.last().copied().unwrap_or(r.samples);
+    let _ = writeln!(
+        w,
+        "## Velocity-biased vs unbiased proposal (paper Figs. 6-7; {} protocol, interaction coordinates)\n",
+        p.name
+    );
+    let _ = writeln!(
+        w,
+        "| proposal | acceptance | D_C from the seed, mean / max (m) | plausibility mean | D_I3 {n} | D_C {n} | D_S {n} |\n|---|---:|---:|---:|---:|---:|---:|",
+        n = count(n)
+    );
+    for run in p
+        .runs
+        .iter()
+        .filter(|r| r.density.dissimilarity == Some(DissimilarityKind::InteractionCoordinates))
+    {
         let _ = writeln!(
             w,
-            "## Velocity-biased vs unbiased proposal (paper Figs. 6-7; {} protocol, interaction coordinates)\n",
-            p.name
+            "| {} | {:.3} | {:.3} / {:.3} | {} | {} | {} | {} |",
+            if run.density.velocity {
+                "velocity-biased (eq. 12, scale 0.1)"
+            } else {
+                "unbiased Gaussian"
+            },
+            run.acceptance,
+            run.spread.0,
+            run.spread.1,
+            f(run.plausibility.0),
+            f(run.at("D_I3", n)),
+            f(run.at("D_C", n)),
+            f(run.at("D_S", n))
         );
-        let _ = writeln!(
-            w,
-            "| proposal | acceptance | D_C from the seed, mean / max (m) | plausibility mean | D_I3 {n} | D_C {n} | D_S {n} |\n|---|---:|---:|---:|---:|---:|---:|",
-            n = count(n)
-        );
-        for run in p
-            .runs
-            .iter()
-            .filter(|r| r.density.dissimilarity == Some(DissimilarityKind::InteractionCoordinates))
-        {
-            let _ = writeln!(
-                w,
-                "| {} | {:.3} | {:.3} / {:.3} | {} | {} | {} | {} |",
-                if run.density.velocity {
-                    "velocity-biased (eq. 12, scale 0.1)"
-                } else {
-                    "unbiased Gaussian"
-                },
-                run.acceptance,
-                run.spread.0,
-                run.spread.1,
-                f(run.plausibility.0),
-                f(run.at("D_I3", n)),
-                f(run.at("D_C", n)),
-                f(run.at("D_S", n))
-            );
-        }
-        let _ = writeln!(w);
     }
+    let _ = writeln!(w);
+}
 
+/// Each run's cost and convergence: wall time, speed, acceptance, spread, R-hat, ESS.
+fn runs_section(w: &mut String, r: &Results) {
     let _ = writeln!(w, "## Runs\n");
     let _ = writeln!(
         w,
@@ -420,7 +462,10 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
         }
     }
     let _ = writeln!(w);
+}
 
+/// The pictures other than coverage's, after how the MDS embedding is made.
+fn pictures_section(w: &mut String, r: &Results) {
     let _ = writeln!(
         w,
         "## Pictures\n\nMDS: classical MDS of the symmetrised D_I3 between {} ground-truth pairs, {} samples \
@@ -433,10 +478,6 @@ pub fn render(r: &Results, machine: &str, revision: &str, notes: Option<&str>) -
     for (caption, file) in r.pictures.iter().filter(|p| !p.1.contains("coverage")) {
         let _ = writeln!(w, "![{caption}]({file})\n\n*{caption}.*\n");
     }
-    if let Some(n) = notes {
-        let _ = writeln!(w, "## Discussion\n\n{}", n.trim_end());
-    }
-    s
 }
 
 /// The gap closed (SPEC 8) of every run, with how its interval is made.
@@ -465,15 +506,7 @@ fn gap_section(w: &mut String, r: &Results) {
         r.bootstrap,
         r.protocols.first().map(|p| p.ground_truth).unwrap_or(0)
     );
-    let mut head = "| protocol | density |".to_string();
-    let mut rule = "|---|---|".to_string();
-    for m in METRICS {
-        for n in &r.at {
-            let _ = write!(head, " {m} {} |", count(*n));
-            rule.push_str("---:|");
-        }
-    }
-    let _ = writeln!(w, "{head}\n{rule}");
+    metric_table_head(w, "| protocol | density |", "|---|---|", &r.at);
     for p in &r.protocols {
         for (label, refs) in [
             ("*the seed alone*", &p.seed_gap),
