@@ -2,16 +2,18 @@
 //! `pairlift lift bench`: retrieval speed and recall@1 against brute force.
 
 use anyhow::{Context, Result, bail};
-use pairlift::explain::{ExplainScratch, ExplainSettings, build_index, explain};
+use pairlift::explain::{Database, ExplainScratch, ExplainSettings, build_index, explain};
 use pairlift::reference::{ClipSettings, close, salsa_clips};
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::interaction::Ic;
-use pairlift_core::knowledge::{KnowledgeBase, pixels_to_camera};
+use pairlift_core::knowledge::{Frame, KnowledgeBase, pixels_to_camera};
 use pairlift_core::lift::{LiftSettings, lift};
 use pairlift_core::likelihood::{Candidates, Likelihood};
 use pairlift_core::pose::{NP, Params, bone_offset, fk, ik};
+use pairlift_core::prior::{Anatomical, PhysicalPrior};
 use pairlift_core::retrieval::{
-    BuildSettings, Index, Sample, Scratch, SearchSettings, ViewSetSpec, brute_force, refine_view,
+    BuildSettings, Hit, Index, Sample, Scratch, SearchSettings, ViewSetSpec, brute_force,
+    refine_view,
 };
 use pairlift_core::sampler::run::{Density, SampleSettings, Session, VecSink, run as sample_run};
 use pairlift_core::skeleton::{NJ, NJ2, PosePair};
@@ -193,10 +195,7 @@ fn median(x: &[f64]) -> f64 {
 }
 
 /// Whether an index's top hit is brute force's best (same d_I), and its d_I excess over it.
-fn compare(
-    got: Option<&pairlift_core::retrieval::Hit>,
-    best: Option<&pairlift_core::retrieval::Hit>,
-) -> (bool, f64) {
+fn compare(got: Option<&Hit>, best: Option<&Hit>) -> (bool, f64) {
     match (got, best) {
         (Some(h), Some(b)) => (
             h.d_i <= b.d_i * (1.0 + 1e-12),
@@ -276,10 +275,10 @@ fn d_i_front(p: &PosePair, query: &Ic) -> f64 {
 }
 
 /// A retrieval database made of pose-pairs (the ground-truth floors).
-fn pairs_index(pairs: &[PosePair], views: ViewSetSpec) -> Result<(Vec<Sample>, Index)> {
+fn pairs_index(pairs: &[PosePair], views: ViewSetSpec) -> Result<Database> {
     let samples: Vec<Sample> = pairs.iter().map(to_sample).collect();
     let index = index_over(&samples, views)?;
-    Ok((samples, index))
+    Ok(Database { samples, index })
 }
 
 /// The index of samples under views, the other settings the defaults.
@@ -295,13 +294,8 @@ fn index_over(samples: &[Sample], views: ViewSetSpec) -> Result<Index> {
 const REFINE: usize = 4;
 
 /// The top-1 explanation of a query as `pairlift lift` gives it: PA-MPJPE errors and d_I.
-fn top1(
-    g: &PosePair,
-    samples: &[Sample],
-    index: &Index,
-    q: &Ic,
-    buf: &mut ExplainScratch,
-) -> ((f64, f64), f64) {
+fn top1(g: &PosePair, db: &Database, q: &Ic, buf: &mut ExplainScratch) -> ((f64, f64), f64) {
+    let (samples, index) = (&db.samples, &db.index);
     let wanted = ExplainSettings {
         top: 1,
         min_dc: 0.0,
@@ -314,33 +308,107 @@ fn top1(
     })
 }
 
+/// Runs the held-out evaluation: knowledge base and seeds, the sampling run and its index, the
+/// test set, each method's results per frame, then the report, results.json and stdout.
 pub fn run(a: Args) -> Result<()> {
     if let Some(p) = &a.report {
         crate::cli::output::check_report("--report", p)?;
     }
     let t0 = Instant::now();
-    let q = a.quick;
-    let clips = a.clips.unwrap_or(if q { 15 } else { 75 });
-    let steps = a.steps.unwrap_or(if q { 150 } else { 750 });
-    let n_chains = a.chains.unwrap_or(if q { 4 } else { 8 });
-    let n_test = a.test.unwrap_or(if q { 20 } else { 200 });
-    let views = ViewSetSpec {
-        count: a.views.unwrap_or(if q { 16 } else { 64 }),
-        ..ViewSetSpec::default()
-    };
-    if clips == 0 || steps == 0 || n_test == 0 || n_chains == 0 || views.count == 0 {
-        bail!("--clips, --steps, --chains, --test and --views must be at least 1");
-    }
+    let sizes = Sizes::of(&a)?;
     let takes = takes(&a.split.data, &a.split.kb_takes, &a.split.test_takes)?;
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let prep = prepare(&a, &sizes, &takes, t0)?;
+    let sampled = sample(&a, &sizes, &prep)?;
+    let test = test_set(&a, &takes, &sizes, &sampled)?;
 
+    let t_eval = Instant::now();
+    let results = Scorer {
+        test: &test,
+        db: &sampled.db,
+        prior: &prep.prior,
+        seed: a.split.seed,
+        n_unique: sampled.n_unique,
+    }
+    .all();
+    let eval_secs = t_eval.elapsed().as_secs_f64();
+
+    let cols = columns(&results);
+    let report = Report {
+        a: &a,
+        sizes: &sizes,
+        prep: &prep,
+        sampled: &sampled,
+        tests: test.queries.len(),
+        cols: &cols,
+        results: &results,
+        eval_secs,
+        total: t0.elapsed().as_secs_f64(),
+    };
+    let (md, sweep_json) = report.markdown();
+    if let Some(p) = &a.report {
+        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        }
+        write_atomic(p, md.as_bytes())?;
+    }
+    write_atomic(
+        &a.out.join("results.json"),
+        serde_json::to_string_pretty(&report.results_json(sweep_json))?.as_bytes(),
+    )?;
+    print!("{md}");
+    Ok(())
+}
+
+/// An evaluation's sizes: the flags, or their defaults (smaller with `--quick`).
+struct Sizes {
+    clips: usize,
+    steps: u64,
+    chains: usize,
+    test: usize,
+    views: ViewSetSpec,
+}
+
+impl Sizes {
+    /// The sizes `a` asks for; an error unless each is at least 1.
+    fn of(a: &Args) -> Result<Sizes> {
+        let q = a.quick;
+        let s = Sizes {
+            clips: a.clips.unwrap_or(if q { 15 } else { 75 }),
+            steps: a.steps.unwrap_or(if q { 150 } else { 750 }),
+            chains: a.chains.unwrap_or(if q { 4 } else { 8 }),
+            test: a.test.unwrap_or(if q { 20 } else { 200 }),
+            views: ViewSetSpec {
+                count: a.views.unwrap_or(if q { 16 } else { 64 }),
+                ..ViewSetSpec::default()
+            },
+        };
+        if s.clips == 0 || s.steps == 0 || s.test == 0 || s.chains == 0 || s.views.count == 0 {
+            bail!("--clips, --steps, --chains, --test and --views must be at least 1");
+        }
+        Ok(s)
+    }
+}
+
+/// The knowledge base of the knowledge-base takes, the prior, and the chains' seeds.
+struct Prepared {
+    kb: KnowledgeBase,
+    prior: PhysicalPrior<Anatomical>,
+    seeds: Vec<Params>,
+    /// How many annotations were lifted to choose the seeds from.
+    tried: usize,
+}
+
+/// Builds the knowledge base from clips of the knowledge-base takes (written to
+/// `out/annotations.json`) and lifts the chains' seeds from its annotations.
+fn prepare(a: &Args, sizes: &Sizes, takes: &[Take], t0: Instant) -> Result<Prepared> {
     // Knowledge base and seed from the knowledge-base takes.
     let cs = ClipSettings {
-        clips,
+        clips: sizes.clips,
         seed: a.split.seed,
         ..ClipSettings::default()
     };
-    let (seqs, _, _) = salsa_clips(&takes, &a.split.kb_takes, &cs)?;
+    let (seqs, _, _) = salsa_clips(takes, &a.split.kb_takes, &cs)?;
     write_atomic(
         &a.out.join("annotations.json"),
         annotations_json(&seqs).as_bytes(),
@@ -348,19 +416,7 @@ pub fn run(a: Args) -> Result<()> {
     let kb = KnowledgeBase::new(&seqs)?;
     let prior = pairlift::default_prior();
     let frames: Vec<_> = seqs.iter().flat_map(|s| &s.frames).collect();
-    // Seeds: the `n_chains` best valid lifts (lowest energy) of annotations spread over the
-    // knowledge base, one a chain.
-    let tried = (4 * n_chains).max(20).min(frames.len());
-    let mut lifted: Vec<_> = (0..tried)
-        .map(|k| pixels_to_camera(&frames[k * frames.len() / tried].persons))
-        .filter_map(|pts| lift(&pts, &prior, &LiftSettings::default()).ok())
-        .collect();
-    lifted.sort_by(|x, y| x.energy.1.total_cmp(&y.energy.1));
-    let seeds: Vec<Params> = lifted
-        .iter()
-        .take(n_chains)
-        .map(|l| pairlift_core::pose::gauge_params(&l.pair))
-        .collect();
+    let (seeds, tried) = seeds(&frames, &prior, sizes.chains);
     if seeds.is_empty() {
         bail!("no knowledge-base annotation lifts to a valid seed");
     }
@@ -370,13 +426,54 @@ pub fn run(a: Args) -> Result<()> {
         seeds.len(),
         t0.elapsed().as_secs_f64()
     );
+    Ok(Prepared {
+        kb,
+        prior,
+        seeds,
+        tried,
+    })
+}
 
+/// The chains' seeds from the knowledge base's annotations, and how many were tried.
+fn seeds(
+    frames: &[&Frame],
+    prior: &PhysicalPrior<Anatomical>,
+    n_chains: usize,
+) -> (Vec<Params>, usize) {
+    // Seeds: the `n_chains` best valid lifts (lowest energy) of annotations spread over the
+    // knowledge base, one a chain.
+    let tried = (4 * n_chains).max(20).min(frames.len());
+    let mut lifted: Vec<_> = (0..tried)
+        .map(|k| pixels_to_camera(&frames[k * frames.len() / tried].persons))
+        .filter_map(|pts| lift(&pts, prior, &LiftSettings::default()).ok())
+        .collect();
+    lifted.sort_by(|x, y| x.energy.1.total_cmp(&y.energy.1));
+    let seeds = lifted
+        .iter()
+        .take(n_chains)
+        .map(|l| pairlift_core::pose::gauge_params(&l.pair))
+        .collect();
+    (seeds, tried)
+}
+
+/// The sampling run, written as a run folder, and its retrieval index.
+struct Sampled {
+    db: Database,
+    sample_secs: f64,
+    build_secs: f64,
+    /// The run's distinct samples (the index's entries over its views).
+    n_unique: usize,
+}
+
+/// Samples the chains from the seeds, writes them as the run folder `out/run` and builds its
+/// index there.
+fn sample(a: &Args, sizes: &Sizes, prep: &Prepared) -> Result<Sampled> {
     // The sampling run, written as a run folder, and its index.
-    let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
-    let likelihood = Likelihood::new(&kb, Candidates::Exact);
+    let kde = ViewKde::new(prep.kb.views(), SIGMA_V).context("no views")?;
+    let likelihood = Likelihood::new(&prep.kb, Candidates::Exact);
     let settings = SampleSettings {
-        chains: n_chains,
-        steps,
+        chains: sizes.chains,
+        steps: sizes.steps,
         seed: a.split.seed,
         ..SampleSettings::default()
     };
@@ -385,11 +482,11 @@ pub fn run(a: Args) -> Result<()> {
     let t_sample = Instant::now();
     let chains = sample_run(
         &Density {
-            prior: &prior,
+            prior: &prep.prior,
             likelihood: &likelihood,
             kde: &kde,
         },
-        &seeds,
+        &prep.seeds,
         &settings,
         Session {
             resume: None,
@@ -400,107 +497,202 @@ pub fn run(a: Args) -> Result<()> {
     )?;
     let sample_secs = t_sample.elapsed().as_secs_f64();
     let run_dir = a.out.join("run");
-    if run_dir.join("run.json").is_file() {
-        std::fs::remove_dir_all(&run_dir)
-            .with_context(|| format!("removing the old {}", run_dir.display()))?;
-    }
-    let mut folder = RunFolder::create(&run_dir)?;
-    folder.append(&sink.records)?;
-    folder.commit(&[])?;
-    folder.write_run_json(
-        &json!({"pairlift": env!("CARGO_PKG_VERSION"), "made_by": "pairlift lift eval",
-        "settings": {"chains": n_chains, "steps": steps, "seed": a.split.seed}, "chains": chains}),
-    )?;
-    drop(folder);
+    let run_json = json!({"pairlift": env!("CARGO_PKG_VERSION"), "made_by": "pairlift lift eval",
+        "settings": {"chains": sizes.chains, "steps": sizes.steps, "seed": a.split.seed}, "chains": chains});
+    write_run_folder(&run_dir, &sink, &run_json)?;
     let (db, build_secs) = build_index(
         &run_dir,
         &BuildSettings {
-            views,
+            views: sizes.views,
             ..BuildSettings::default()
         },
     )?;
-    let n_unique = db.index.len() / views.count;
+    let n_unique = db.index.len() / sizes.views.count;
     eprintln!(
         "run: {} samples ({} distinct) in {sample_secs:.1}s; index {} entries in {build_secs:.1}s",
         db.samples.len(),
         n_unique,
         db.index.len()
     );
+    Ok(Sampled {
+        db,
+        sample_secs,
+        build_secs,
+        n_unique,
+    })
+}
 
+/// Writes the sink's records as the run folder `run_dir` with `run_json`, replacing an old run
+/// there.
+fn write_run_folder(run_dir: &Path, sink: &VecSink, run_json: &serde_json::Value) -> Result<()> {
+    if run_dir.join("run.json").is_file() {
+        std::fs::remove_dir_all(run_dir)
+            .with_context(|| format!("removing the old {}", run_dir.display()))?;
+    }
+    let mut folder = RunFolder::create(run_dir)?;
+    folder.append(&sink.records)?;
+    folder.commit(&[])?;
+    folder.write_run_json(run_json)?;
+    Ok(())
+}
+
+/// The held-out test frames with their queries, and what the run is measured against.
+struct TestSet {
+    pairs: Vec<PosePair>,
+    queries: Vec<([glam::DVec2; NJ2], Ic)>,
+    /// (d): the test pairs themselves.
+    self_db: Database,
+    /// (d'): held-in mocap, as many pairs as the run has distinct samples.
+    held_in_db: Database,
+    /// The run's distinct samples, for the oracle (c*).
+    unique: Vec<PosePair>,
+}
+
+/// Close frames of the test takes under realistic views, the ground-truth databases (the test
+/// pairs, held-in mocap) and the run's distinct samples.
+fn test_set(a: &Args, takes: &[Take], sizes: &Sizes, sampled: &Sampled) -> Result<TestSet> {
     // Held-out test frames and the ground-truth databases.
-    let test_pairs = close_frames(&takes, &a.split.test_takes, n_test);
-    let test = queries(&test_pairs, a.split.seed ^ 0x7e57);
-    let (self_samples, self_index) = pairs_index(&test_pairs, views)?;
-    let held_in_pairs = close_frames(&takes, &a.split.kb_takes, n_unique.max(1));
-    let (held_samples, held_index) = pairs_index(&held_in_pairs, views)?;
-    let unique: Vec<PosePair> = (0..db.samples.len())
-        .filter(|&s| s == 0 || db.samples[s] != db.samples[s - 1])
-        .map(|s| PosePair::from_stored(&db.samples[s]))
+    let pairs = close_frames(takes, &a.split.test_takes, sizes.test);
+    let queries = queries(&pairs, a.split.seed ^ 0x7e57);
+    let self_db = pairs_index(&pairs, sizes.views)?;
+    let held_in_pairs = close_frames(takes, &a.split.kb_takes, sampled.n_unique.max(1));
+    let held_in_db = pairs_index(&held_in_pairs, sizes.views)?;
+    let samples = &sampled.db.samples;
+    let unique: Vec<PosePair> = (0..samples.len())
+        .filter(|&s| s == 0 || samples[s] != samples[s - 1])
+        .map(|s| PosePair::from_stored(&samples[s]))
         .collect();
+    Ok(TestSet {
+        pairs,
+        queries,
+        self_db,
+        held_in_db,
+        unique,
+    })
+}
 
-    let t_eval = Instant::now();
-    let results: Vec<FrameResult> = (0..test.len())
-        .into_par_iter()
-        .map_init(
-            || (ExplainScratch::default(), (Scratch::default(), Vec::new())),
-            |(ex, buf), k| {
-                let g = &test_pairs[k];
-                let (pts, query) = &test[k];
-                let lifted = lift(pts, &prior, &LiftSettings::default()).ok();
-                let lift = lifted
-                    .as_ref()
-                    .map(|l| (errors(g, &l.pair), d_i_front(&l.pair, query)));
-                let naive = lifted.as_ref().and_then(|l| {
-                    let mut rng = ChaCha8Rng::seed_from_u64(a.split.seed.wrapping_add(k as u64));
-                    let cloud = perturb(&l.pair, n_unique.max(1), &mut rng);
-                    brute_force(&cloud, db.index.views(), query).map(|h| {
-                        let (_, d) = refine_view(&cloud[h.sample], db.index.views()[h.view], query);
-                        (errors(g, &PosePair::from_stored(&cloud[h.sample])), d)
-                    })
-                });
-                let run = top1(g, &db.samples, &db.index, query, ex);
-                let oracle = unique
-                    .iter()
-                    .map(|s| errors(g, s))
-                    .min_by(|x, y| x.0.total_cmp(&y.0))
-                    .unwrap_or((f64::NAN, f64::NAN));
-                let self_gt = top1(g, &self_samples, &self_index, query, ex);
-                let held_in = top1(g, &held_samples, &held_index, query, ex);
-                let tb = Instant::now();
-                let bf = brute_force(&db.samples, db.index.views(), query);
-                let brute_secs = tb.elapsed().as_secs_f64();
-                let sweep = SWEEP
-                    .iter()
-                    .map(|&c| {
-                        let s = SearchSettings {
-                            shortlist: c,
-                            ..SearchSettings::default()
-                        };
-                        let t = Instant::now();
-                        db.index
-                            .search(&db.samples, query, &s, &mut buf.0, &mut buf.1);
-                        let secs = t.elapsed().as_secs_f64();
-                        let (hit, excess) = compare(buf.1.first(), bf.as_ref());
-                        (hit, secs, excess)
-                    })
-                    .collect();
-                FrameResult {
-                    lift,
-                    naive,
-                    run,
-                    oracle,
-                    self_gt,
-                    held_in,
-                    sweep,
-                    brute_secs,
-                }
-            },
-        )
-        .collect();
-    let eval_secs = t_eval.elapsed().as_secs_f64();
+/// What scoring a test frame needs: the test set, the run's database and the prior.
+struct Scorer<'a> {
+    test: &'a TestSet,
+    db: &'a Database,
+    prior: &'a PhysicalPrior<Anatomical>,
+    /// Seed of (b)'s perturbations (plus the frame's index).
+    seed: u64,
+    /// (b)'s pose-pairs a frame: as many as the run has distinct samples.
+    n_unique: usize,
+}
 
+impl Scorer<'_> {
+    /// Every test frame's results, in parallel with scratch buffers a thread.
+    fn all(&self) -> Vec<FrameResult> {
+        (0..self.test.queries.len())
+            .into_par_iter()
+            .map_init(
+                || (ExplainScratch::default(), (Scratch::default(), Vec::new())),
+                |(ex, buf), k| self.frame(k, ex, buf),
+            )
+            .collect()
+    }
+
+    /// Test frame `k` by each method, brute force's time and the index's shortlist sweep.
+    fn frame(
+        &self,
+        k: usize,
+        ex: &mut ExplainScratch,
+        buf: &mut (Scratch, Vec<Hit>),
+    ) -> FrameResult {
+        let g = &self.test.pairs[k];
+        let (pts, query) = &self.test.queries[k];
+        let lifted = lift(pts, self.prior, &LiftSettings::default()).ok();
+        let lift = lifted
+            .as_ref()
+            .map(|l| (errors(g, &l.pair), d_i_front(&l.pair, query)));
+        let naive = lifted
+            .as_ref()
+            .and_then(|l| self.naive(k, g, &l.pair, query));
+        let run = top1(g, self.db, query, ex);
+        let oracle = self
+            .test
+            .unique
+            .iter()
+            .map(|s| errors(g, s))
+            .min_by(|x, y| x.0.total_cmp(&y.0))
+            .unwrap_or((f64::NAN, f64::NAN));
+        let self_gt = top1(g, &self.test.self_db, query, ex);
+        let held_in = top1(g, &self.test.held_in_db, query, ex);
+        let tb = Instant::now();
+        let bf = brute_force(&self.db.samples, self.db.index.views(), query);
+        let brute_secs = tb.elapsed().as_secs_f64();
+        let sweep = self.sweep(query, bf.as_ref(), buf);
+        FrameResult {
+            lift,
+            naive,
+            run,
+            oracle,
+            self_gt,
+            held_in,
+            sweep,
+            brute_secs,
+        }
+    }
+
+    /// (b) for frame `k`: the exact d_I minimum over perturbations of its lift `pair`.
+    fn naive(
+        &self,
+        k: usize,
+        g: &PosePair,
+        pair: &PosePair,
+        query: &Ic,
+    ) -> Option<((f64, f64), f64)> {
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed.wrapping_add(k as u64));
+        let cloud = perturb(pair, self.n_unique.max(1), &mut rng);
+        let views = self.db.index.views();
+        brute_force(&cloud, views, query).map(|h| {
+            let (_, d) = refine_view(&cloud[h.sample], views[h.view], query);
+            (errors(g, &PosePair::from_stored(&cloud[h.sample])), d)
+        })
+    }
+
+    /// The index's search at each shortlist of [`SWEEP`], against brute force's best `bf`.
+    fn sweep(
+        &self,
+        query: &Ic,
+        bf: Option<&Hit>,
+        buf: &mut (Scratch, Vec<Hit>),
+    ) -> Vec<(bool, f64, f64)> {
+        SWEEP
+            .iter()
+            .map(|&c| {
+                let s = SearchSettings {
+                    shortlist: c,
+                    ..SearchSettings::default()
+                };
+                let t = Instant::now();
+                self.db
+                    .index
+                    .search(&self.db.samples, query, &s, &mut buf.0, &mut buf.1);
+                let secs = t.elapsed().as_secs_f64();
+                let (hit, excess) = compare(buf.1.first(), bf);
+                (hit, secs, excess)
+            })
+            .collect()
+    }
+}
+
+/// The methods, in the order of [`columns`].
+const METHODS: [&str; 6] = [
+    "(a) lifting + IK (`pairlift_core::lift`)",
+    "(b) naive sampling around (a), then exact retrieval",
+    "(c) retrieval from the pairlift run (index, top 1)",
+    "(c*) best sample of the run by PA-MPJPE (oracle, no 2D)",
+    "(d) retrieval from the test pairs themselves (floor)",
+    "(d') retrieval from held-in mocap, as many pairs as (c)",
+];
+
+/// The frames' results by method, in the order of [`METHODS`].
+fn columns(results: &[FrameResult]) -> [Column; 6] {
     let mut cols: [Column; 6] = Default::default();
-    for r in &results {
+    for r in results {
         if let Some((e, d)) = r.lift {
             cols[0].push(e, d);
         }
@@ -512,99 +704,144 @@ pub fn run(a: Args) -> Result<()> {
         cols[4].push(r.self_gt.0, r.self_gt.1);
         cols[5].push(r.held_in.0, r.held_in.1);
     }
-    let names = [
-        "(a) lifting + IK (`pairlift_core::lift`)",
-        "(b) naive sampling around (a), then exact retrieval",
-        "(c) retrieval from the pairlift run (index, top 1)",
-        "(c*) best sample of the run by PA-MPJPE (oracle, no 2D)",
-        "(d) retrieval from the test pairs themselves (floor)",
-        "(d') retrieval from held-in mocap, as many pairs as (c)",
-    ];
-    let total = t0.elapsed().as_secs_f64();
-    let mut md = String::from("# Lifting on salsa, held out (issue 6)\n\n");
-    md.push_str(&provenance());
-    let _ = writeln!(
-        md,
-        "\nTime: {total:.0} s in all (sampling {sample_secs:.0} s, index {build_secs:.1} s, \
-         the {} test frames {eval_secs:.0} s); seed {}.\n",
-        test.len(),
-        a.split.seed
-    );
-    let _ = writeln!(
-        md,
-        "Knowledge base and sampler: takes {} ({} clips of 20 frames = {} annotations, \
-         `pairlift prepare salsa`'s clips and views); the seeds are lifting + IK of the {} \
-         lowest-energy valid lifts of {tried} annotations spread over them, one a chain. Sampling: \
-         {} chains x {steps} steps, exact candidates, default proposal: {} samples, \
-         {n_unique} distinct. Test: {} close frames (pelvises under 1 m) spread evenly over the \
-         held-out takes {}, each projected under a random realistic view of its own local frame \
-         (`synth::realistic_view`). Retrieval databases: every distinct sample under {} views \
-         (phi {:.2} to {:.2} rad); top 1 by exact d_I after the index's shortlist of {}.\n",
-        a.split.kb_takes.join(","),
-        clips,
-        kb.len(),
-        seeds.len(),
-        n_chains,
-        db.samples.len(),
-        test.len(),
-        a.split.test_takes.join(","),
-        views.count,
-        views.phi_min,
-        views.phi_max,
-        SearchSettings::default().shortlist
-    );
-    md.push_str("PA-MPJPE in metres (similarity-aligned: over all 34 joints for the pair, each person's 17 for per person, then the mean of the two).\n\n");
-    md.push_str("| method | frames | pair mean | pair median | per person mean | per person median | mean d_I |\n|---|---|---|---|---|---|---|\n");
-    for (c, n) in cols.iter().zip(names) {
-        md.push_str(&c.row(n, test.len()));
-    }
-    let _ = writeln!(
-        md,
-        "\n(b) perturbs (a)'s parameters by Gaussians of {NAIVE_SWING} rad (swing angles), \
-         {NAIVE_ROOT_ROT} rad (root rotation) and {NAIVE_ROOT_T} m (root translation), per person, \
-         bone lengths kept: {n_unique} pose-pairs including (a) itself (as many as (c) has distinct \
-         samples), then takes the exact d_I minimum over them x the same views. (a)'s d_I is that of \
-         its own orthographic camera. (d) finds the test frame itself, under the nearest of the \
-         database's views: what the retrieval loses by the view grid alone. (d') is the realistic \
-         floor of retrieval from a motion database of the knowledge-base takes.\n"
-    );
-    md.push_str("\nRecall@1 of the index against brute force (the exact d_I minimum over all samples x views) on the test frames, the mean excess of top 1's d_I over brute force's, and the time a query (one thread, the other busy with brute force):\n\n| shortlist | probe | recall@1 | d_I excess | ms a query |\n|---|---|---|---|---|\n");
-    let mut sweep_json = Vec::new();
-    for (i, c) in SWEEP.iter().enumerate() {
-        let hits = results.iter().filter(|r| r.sweep[i].0).count();
-        let ms = 1e3 * mean(&results.iter().map(|r| r.sweep[i].1).collect::<Vec<_>>());
-        let recall = hits as f64 / results.len() as f64;
-        let excess = mean(&results.iter().map(|r| r.sweep[i].2).collect::<Vec<_>>());
+    cols
+}
+
+/// Everything the report and results.json say.
+struct Report<'a> {
+    a: &'a Args,
+    sizes: &'a Sizes,
+    prep: &'a Prepared,
+    sampled: &'a Sampled,
+    /// Test frames.
+    tests: usize,
+    cols: &'a [Column; 6],
+    results: &'a [FrameResult],
+    eval_secs: f64,
+    total: f64,
+}
+
+impl Report<'_> {
+    /// The markdown report, and the recall sweep's rows for results.json.
+    fn markdown(&self) -> (String, Vec<serde_json::Value>) {
+        let mut md = String::from("# Lifting on salsa, held out (issue 6)\n\n");
+        md.push_str(&provenance());
+        self.setup(&mut md);
+        self.methods_table(&mut md);
+        let sweep_json = self.recall_table(&mut md);
         let _ = writeln!(
             md,
-            "| {c} | {} | {recall:.3} | {:.1} % | {ms:.2} |",
-            SearchSettings::default().probe,
-            100.0 * excess
+            "\nBrute force: {:.1} ms a query ({} entries, both cores).",
+            self.brute_ms(),
+            self.sampled.db.index.len()
         );
-        sweep_json
-            .push(json!({"shortlist": c, "recall_at_1": recall, "d_I_excess": excess, "ms": ms}));
+        (md, sweep_json)
     }
-    let brute_ms = 1e3 * mean(&results.iter().map(|r| r.brute_secs).collect::<Vec<_>>());
-    let _ = writeln!(
-        md,
-        "\nBrute force: {brute_ms:.1} ms a query ({} entries, both cores).",
-        db.index.len()
-    );
-    if let Some(p) = &a.report {
-        if let Some(dir) = p.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+
+    /// The time taken, and how the knowledge base, the run, the test and the databases are made.
+    fn setup(&self, md: &mut String) {
+        let (a, s, db) = (self.a, self.sizes, &self.sampled.db);
+        let _ = writeln!(
+            md,
+            "\nTime: {:.0} s in all (sampling {:.0} s, index {:.1} s, \
+             the {} test frames {:.0} s); seed {}.\n",
+            self.total,
+            self.sampled.sample_secs,
+            self.sampled.build_secs,
+            self.tests,
+            self.eval_secs,
+            a.split.seed
+        );
+        let _ = writeln!(
+            md,
+            "Knowledge base and sampler: takes {} ({} clips of 20 frames = {} annotations, \
+             `pairlift prepare salsa`'s clips and views); the seeds are lifting + IK of the {} \
+             lowest-energy valid lifts of {} annotations spread over them, one a chain. Sampling: \
+             {} chains x {} steps, exact candidates, default proposal: {} samples, \
+             {} distinct. Test: {} close frames (pelvises under 1 m) spread evenly over the \
+             held-out takes {}, each projected under a random realistic view of its own local frame \
+             (`synth::realistic_view`). Retrieval databases: every distinct sample under {} views \
+             (phi {:.2} to {:.2} rad); top 1 by exact d_I after the index's shortlist of {}.\n",
+            a.split.kb_takes.join(","),
+            s.clips,
+            self.prep.kb.len(),
+            self.prep.seeds.len(),
+            self.prep.tried,
+            s.chains,
+            s.steps,
+            db.samples.len(),
+            self.sampled.n_unique,
+            self.tests,
+            a.split.test_takes.join(","),
+            s.views.count,
+            s.views.phi_min,
+            s.views.phi_max,
+            SearchSettings::default().shortlist
+        );
+    }
+
+    /// PA-MPJPE and d_I of each method, and what (a), (b), (d) and (d') are.
+    fn methods_table(&self, md: &mut String) {
+        md.push_str("PA-MPJPE in metres (similarity-aligned: over all 34 joints for the pair, each person's 17 for per person, then the mean of the two).\n\n");
+        md.push_str("| method | frames | pair mean | pair median | per person mean | per person median | mean d_I |\n|---|---|---|---|---|---|---|\n");
+        for (c, n) in self.cols.iter().zip(METHODS) {
+            md.push_str(&c.row(n, self.tests));
         }
-        write_atomic(p, md.as_bytes())?;
+        let n_unique = self.sampled.n_unique;
+        let _ = writeln!(
+            md,
+            "\n(b) perturbs (a)'s parameters by Gaussians of {NAIVE_SWING} rad (swing angles), \
+             {NAIVE_ROOT_ROT} rad (root rotation) and {NAIVE_ROOT_T} m (root translation), per person, \
+             bone lengths kept: {n_unique} pose-pairs including (a) itself (as many as (c) has distinct \
+             samples), then takes the exact d_I minimum over them x the same views. (a)'s d_I is that of \
+             its own orthographic camera. (d) finds the test frame itself, under the nearest of the \
+             database's views: what the retrieval loses by the view grid alone. (d') is the realistic \
+             floor of retrieval from a motion database of the knowledge-base takes.\n"
+        );
     }
-    let res = json!({"methods": names.iter().zip(&cols).map(|(n, c)| json!({"method": n, "result": c.json()})).collect::<Vec<_>>(),
-        "recall": sweep_json, "brute_force_ms": brute_ms, "entries": db.index.len(), "samples": db.samples.len(),
-        "distinct_samples": n_unique, "seconds": total});
-    write_atomic(
-        &a.out.join("results.json"),
-        serde_json::to_string_pretty(&res)?.as_bytes(),
-    )?;
-    print!("{md}");
-    Ok(())
+
+    /// Recall@1, d_I excess and query time of the index at each shortlist of [`SWEEP`]; the
+    /// rows are returned for results.json.
+    fn recall_table(&self, md: &mut String) -> Vec<serde_json::Value> {
+        md.push_str("\nRecall@1 of the index against brute force (the exact d_I minimum over all samples x views) on the test frames, the mean excess of top 1's d_I over brute force's, and the time a query (one thread, the other busy with brute force):\n\n| shortlist | probe | recall@1 | d_I excess | ms a query |\n|---|---|---|---|---|\n");
+        let results = self.results;
+        let mut sweep_json = Vec::new();
+        for (i, c) in SWEEP.iter().enumerate() {
+            let hits = results.iter().filter(|r| r.sweep[i].0).count();
+            let ms = 1e3 * mean(&results.iter().map(|r| r.sweep[i].1).collect::<Vec<_>>());
+            let recall = hits as f64 / results.len() as f64;
+            let excess = mean(&results.iter().map(|r| r.sweep[i].2).collect::<Vec<_>>());
+            let _ = writeln!(
+                md,
+                "| {c} | {} | {recall:.3} | {:.1} % | {ms:.2} |",
+                SearchSettings::default().probe,
+                100.0 * excess
+            );
+            sweep_json.push(
+                json!({"shortlist": c, "recall_at_1": recall, "d_I_excess": excess, "ms": ms}),
+            );
+        }
+        sweep_json
+    }
+
+    /// Brute force's mean time a query, ms.
+    fn brute_ms(&self) -> f64 {
+        1e3 * mean(
+            &self
+                .results
+                .iter()
+                .map(|r| r.brute_secs)
+                .collect::<Vec<_>>(),
+        )
+    }
+
+    /// results.json: each method's result, the recall sweep, brute force and the sizes.
+    fn results_json(&self, sweep_json: Vec<serde_json::Value>) -> serde_json::Value {
+        let db = &self.sampled.db;
+        json!({"methods": METHODS.iter().zip(self.cols).map(|(n, c)| json!({"method": n, "result": c.json()})).collect::<Vec<_>>(),
+            "recall": sweep_json, "brute_force_ms": self.brute_ms(), "entries": db.index.len(), "samples": db.samples.len(),
+            "distinct_samples": self.sampled.n_unique, "seconds": self.total})
+    }
 }
 
 /// Retrieval speed and recall@1 against brute force on a database made from salsa mocap.
