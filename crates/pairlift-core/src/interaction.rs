@@ -104,17 +104,40 @@ impl Default for Edges {
 /// another), an edge to the nearest point that is in the graph; all coincident, the path in
 /// index order.
 pub fn delaunay_edges(pts: &[DVec2; NJ2]) -> Edges {
-    let points: [delaunator::Point; NJ2] = pts.map(|p| delaunator::Point { x: p.x, y: p.y });
-    let t = delaunator::triangulate(&points);
+    let all: [usize; NJ2] = std::array::from_fn(|i| i);
+    edges_among(pts, &all)
+}
+
+/// [`delaunay_edges`] of the points `idx` alone (indices into `pts`, increasing): the graph
+/// over what is seen when joints are hidden (docs/SPEC.md 5a). With every index it is
+/// [`delaunay_edges`] itself.
+pub fn delaunay_edges_seen(pts: &[DVec2; NJ2], seen: &Seen) -> Edges {
+    let mut idx = [0usize; NJ2];
+    let mut n = 0;
+    for (i, s) in seen.iter().enumerate() {
+        if *s {
+            idx[n] = i;
+            n += 1;
+        }
+    }
+    edges_among(pts, &idx[..n])
+}
+
+fn edges_among(pts: &[DVec2; NJ2], idx: &[usize]) -> Edges {
+    let points: [delaunator::Point; NJ2] = std::array::from_fn(|k| {
+        let p = idx.get(k).map_or(DVec2::ZERO, |&i| pts[i]);
+        delaunator::Point { x: p.x, y: p.y }
+    });
+    let t = delaunator::triangulate(&points[..idx.len()]);
     let mut e = EdgeBuilder::new();
     for tri in t.triangles.chunks_exact(3) {
-        e.insert(tri[0], tri[1]);
-        e.insert(tri[1], tri[2]);
-        e.insert(tri[2], tri[0]);
+        e.insert(idx[tri[0]], idx[tri[1]]);
+        e.insert(idx[tri[1]], idx[tri[2]]);
+        e.insert(idx[tri[2]], idx[tri[0]]);
     }
     if t.triangles.is_empty() {
         for w in t.hull.windows(2) {
-            e.insert(w[0], w[1]);
+            e.insert(idx[w[0]], idx[w[1]]);
         }
     }
     let mut covered = [false; NJ2];
@@ -123,26 +146,79 @@ pub fn delaunay_edges(pts: &[DVec2; NJ2]) -> Edges {
         covered[*b as usize] = true;
     }
     if !covered.iter().any(|c| *c) {
-        for i in 1..NJ2 {
-            e.insert(i - 1, i);
+        for w in idx.windows(2) {
+            e.insert(w[0], w[1]);
         }
         return e.edges;
     }
-    for i in 0..NJ2 {
+    for &i in idx {
         if covered[i] {
             continue;
         }
-        let nearest = (0..NJ2)
+        let nearest = idx
+            .iter()
+            .copied()
             .filter(|&k| covered[k])
             .min_by(|&a, &b| {
                 let da = (pts[a] - pts[i]).length_squared();
                 let db = (pts[b] - pts[i]).length_squared();
                 da.total_cmp(&db)
             })
-            .unwrap_or(0);
+            .unwrap_or(idx[0]);
         e.insert(i, nearest);
     }
     e.edges
+}
+
+/// Which of a pose-pair's 34 points are seen (A's 17 joints, then B's); a hidden joint is
+/// `false`.
+pub type Seen = [bool; NJ2];
+
+/// Every point seen.
+pub const ALL_SEEN: Seen = [true; NJ2];
+
+/// The least number of seen points d_I is defined over (a triangle).
+pub const MIN_SEEN: usize = 3;
+
+/// [`normalize`] over the seen points alone (their centroid and RMS distance); hidden points
+/// are set to 0, the centroid, so that they add nothing to the alignment. With every point
+/// seen it is [`normalize`] itself. `None` where fewer than [`MIN_SEEN`] are seen, or the seen
+/// points are not finite or all coincide; hidden points may hold anything (NaN included).
+pub fn normalize_seen(pts: &[DVec2; NJ2], seen: &Seen) -> Option<[DVec2; NJ2]> {
+    if seen == &ALL_SEEN {
+        return normalize(pts);
+    }
+    normalize_among(pts, seen)
+}
+
+/// [`normalize_seen`] without the shortcut for all seen (the same operations as [`normalize`]
+/// in the same order then, which the tests check bit for bit).
+fn normalize_among(pts: &[DVec2; NJ2], seen: &Seen) -> Option<[DVec2; NJ2]> {
+    let n = seen.iter().filter(|s| **s).count();
+    if n < MIN_SEEN {
+        return None;
+    }
+    let on = || pts.iter().zip(seen).filter(|(_, s)| **s).map(|(p, _)| *p);
+    if !on().all(|p| p.is_finite()) {
+        return None;
+    }
+    let c = on().sum::<DVec2>() / n as f64;
+    let ms = on().map(|p| (p - c).length_squared()).sum::<f64>() / n as f64;
+    let scale = on()
+        .map(|p| p.abs().max_element())
+        .fold(0.0, f64::max)
+        .max(1.0);
+    let rms = ms.sqrt();
+    if rms.is_nan() || rms <= 1e-12 * scale {
+        return None;
+    }
+    Some(std::array::from_fn(|i| {
+        if seen[i] {
+            (pts[i] - c) / rms
+        } else {
+            DVec2::ZERO
+        }
+    }))
 }
 
 /// A normalised 2D pose-pair with its Delaunay edges and their lengths: what d_I reads.
@@ -170,6 +246,23 @@ impl Ic {
     /// Normalises raw points and builds their IC; `None` if degenerate (see [`normalize`]).
     pub fn from_raw(pts: &[DVec2; NJ2]) -> Option<Self> {
         normalize(pts).map(Ic::new)
+    }
+
+    /// The IC of the seen points alone (docs/SPEC.md 5a): normalised over them
+    /// ([`normalize_seen`]), hidden points at 0, edges the Delaunay graph of the seen points.
+    /// [`d_i`] between two ICs built with the same `seen` is d_I over what is seen; with every
+    /// point seen this is [`Ic::from_raw`].
+    pub fn from_raw_seen(pts: &[DVec2; NJ2], seen: &Seen) -> Option<Self> {
+        if seen == &ALL_SEEN {
+            return Ic::from_raw(pts);
+        }
+        let pts = normalize_seen(pts, seen)?;
+        let edges = delaunay_edges_seen(&pts, seen);
+        let mut lens = [0.0; MAX_EDGES];
+        for (l, [a, b]) in lens.iter_mut().zip(edges.as_slice()) {
+            *l = (pts[*a as usize] - pts[*b as usize]).length();
+        }
+        Some(Ic { pts, edges, lens })
     }
 }
 
@@ -227,6 +320,16 @@ pub fn d_i(p: &Ic, q: &Ic) -> f64 {
         den += w;
     }
     first + num / den
+}
+
+/// d_I over what is seen (docs/SPEC.md 5a) between raw annotation points `p` and a raw
+/// projection `q`: both normalised over the seen points, the edges of each over its seen
+/// points. `None` where either is degenerate there (see [`normalize_seen`]).
+pub fn d_i_seen(p: &[DVec2; NJ2], q: &[DVec2; NJ2], seen: &Seen) -> Option<f64> {
+    Some(d_i(
+        &Ic::from_raw_seen(p, seen)?,
+        &Ic::from_raw_seen(q, seen)?,
+    ))
 }
 
 /// The annotation side of d_I prepared once: the first term's weights `1 / max(beta, |u_e|)` and
@@ -637,6 +740,83 @@ mod tests {
                     assert_eq!(d_i_within(p, &w, &qy, below), None);
                 }
             }
+        }
+    }
+
+    /// A seen mask from bits (at least [`MIN_SEEN`] set by construction of the strategies).
+    fn mask(bits: u64) -> Seen {
+        std::array::from_fn(|i| bits & (1 << i) != 0)
+    }
+
+    fn pts_of(c: &[f64]) -> [DVec2; NJ2] {
+        std::array::from_fn(|i| DVec2::new(c[2 * i], c[2 * i + 1]))
+    }
+
+    proptest! {
+        /// With every point seen, the general code is the plain one, bit for bit.
+        #[test]
+        fn all_seen_is_spec_d_i(c in proptest::collection::vec(-2.0f64..2.0, NJ2 * 4)) {
+            let (p, q) = (pts_of(&c[..2 * NJ2]), pts_of(&c[2 * NJ2..]));
+            prop_assert_eq!(normalize_among(&p, &ALL_SEEN), normalize(&p));
+            prop_assert_eq!(delaunay_edges_seen(&p, &ALL_SEEN), delaunay_edges(&p));
+            let full = d_i(&Ic::from_raw(&p).unwrap(), &Ic::from_raw(&q).unwrap());
+            prop_assert_eq!(d_i_seen(&p, &q, &ALL_SEEN), Some(full));
+        }
+
+        /// Hiding joints never makes d_I undefined (three or more seen, generic points); what a
+        /// hidden point holds, NaN included, changes nothing; a pose is at 0 from itself; and
+        /// d_I over what is seen is invariant to a similarity of the projection.
+        #[test]
+        fn hiding_keeps_d_i_defined(
+            c in proptest::collection::vec(-2.0f64..2.0, NJ2 * 4),
+            bits in 0u64..(1 << NJ2),
+            junk in -5.0f64..5.0,
+            (scale, angle, tx, ty) in (0.2f64..5.0, -3.0f64..3.0, -10.0f64..10.0, -10.0f64..10.0),
+        ) {
+            let mut seen = mask(bits);
+            for s in seen.iter_mut().take(MIN_SEEN) {
+                *s = true;
+            }
+            let (p, q) = (pts_of(&c[..2 * NJ2]), pts_of(&c[2 * NJ2..]));
+            let d = d_i_seen(&p, &q, &seen);
+            prop_assert!(d.is_some_and(|d| d.is_finite() && d >= 0.0), "{:?}", d);
+            let (mut p2, mut q2) = (p, q);
+            for i in 0..NJ2 {
+                if !seen[i] {
+                    p2[i] = DVec2::new(junk, f64::NAN);
+                    q2[i] = DVec2::splat(junk * 3.0);
+                }
+            }
+            prop_assert_eq!(d_i_seen(&p2, &q2, &seen), d);
+            // The pruned search reads such ICs unchanged (hidden points at 0 add nothing).
+            let (pi, qi) = (Ic::from_raw_seen(&p, &seen).unwrap(), Ic::from_raw_seen(&q, &seen).unwrap());
+            let pruned = d_i_within(&pi, &Weights::of(&pi), &Query::new(qi), f64::INFINITY);
+            prop_assert_eq!(pruned.map(f64::to_bits), d.map(f64::to_bits));
+            prop_assert!(d_i_seen(&p, &p, &seen).unwrap() < 1e-12);
+            let r = DVec2::from_angle(angle) * scale;
+            let moved = q.map(|x| r.rotate(x) + DVec2::new(tx, ty));
+            let dm = d_i_seen(&p, &moved, &seen).unwrap();
+            prop_assert!((dm - d.unwrap()).abs() < 1e-9, "{} vs {:?}", dm, d);
+        }
+
+        /// Fewer than three seen, or every seen point at one place: no d_I, never a panic.
+        #[test]
+        fn too_little_seen_is_none(
+            c in proptest::collection::vec(-2.0f64..2.0, NJ2 * 2),
+            first in 0usize..NJ2, second in 0usize..NJ2,
+        ) {
+            let p = pts_of(&c);
+            let mut seen = [false; NJ2];
+            seen[first] = true;
+            seen[second] = true;
+            prop_assert!(Ic::from_raw_seen(&p, &seen).is_none());
+            let mut same = p;
+            let mut all = [false; NJ2];
+            for i in [first, second, (first + 1) % NJ2] {
+                all[i] = true;
+                same[i] = DVec2::new(0.5, 0.5);
+            }
+            prop_assert!(Ic::from_raw_seen(&same, &all).is_none());
         }
     }
 

@@ -1,8 +1,8 @@
 //! The knowledge base (SPEC 2, 6): 2D annotations normalised, with their Delaunay edges, their
 //! estimated views and their neighbours in time (for the velocity-biased proposal).
 
-use crate::interaction::{Ic, Weights};
-use crate::skeleton::{NJ, NJ2};
+use crate::interaction::{ALL_SEEN, Ic, Seen, Weights};
+use crate::skeleton::{NJ, NJ2, joint};
 use crate::view::{View, estimate_view};
 use glam::{DVec2, DVec3};
 
@@ -11,8 +11,44 @@ use glam::{DVec2, DVec3};
 pub struct Frame {
     /// The video frame number (consecutive numbers are consecutive frames; SPEC 2).
     pub frame: i64,
-    /// Persons A and B, 17 points each, pixels (x right, y down).
+    /// Persons A and B, 17 points each, pixels (x right, y down); a hidden joint's point is
+    /// not read.
     pub persons: [[DVec2; NJ]; 2],
+    /// Which joints are seen (`false`: hidden, missing or below the confidence threshold;
+    /// docs/SPEC.md 5a).
+    pub seen: [[bool; NJ]; 2],
+}
+
+/// The joints of each person that must be seen: the torso (hips and shoulders, with the pelvis
+/// and thorax), from which the view is estimated (docs/SPEC.md 5a).
+pub const TORSO: [usize; 6] = [
+    joint::PELVIS,
+    joint::R_HIP,
+    joint::L_HIP,
+    joint::THORAX,
+    joint::L_SHOULDER,
+    joint::R_SHOULDER,
+];
+
+impl Frame {
+    /// A frame with every joint seen.
+    pub fn new(frame: i64, persons: [[DVec2; NJ]; 2]) -> Self {
+        Frame {
+            frame,
+            persons,
+            seen: [[true; NJ]; 2],
+        }
+    }
+
+    /// The 34 seen flags, A's 17 then B's.
+    pub fn seen_pair(&self) -> Seen {
+        std::array::from_fn(|k| self.seen[k / NJ][k % NJ])
+    }
+
+    /// Hidden joints, both persons.
+    pub fn hidden(&self) -> usize {
+        self.seen.iter().flatten().filter(|s| !**s).count()
+    }
 }
 
 /// A sequence of frames in time order (a video clip).
@@ -61,8 +97,14 @@ pub struct Entry {
     pub sequence: usize,
     /// Its frame number.
     pub frame: i64,
-    /// Normalised points (camera frame, y up) with edges.
+    /// Normalised points (camera frame, y up) with edges, over the seen joints (hidden ones at
+    /// 0, docs/SPEC.md 5a).
     pub ic: Ic,
+    /// Which of its 34 points are seen.
+    pub seen: Seen,
+    /// Its hidden-joint pattern: an index into [`KnowledgeBase::masks`], `None` with every
+    /// joint seen.
+    pub mask: Option<usize>,
     /// The first term's weights of d_I, prepared once.
     pub weights: Weights,
     /// Estimated view.
@@ -81,6 +123,7 @@ pub struct Entry {
 pub struct KnowledgeBase {
     names: Vec<String>,
     entries: Vec<Entry>,
+    masks: Vec<Seen>,
 }
 
 /// Pixels (y down) to the camera plane (y up), as SPEC 4 says annotations enter.
@@ -91,11 +134,30 @@ pub fn pixels_to_camera(persons: &[[DVec2; NJ]; 2]) -> [DVec2; NJ2] {
     })
 }
 
+/// The points with each hidden joint moved onto its nearest seen ancestor (a zero-length bone),
+/// so that the view estimate's fallback (bone-length ratios) reads no hidden point.
+fn with_hidden_filled(pts: &[DVec2; NJ2], seen: &Seen) -> [DVec2; NJ2] {
+    let mut out = *pts;
+    for k in 0..NJ2 {
+        let (base, j) = (k - k % NJ, k % NJ);
+        if !seen[k] {
+            // Parents come before children (SPEC 1), so the parent is already filled.
+            out[k] = if j == 0 {
+                DVec2::ZERO
+            } else {
+                out[base + crate::skeleton::parent(j)]
+            };
+        }
+    }
+    out
+}
+
 impl KnowledgeBase {
     /// Checks and prepares every frame; the first bad frame is refused with its name.
     pub fn new(sequences: &[Sequence]) -> Result<Self, AnnotationError> {
         let mut names = Vec::with_capacity(sequences.len());
         let mut entries: Vec<Entry> = Vec::new();
+        let mut masks: Vec<Seen> = Vec::new();
         for (si, seq) in sequences.iter().enumerate() {
             names.push(seq.name.clone());
             let mut prev_frame: Option<(i64, usize)> = None;
@@ -114,18 +176,44 @@ impl KnowledgeBase {
                         prev: pf,
                     });
                 }
+                let names = crate::skeleton::NAMES;
                 for (pi, person) in fr.persons.iter().enumerate() {
-                    if let Some(j) = person.iter().position(|p| !p.is_finite()) {
+                    let seen = &fr.seen[pi];
+                    if let Some(j) = (0..NJ).find(|&j| seen[j] && !person[j].is_finite()) {
                         return Err(bad(&format!(
                             "person {pi}, joint {} ({}) is not a finite number",
-                            j,
-                            crate::skeleton::NAMES[j]
+                            j, names[j]
+                        )));
+                    }
+                    if !seen.iter().any(|s| *s) {
+                        return Err(bad(&format!(
+                            "person {pi} is hidden whole: each person needs its torso seen"
+                        )));
+                    }
+                    if let Some(&j) = TORSO.iter().find(|&&j| !seen[j]) {
+                        return Err(bad(&format!(
+                            "person {pi}'s {} is hidden: the torso (hips, shoulders, pelvis, \
+                             thorax) must be seen to estimate the view",
+                            names[j]
                         )));
                     }
                 }
-                let cam = pixels_to_camera(&fr.persons);
-                let ic = Ic::from_raw(&cam).ok_or_else(|| bad("all 34 points coincide"))?;
+                let seen = fr.seen_pair();
+                let cam = with_hidden_filled(&pixels_to_camera(&fr.persons), &seen);
+                let ic = Ic::from_raw_seen(&cam, &seen).ok_or_else(|| {
+                    bad(if seen == ALL_SEEN {
+                        "all 34 points coincide"
+                    } else {
+                        "the seen points coincide"
+                    })
+                })?;
                 let view = estimate_view(&cam).ok_or_else(|| bad("no view can be estimated"))?;
+                let mask = (seen != ALL_SEEN).then(|| {
+                    masks.iter().position(|m| *m == seen).unwrap_or_else(|| {
+                        masks.push(seen);
+                        masks.len() - 1
+                    })
+                });
                 let idx = entries.len();
                 let prev = prev_frame
                     .filter(|(pf, _)| *pf == fr.frame - 1)
@@ -138,6 +226,8 @@ impl KnowledgeBase {
                     frame: fr.frame,
                     weights: Weights::of(&ic),
                     ic,
+                    seen,
+                    mask,
                     view,
                     view_dir: view.local_direction(),
                     prev,
@@ -149,7 +239,11 @@ impl KnowledgeBase {
         if entries.is_empty() {
             return Err(AnnotationError::Empty);
         }
-        Ok(KnowledgeBase { names, entries })
+        Ok(KnowledgeBase {
+            names,
+            entries,
+            masks,
+        })
     }
 
     /// All annotations, in file order.
@@ -172,6 +266,16 @@ impl KnowledgeBase {
         &self.names[i]
     }
 
+    /// The distinct hidden-joint patterns of the annotations ([`Entry::mask`] indexes them).
+    pub fn masks(&self) -> &[Seen] {
+        &self.masks
+    }
+
+    /// Annotations with a hidden joint.
+    pub fn hidden_count(&self) -> usize {
+        self.entries.iter().filter(|e| e.mask.is_some()).count()
+    }
+
     /// The estimated views, for the view KDE.
     pub fn views(&self) -> Vec<View> {
         self.entries.iter().map(|e| e.view).collect()
@@ -188,10 +292,7 @@ mod tests {
                 DVec2::new(x0 + dx + (k % 5) as f64 * 7.0, 100.0 + k as f64 * 9.0)
             })
         };
-        Frame {
-            frame: n,
-            persons: [person(0.0), person(40.0)],
-        }
+        Frame::new(n, [person(0.0), person(40.0)])
     }
 
     #[test]
@@ -228,10 +329,7 @@ mod tests {
             KnowledgeBase::new(&[seq]),
             Err(AnnotationError::OutOfOrder { .. })
         ));
-        let same = Frame {
-            frame: 0,
-            persons: [[DVec2::splat(5.0); NJ]; 2],
-        };
+        let same = Frame::new(0, [[DVec2::splat(5.0); NJ]; 2]);
         let seq = Sequence {
             name: "c".into(),
             frames: vec![same],

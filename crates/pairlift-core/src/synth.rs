@@ -74,13 +74,13 @@ pub fn render_clip(
     for (k, pair) in pairs.iter().enumerate() {
         let f = LocalFrame::of(pair)?;
         views.push(View::from_local_direction(f.to_local(cam.d)));
-        frames.push(Frame {
-            frame: first_frame + k as i64,
-            persons: [
+        frames.push(Frame::new(
+            first_frame + k as i64,
+            [
                 std::array::from_fn(|j| to_px(pair.0[j])),
                 std::array::from_fn(|j| to_px(pair.0[NJ + j])),
             ],
-        });
+        ));
     }
     Ok(Clip { frames, views })
 }

@@ -63,7 +63,7 @@ pub(crate) fn read_json(path: &Path) -> Result<Value, FormatError> {
     })
 }
 
-fn check_header(path: &Path, v: &Value, format: &str) -> Result<(), FormatError> {
+fn check_header(path: &Path, v: &Value, format: &str, versions: &[u64]) -> Result<(), FormatError> {
     let got = v.get("format");
     if got.and_then(Value::as_str) != Some(format) {
         let found = match got {
@@ -77,8 +77,20 @@ fn check_header(path: &Path, v: &Value, format: &str) -> Result<(), FormatError>
             format!("not a {format} file: \"format\" must be {format:?}; {found}"),
         ));
     }
-    if v.get("version").and_then(Value::as_u64) != Some(1) {
-        return Err(invalid(path, "top level", "\"version\" must be 1"));
+    if !v
+        .get("version")
+        .and_then(Value::as_u64)
+        .is_some_and(|n| versions.contains(&n))
+    {
+        let want = match versions {
+            [one] => format!("{one}"),
+            _ => format!("one of {versions:?}"),
+        };
+        return Err(invalid(
+            path,
+            "top level",
+            format!("\"version\" must be {want}"),
+        ));
     }
     let sk = v.get("skeleton");
     if sk.and_then(Value::as_str) != Some("h36m17") {
@@ -135,13 +147,25 @@ pub fn read_annotations(path: &Path) -> Result<Vec<Sequence>, FormatError> {
             path: path.into(),
             err: e,
         })?;
-    check_header(path, &Value::Object(top.header), "pairlift.annotations2d")?;
+    let header = Value::Object(top.header);
+    check_header(path, &header, "pairlift.annotations2d", &[1, 2])?;
     if let Some(e) = top.error {
         return Err(e);
     }
     let seqs = top
         .sequences
         .ok_or_else(|| invalid(path, "top level", "\"sequences\" must be a list"))?;
+    if header.get("version").and_then(Value::as_u64) == Some(1)
+        && let Some((s, f)) = seqs
+            .iter()
+            .find_map(|s| s.frames.iter().find(|f| f.hidden() > 0).map(|f| (s, f)))
+    {
+        return Err(invalid(
+            path,
+            format!("sequence {:?}, frame {}", s.name, f.frame),
+            "a hidden joint (null) needs \"version\": 2 (docs/formats.md)",
+        ));
+    }
     let mut names: std::collections::HashMap<&str, usize> = std::collections::HashMap::new();
     for (k, s) in seqs.iter().enumerate() {
         if let Some(first) = names.insert(&s.name, k) {
@@ -329,6 +353,7 @@ fn sequence_from_value(path: &Path, si: usize, s: &Value) -> Result<Sequence, Fo
             ));
         }
         let mut pp = [[DVec2::ZERO; NJ]; 2];
+        let mut seen = [[true; NJ]; 2];
         for (pi, person) in persons.iter().enumerate() {
             let pts = person.as_array().ok_or_else(|| {
                 invalid(
@@ -345,6 +370,11 @@ fn sequence_from_value(path: &Path, si: usize, s: &Value) -> Result<Sequence, Fo
                 ));
             }
             for (j, q) in pts.iter().enumerate() {
+                if q.is_null() {
+                    seen[pi][j] = false;
+                    pp[pi][j] = DVec2::ZERO;
+                    continue;
+                }
                 let [x, y] = point::<2>(q).map_err(|e| {
                     invalid(
                         path,
@@ -358,6 +388,19 @@ fn sequence_from_value(path: &Path, si: usize, s: &Value) -> Result<Sequence, Fo
                 pp[pi][j] = DVec2::new(x, y);
             }
         }
+        if let Some(c) = f.get("confidence") {
+            read_confidence(path, &at, c, &mut seen)?;
+        }
+        for (pi, s) in seen.iter().enumerate() {
+            if !s.iter().any(|x| *x) {
+                let what = if seen.iter().flatten().any(|x| *x) {
+                    format!("person {pi} is hidden whole (every joint null or of confidence 0)")
+                } else {
+                    "every joint is hidden (null or of confidence 0)".to_string()
+                };
+                return Err(invalid(path, &at, what));
+            }
+        }
         if pp[0] == pp[1] {
             return Err(invalid(
                 path,
@@ -368,15 +411,54 @@ fn sequence_from_value(path: &Path, si: usize, s: &Value) -> Result<Sequence, Fo
         fs.push(Frame {
             frame: n,
             persons: pp,
+            seen,
         });
     }
     Ok(Sequence { name, frames: fs })
 }
 
+/// A frame's optional `"confidence"` (version 2): two lists of 17 numbers in [0, 1], one a
+/// person; a joint of confidence 0 is hidden.
+fn read_confidence(
+    path: &Path,
+    at: &str,
+    c: &Value,
+    seen: &mut [[bool; NJ]; 2],
+) -> Result<(), FormatError> {
+    let shape = || {
+        invalid(
+            path,
+            at,
+            "\"confidence\" must be two lists of 17 numbers in [0, 1], one a person",
+        )
+    };
+    let lists = c.as_array().filter(|a| a.len() == 2).ok_or_else(shape)?;
+    for (pi, l) in lists.iter().enumerate() {
+        let l = l.as_array().filter(|a| a.len() == NJ).ok_or_else(shape)?;
+        for (j, x) in l.iter().enumerate() {
+            let x = x.as_f64().ok_or_else(shape)?;
+            if !(0.0..=1.0).contains(&x) {
+                return Err(invalid(
+                    path,
+                    at,
+                    format!(
+                        "person {pi}, joint {j} ({}): confidence {x} is outside [0, 1]",
+                        pairlift_core::skeleton::NAMES[j]
+                    ),
+                ));
+            }
+            if x == 0.0 {
+                seen[pi][j] = false;
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Reads a `pairlift.posepairs3d` file.
 pub fn read_posepairs(path: &Path) -> Result<Vec<PosePair>, FormatError> {
     let v = read_json(path)?;
-    check_header(path, &v, "pairlift.posepairs3d")?;
+    check_header(path, &v, "pairlift.posepairs3d", &[1])?;
     if v.get("pairs").is_none() {
         let other = if v.get("sequences").is_some() {
             " (it has \"sequences\": 2D annotations, pairlift.annotations2d?)"
@@ -460,6 +542,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FormatError> {
 
 /// The `pairlift.annotations2d` text of some sequences.
 pub fn annotations_json(seqs: &[Sequence]) -> String {
+    let seqs_hidden = seqs.iter().flat_map(|s| &s.frames).any(|f| f.hidden() > 0);
     let seqs: Vec<Value> = seqs
         .iter()
         .map(|s| {
@@ -470,10 +553,18 @@ pub fn annotations_json(seqs: &[Sequence]) -> String {
                     let persons: Vec<Value> = f
                         .persons
                         .iter()
-                        .map(|p| {
+                        .zip(&f.seen)
+                        .map(|(p, seen)| {
                             Value::from(
                                 p.iter()
-                                    .map(|q| Value::from(vec![q.x, q.y]))
+                                    .zip(seen)
+                                    .map(|(q, s)| {
+                                        if *s {
+                                            Value::from(vec![q.x, q.y])
+                                        } else {
+                                            Value::Null
+                                        }
+                                    })
                                     .collect::<Vec<_>>(),
                             )
                         })
@@ -484,7 +575,9 @@ pub fn annotations_json(seqs: &[Sequence]) -> String {
             serde_json::json!({"name": s.name, "frames": frames})
         })
         .collect();
-    serde_json::json!({"format": "pairlift.annotations2d", "version": 1, "skeleton": "h36m17", "sequences": seqs})
+    // Version 1 where nothing is hidden, so that such files stay readable by pairlift 0.1.
+    let version = if seqs_hidden { 2 } else { 1 };
+    serde_json::json!({"format": "pairlift.annotations2d", "version": version, "skeleton": "h36m17", "sequences": seqs})
         .to_string()
 }
 

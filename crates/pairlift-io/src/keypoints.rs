@@ -18,9 +18,11 @@
 //! The ears are not used: they sit at head height, not at the neck, and one is hidden in any
 //! profile view. A keypoint is usable when its confidence (COCO visibility, OpenPose score) is at
 //! least [`KeypointOptions::min_confidence`] (default 0.3, so COCO's v = 1 and 2 pass, v = 0
-//! does not). A frame is kept only when it has exactly two persons whose used keypoints are all
-//! usable and whose 34 points make a valid annotation (SPEC 2, 3); every other frame is left
-//! out and reported, with the reason, never used.
+//! does not). A joint built from a keypoint that is not usable is hidden (written `null`,
+//! docs/SPEC.md 5a), except the torso: a frame is kept only when it has exactly two persons
+//! whose hips and shoulders are usable (the pelvis, spine and thorax follow from them, and the
+//! view is estimated from them) and whose seen points make a valid annotation (SPEC 2, 3);
+//! every other frame is left out and reported, with the reason, never used.
 
 use crate::json::{FormatError, invalid as bad, read_json};
 use glam::DVec2;
@@ -286,13 +288,15 @@ pub struct RawPerson {
     pub track: Option<i64>,
 }
 
-/// Converts one person to the 17 joints, or says which keypoint is not usable.
+/// Converts one person to the 17 joints and which of them are seen, or says which torso
+/// keypoint (hips, shoulders) is not usable; a limb or head keypoint that is not usable hides
+/// the joints built from it.
 pub fn to_h36m(
     kp: &[[f64; 3]; 17],
     layout: Layout,
     min_confidence: f64,
     person: usize,
-) -> Result<[DVec2; NJ], Reason> {
+) -> Result<([DVec2; NJ], [bool; NJ]), Reason> {
     let names = match layout {
         Layout::Coco => &COCO17,
         Layout::PoseTrack => &POSETRACK17,
@@ -316,47 +320,49 @@ pub fn to_h36m(
             })
         }
     };
+    let opt = |i: usize| usable(i).then(|| DVec2::new(kp[i][0], kp[i][1]));
     let mid = |a: DVec2, b: DVec2| (a + b) * 0.5;
-    let mut p = [DVec2::ZERO; NJ];
-    // Left before right, top to bottom: the first unusable keypoint is the one reported.
+    let both = |a: Option<DVec2>, b: Option<DVec2>| Some(mid(a?, b?));
+    // The torso, left before right: the first unusable keypoint is the one reported.
     let (ls, rs) = (get(5)?, get(6)?);
-    let (le, re) = (get(7)?, get(8)?);
-    let (lw, rw) = (get(9)?, get(10)?);
     let (lh, rh) = (get(11)?, get(12)?);
-    let (lk, rk) = (get(13)?, get(14)?);
-    let (la, ra) = (get(15)?, get(16)?);
-    p[joint::PELVIS] = mid(lh, rh);
-    p[joint::R_HIP] = rh;
-    p[joint::R_KNEE] = rk;
-    p[joint::R_ANKLE] = ra;
-    p[joint::L_HIP] = lh;
-    p[joint::L_KNEE] = lk;
-    p[joint::L_ANKLE] = la;
-    p[joint::THORAX] = mid(ls, rs);
-    p[joint::SPINE] = mid(p[joint::PELVIS], p[joint::THORAX]);
-    p[joint::L_SHOULDER] = ls;
-    p[joint::L_ELBOW] = le;
-    p[joint::L_WRIST] = lw;
-    p[joint::R_SHOULDER] = rs;
-    p[joint::R_ELBOW] = re;
-    p[joint::R_WRIST] = rw;
+    let mut p = [DVec2::ZERO; NJ];
+    let mut seen = [false; NJ];
+    let mut put = |j: usize, v: Option<DVec2>| {
+        if let Some(v) = v {
+            p[j] = v;
+            seen[j] = true;
+        }
+    };
+    let (pelvis, thorax) = (mid(lh, rh), mid(ls, rs));
+    put(joint::PELVIS, Some(pelvis));
+    put(joint::R_HIP, Some(rh));
+    put(joint::R_KNEE, opt(14));
+    put(joint::R_ANKLE, opt(16));
+    put(joint::L_HIP, Some(lh));
+    put(joint::L_KNEE, opt(13));
+    put(joint::L_ANKLE, opt(15));
+    put(joint::THORAX, Some(thorax));
+    put(joint::SPINE, Some(mid(pelvis, thorax)));
+    put(joint::L_SHOULDER, Some(ls));
+    put(joint::L_ELBOW, opt(7));
+    put(joint::L_WRIST, opt(9));
+    put(joint::R_SHOULDER, Some(rs));
+    put(joint::R_ELBOW, opt(8));
+    put(joint::R_WRIST, opt(10));
     match layout {
         Layout::Coco => {
-            let head = if usable(1) && usable(2) {
-                mid(get(1)?, get(2)?)
-            } else {
-                get(0)?
-            };
-            p[joint::HEAD] = head;
-            p[joint::NECK] = mid(p[joint::THORAX], head);
+            let head = both(opt(1), opt(2)).or(opt(0));
+            put(joint::HEAD, head);
+            put(joint::NECK, head.map(|h| mid(thorax, h)));
         }
         Layout::PoseTrack => {
-            let (bottom, top) = (get(1)?, get(2)?);
-            p[joint::NECK] = bottom;
-            p[joint::HEAD] = mid(bottom, top);
+            let (bottom, top) = (opt(1), opt(2));
+            put(joint::NECK, bottom);
+            put(joint::HEAD, both(bottom, top));
         }
     }
-    Ok(p)
+    Ok((p, seen))
 }
 
 /// A frame's persons before conversion.
@@ -428,10 +434,11 @@ fn convert(frames: Vec<RawFrame>, layout: Layout, opts: &KeypointOptions) -> Con
                 to_h36m(&b.keypoints, layout, opts.min_confidence, 1)?,
             ])
         });
-        let frame = persons.and_then(|persons| {
+        let frame = persons.and_then(|[(pa, sa), (pb, sb)]| {
             let fr = Frame {
                 frame: f.frame,
-                persons,
+                persons: [pa, pb],
+                seen: [sa, sb],
             };
             let one = Sequence {
                 name: f.sequence.clone(),

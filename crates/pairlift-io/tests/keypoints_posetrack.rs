@@ -24,13 +24,18 @@ fn posetrack_sample_frames_are_accounted_for() {
     let all = dir.join("annotations/test_posetrack18_val.json");
     let c = read_coco(&all, &KeypointOptions::default()).unwrap();
     eprintln!("{}", c.report());
-    assert_eq!(c.kept(), 0);
+    // The frame with a missing left elbow is kept, that joint hidden (it was left out whole
+    // before hidden joints, issue 16).
+    assert_eq!(c.kept(), 1);
+    assert_eq!(c.sequences[0].name, "009473_mpii_test");
+    let f = &c.sequences[0].frames[0];
+    assert!(!f.seen[0][joint::L_ELBOW], "A's left elbow is hidden");
+    eprintln!("009473: {} hidden joints", f.hidden());
     assert_eq!(
         reasons(&c),
         [
             "012834_mpii_test 0: 11 persons (2 needed); the video has 11 tracks (0, 1, 2, 3, 4, 5, \
              6, 7, 8, 9, 10); choose two with --tracks A,B",
-            "009473_mpii_test 0: person A: left_elbow is missing",
             "003418_mpii_test 0: 1 person (2 needed)",
         ]
     );
@@ -72,10 +77,28 @@ fn posetrack_sample_frames_are_accounted_for() {
         ..Default::default()
     };
     let c = read_coco(&all, &opts).unwrap();
-    assert_eq!(
-        reasons(&c)[0],
-        "012834_mpii_test 0: person A: right_ankle is missing"
+    // Track 1 lacks its right ankle: kept, that joint hidden.
+    let f = &c.sequences[0].frames[0];
+    assert_eq!(c.sequences[0].name, "012834_mpii_test");
+    assert!(!f.seen[0][joint::R_ANKLE], "A's right ankle is hidden");
+    let hidden = c.sequences[0].clone();
+    let out = std::env::temp_dir().join(format!("pairlift-pt-h-{}.json", std::process::id()));
+    write_atomic(
+        &out,
+        annotations_json(std::slice::from_ref(&hidden)).as_bytes(),
+    )
+    .unwrap();
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(
+        text.contains("\"version\":2") && text.contains("null"),
+        "{text}"
     );
+    assert_eq!(
+        read_annotations(&out).unwrap(),
+        [hidden],
+        "hidden joints read back"
+    );
+    std::fs::remove_file(&out).unwrap();
 
     // Forced to the COCO layout, head_bottom/head_top are read as eyes and the neck moves to
     // mid thorax-head: the layout comes from the file's keypoint names unless asked.
@@ -105,7 +128,8 @@ fn posetrack_sample_frames_are_accounted_for() {
         )
         .unwrap();
         n += c.left_out.len() + c.kept() + c.unlabelled;
-        assert_eq!(c.kept(), 0, "{f}");
+        // Only 009473's frame has two persons (one with a hidden elbow).
+        assert_eq!(c.kept(), usize::from(f == "009473"), "{f}");
     }
     assert!(n >= 3);
 }

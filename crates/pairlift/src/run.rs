@@ -2,7 +2,7 @@
 //! evaluation and the viewer's restarts all call [`run_job_with`]): the sink that writes the run
 //! folder, run.json, the diagnostics over the samples, and the closing figures.
 
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, bail};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{
@@ -395,7 +395,17 @@ pub fn run_job_with(
     drop(seqs);
     let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
     let (sigma_l, exact) = (job.settings.sigma_l, Candidates::Exact);
-    match job.settings.dissimilarity {
+    let kind = job.settings.dissimilarity;
+    if kb.hidden_count() > 0 && kind != DissimilarityKind::InteractionCoordinates {
+        bail!(
+            "{}: {} annotations have hidden joints; --dissimilarity {} is defined over all 34 \
+             points, only interaction-coordinates (d_I) over what is seen (docs/SPEC.md 5a)",
+            job.annotations.display(),
+            kb.hidden_count(),
+            kind.name()
+        );
+    }
+    match kind {
         DissimilarityKind::InteractionCoordinates => {
             let lik = Likelihood::with(&kb, InteractionCoordinates, sigma_l, exact);
             run_loaded(job, &lik, &kde, stop, progress)

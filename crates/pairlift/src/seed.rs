@@ -47,12 +47,17 @@ pub fn run(a: Args) -> Result<()> {
         a.force,
     )?;
     let seqs = pairlift_io::json::read_annotations(&a.annotations)?;
-    let all: Vec<(String, i64, _)> = seqs
+    let all: Vec<(String, i64, _, usize)> = seqs
         .iter()
         .flat_map(|s| {
-            s.frames
-                .iter()
-                .map(move |f| (s.name.clone(), f.frame, pixels_to_camera(&f.persons)))
+            s.frames.iter().map(move |f| {
+                (
+                    s.name.clone(),
+                    f.frame,
+                    pixels_to_camera(&f.persons),
+                    f.hidden(),
+                )
+            })
         })
         .collect();
     if all.is_empty() {
@@ -69,11 +74,31 @@ pub fn run(a: Args) -> Result<()> {
                         a.annotations.display()
                     )
                 })?;
+            if all[k].3 > 0 {
+                bail!(
+                    "{}: sequence {s:?}, frame {f} has {} hidden joints; `pairlift seed` lifts \
+                     only annotations with every joint seen (the lift reads all 34 points): \
+                     choose another, or ask for --best N",
+                    a.annotations.display(),
+                    all[k].3
+                );
+            }
             vec![k]
         }
-        (_, _, Some(n)) => (0..n.min(all.len()))
-            .map(|k| k * all.len() / n.min(all.len()))
-            .collect(),
+        (_, _, Some(n)) => {
+            // Annotations with hidden joints are not lifted (see above).
+            let full: Vec<usize> = (0..all.len()).filter(|&k| all[k].3 == 0).collect();
+            if full.is_empty() {
+                bail!(
+                    "{}: every annotation has hidden joints; `pairlift seed` lifts only \
+                     annotations with every joint seen",
+                    a.annotations.display()
+                );
+            }
+            (0..n.min(full.len()))
+                .map(|k| full[k * full.len() / n.min(full.len())])
+                .collect()
+        }
         _ => bail!("choose the annotation with --sequence S --frame F, or ask for --best N"),
     };
     let prior = pairlift::default_prior();

@@ -115,7 +115,7 @@ mod tests {
                         persons[i / crate::skeleton::NJ][i % crate::skeleton::NJ] =
                             DVec2::new(p.x + 0.02 * k as f64 * (i as f64).sin(), -p.y) * 100.0;
                     }
-                    crate::knowledge::Frame { frame: k, persons }
+                    crate::knowledge::Frame::new(k, persons)
                 })
                 .collect(),
         }];

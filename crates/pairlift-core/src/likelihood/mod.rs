@@ -325,6 +325,14 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         Ic::new(interaction::normalize(&pts).unwrap_or([DVec2::ZERO; NJ2]))
     }
 
+    /// A projection prepared for the annotations of hidden-joint pattern `mask`: normalised and
+    /// triangulated over the seen points alone (docs/SPEC.md 5a), from the full projection.
+    pub fn masked_query(q: &interaction::Query, mask: &interaction::Seen) -> interaction::Query {
+        interaction::Query::new(
+            Ic::from_raw_seen(&q.ic.pts, mask).unwrap_or_else(|| Ic::new([DVec2::ZERO; NJ2])),
+        )
+    }
+
     /// The best candidate annotation for a prepared projection seen under `view`.
     pub fn best_match(&self, q: &Ic, view: View) -> ViewMatch {
         self.best_match_from(&interaction::Query::new(q.clone()), view, None)
@@ -366,11 +374,26 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         let mut best = (f64::INFINITY, 0usize);
         let (mut scored, mut evaluated) = (0, 0);
         let qa = self.dissim.prepare_query(q);
+        // One query a hidden-joint pattern of the knowledge base (docs/SPEC.md 5a).
+        let masked: Vec<(interaction::Query, D::Query)> = self
+            .kb
+            .masks()
+            .iter()
+            .map(|m| {
+                let mq = Self::masked_query(q, m);
+                let ma = self.dissim.prepare_query(&mq);
+                (mq, ma)
+            })
+            .collect();
         let mut visit = |k: usize| {
             scored += 1;
+            let (q, qa) = match entries[k].mask {
+                Some(mi) => (&masked[mi].0, &masked[mi].1),
+                None => (q, &qa),
+            };
             if let Some(d) =
                 self.dissim
-                    .dissimilarity_within(&entries[k], &self.prepared[k], q, &qa, best.0)
+                    .dissimilarity_within(&entries[k], &self.prepared[k], q, qa, best.0)
             {
                 evaluated += 1;
                 if d < best.0 || (d == best.0 && k < best.1) {
@@ -396,8 +419,15 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         let entries = self.kb.entries();
         let mut best = (f64::INFINITY, 0usize);
         let mut scored = 0;
+        let full = interaction::Query::new(q.clone());
         let mut score = |k: usize| {
-            let d = self.dissim.dissimilarity(&entries[k].ic, q);
+            let d = match entries[k].mask {
+                Some(mi) => self.dissim.dissimilarity(
+                    &entries[k].ic,
+                    &Self::masked_query(&full, &self.kb.masks()[mi]).ic,
+                ),
+                None => self.dissim.dissimilarity(&entries[k].ic, q),
+            };
             scored += 1;
             if d < best.0 {
                 best = (d, k);
@@ -507,8 +537,29 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .iter()
             .map(|q| self.dissim.prepare_query(q))
             .collect();
-        for ((s, q), qa) in searches.iter_mut().zip(queries).zip(&prepared) {
+        // Each view's query for each hidden-joint pattern (docs/SPEC.md 5a): masked[m][i].
+        let masked: Vec<Vec<(interaction::Query, D::Query)>> = self
+            .kb
+            .masks()
+            .iter()
+            .map(|m| {
+                queries
+                    .iter()
+                    .map(|q| {
+                        let mq = Self::masked_query(q, m);
+                        let ma = self.dissim.prepare_query(&mq);
+                        (mq, ma)
+                    })
+                    .collect()
+            })
+            .collect();
+        let query_of = |k: usize, i: usize| match entries[k].mask {
+            Some(m) => (&masked[m][i].0, &masked[m][i].1),
+            None => (&queries[i], &prepared[i]),
+        };
+        for (i, s) in searches.iter_mut().enumerate() {
             if let Some(h) = s.hint {
+                let (q, qa) = query_of(h, i);
                 let d = self.dissim.dissimilarity_within(
                     &entries[h],
                     &self.prepared[h],
@@ -525,6 +576,17 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .map(interaction::ViewBlock::new)
             .collect();
         for (k, (entry, pa)) in entries.iter().zip(&self.prepared).enumerate() {
+            if entry.mask.is_some() {
+                // Hidden joints: one view at a time against the pattern's own queries.
+                for (i, s) in searches.iter_mut().enumerate() {
+                    if Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all) {
+                        let (q, qa) = query_of(k, i);
+                        let d = self.dissim.dissimilarity_within(entry, pa, q, qa, s.best.0);
+                        take(s, k, d);
+                    }
+                }
+                continue;
+            }
             for (bi, (block, (qs, qas))) in blocks
                 .iter()
                 .zip(
@@ -592,10 +654,10 @@ mod tests {
             let p = cam.project(pair.0[k]);
             DVec2::new(640.0 + 300.0 * p.x, 700.0 - 300.0 * p.y)
         };
-        Frame {
-            frame: n,
-            persons: [std::array::from_fn(px), std::array::from_fn(|k| px(NJ + k))],
-        }
+        Frame::new(
+            n,
+            [std::array::from_fn(px), std::array::from_fn(|k| px(NJ + k))],
+        )
     }
 
     #[test]
@@ -695,6 +757,83 @@ mod tests {
     }
 
     /// `n` annotations of `pair` seen from psi = -3 + step k all round, at elevation `phi`.
+    #[test]
+    fn hidden_joints_search_equals_brute_force() {
+        // Annotations with hidden limb and head joints (several patterns, each annotation twice
+        // for exact ties) among full ones: the pruned, the all-views and the brute-force
+        // searches agree bit for bit, and a hidden annotation's d is d_I over what is seen.
+        use crate::knowledge::TORSO;
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(16);
+        let base = facing_pair();
+        let mut frames = Vec::new();
+        for n in 0..40 {
+            let v = View::new(-3.0 + 0.15 * n as f64, 1.2 + 0.01 * n as f64);
+            let mut f = annotation_of(&base, v, 2 * n);
+            if n % 3 != 0 {
+                for _ in 0..(n % 5 + 1) {
+                    let (p, j) = (rng.random_range(0..2), rng.random_range(0..NJ));
+                    if !TORSO.contains(&j) {
+                        f.seen[p][j] = false;
+                        f.persons[p][j] = DVec2::splat(1e6 * (n as f64 + 1.0));
+                    }
+                }
+            }
+            let mut twin = f.clone();
+            twin.frame = 2 * n + 1;
+            frames.push(f);
+            frames.push(twin);
+        }
+        let kb = KnowledgeBase::new(&[Sequence {
+            name: "hidden".into(),
+            frames: frames.clone(),
+        }])
+        .unwrap();
+        assert!(kb.masks().len() > 3 && kb.hidden_count() > 20);
+        let lik = Likelihood::new(&kb, Candidates::Exact);
+        let views: Vec<View> = (0..11)
+            .map(|k| View::new(-2.9 + 0.5 * k as f64, 1.5))
+            .collect();
+        let f = LocalFrame::of(&base).unwrap();
+        let qs: Vec<interaction::Query> = views
+            .iter()
+            .map(|v| {
+                interaction::Query::new(Likelihood::<InteractionCoordinates>::project(
+                    &base, &f, *v,
+                ))
+            })
+            .collect();
+        for hints in [vec![], vec![3, 79, 0, 7, 100, 12, 5, 1, 2, 3, 4]] {
+            let mut all = Vec::new();
+            lik.best_matches_from(&qs, &views, &hints, &mut all);
+            for (i, (q, v)) in qs.iter().zip(&views).enumerate() {
+                let one = lik.best_match_from(q, *v, hints.get(i).copied());
+                assert_eq!(all[i], one, "view {i}");
+                let brute = lik.best_match_brute_force(&q.ic, *v);
+                assert_eq!((one.best, one.d.to_bits()), (brute.best, brute.d.to_bits()));
+                assert_eq!(brute.best % 2, 0, "of two equal annotations the first wins");
+            }
+        }
+        // d of a hidden annotation is d_I over its seen points, from the raw points.
+        let mut raw = [DVec2::ZERO; NJ2];
+        Camera::new(&f, views[4]).project_pair(&base.0, &mut raw);
+        for (k, e) in kb
+            .entries()
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.mask.is_some())
+        {
+            let fr = &frames[k];
+            let cam = crate::knowledge::pixels_to_camera(&fr.persons);
+            let want = interaction::d_i_seen(&cam, &raw, &e.seen).unwrap();
+            let got = lik.dissim.dissimilarity(
+                &e.ic,
+                &Likelihood::<InteractionCoordinates>::masked_query(&qs[4], &e.seen).ic,
+            );
+            assert!((got - want).abs() < 1e-9, "entry {k}: {got} vs {want}");
+        }
+    }
+
     fn ring(pair: &PosePair, n: i64, step: f64, phi: f64) -> KnowledgeBase {
         let frames = (0..n)
             .map(|k| annotation_of(pair, View::new(-3.0 + step * k as f64, phi), k))

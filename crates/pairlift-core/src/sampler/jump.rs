@@ -229,8 +229,10 @@ pub fn lifted_pool<L: crate::prior::JointLimits, D: crate::likelihood::Dissimila
     let kb = likelihood.knowledge();
     let mut pool = vec![PoolEntry { theta, view }];
     let total = kb.len();
+    // Annotations with hidden joints are not lifted (the lift reads all 34 points).
     let picks: Vec<usize> = (0..n.min(total))
         .map(|i| i * total / n.min(total))
+        .filter(|&k| kb.entries()[k].mask.is_none())
         .collect();
     // A tighter fit to the 2D points than `pairlift seed`'s, with the run's own bone lengths: on
     // salsa, 2 cm of reprojection noise leaves log prior + l at -335 to -927, 5 mm at -67 to

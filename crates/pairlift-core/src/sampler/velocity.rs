@@ -110,10 +110,25 @@ pub fn lift_motion(
     damping: f64,
 ) -> Option<[f64; NP2]> {
     let (e, nb) = (&kb.entries()[from], &kb.entries()[to]);
+    // Hidden joints (docs/SPEC.md 5a): the motion is read over the joints both frames see, so
+    // two frames of different hidden patterns give none (the proposal then has no drift).
+    if e.mask != nb.mask {
+        return None;
+    }
     let q = project(&at.base, view)?;
-    let qn = interaction::normalize(&q)?;
-    let c = q.iter().copied().sum::<DVec2>() / NJ2 as f64;
-    let rms = (q.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64).sqrt();
+    let (qn, rms) = if e.mask.is_none() {
+        let qn = interaction::normalize(&q)?;
+        let c = q.iter().copied().sum::<DVec2>() / NJ2 as f64;
+        let rms = (q.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64).sqrt();
+        (qn, rms)
+    } else {
+        let qn = interaction::normalize_seen(&q, &e.seen)?;
+        let on = || q.iter().zip(&e.seen).filter(|(_, s)| **s).map(|(p, _)| *p);
+        let n = on().count() as f64;
+        let c = on().sum::<DVec2>() / n;
+        let rms = (on().map(|p| (p - c).length_squared()).sum::<f64>() / n).sqrt();
+        (qn, rms)
+    };
     let sim = interaction::align(&e.ic.pts, &qn);
     let s2 = sim.length_squared();
     if s2 < 1e-18 {
@@ -131,7 +146,8 @@ pub fn lift_motion(
     for (k, p) in at.perturbed.iter().enumerate() {
         let Some(p) = p else { continue };
         let qk = project(p, view)?;
-        for r in 0..NJ2 {
+        // A hidden joint's row stays zero: its motion is not asked for.
+        for r in (0..NJ2).filter(|&r| e.seen[r]) {
             j[(2 * r, k)] = (qk[r].x - q[r].x) / H;
             j[(2 * r + 1, k)] = (qk[r].y - q[r].y) / H;
         }

@@ -32,7 +32,8 @@ fn flat(p: &[[f64; 3]; 17]) -> Vec<f64> {
 
 #[test]
 fn coco_rule_by_hand() {
-    let p = to_h36m(&coco_person(0.0, 1.0), Layout::Coco, 0.3, 0).unwrap();
+    let (p, seen) = to_h36m(&coco_person(0.0, 1.0), Layout::Coco, 0.3, 0).unwrap();
+    assert!(seen.iter().all(|s| *s));
     let v = |x, y| DVec2::new(x, y);
     assert_eq!(p[joint::PELVIS], v(0.0, 210.0));
     assert_eq!(p[joint::THORAX], v(0.0, 130.0));
@@ -44,22 +45,27 @@ fn coco_rule_by_hand() {
     // An eye gone: the nose is the head.
     let mut k = coco_person(0.0, 1.0);
     k[1][2] = 0.0;
-    let p = to_h36m(&k, Layout::Coco, 0.3, 0).unwrap();
+    let (p, _) = to_h36m(&k, Layout::Coco, 0.3, 0).unwrap();
     assert_eq!(p[joint::HEAD], v(0.0, 100.0));
+    // No usable eye pair and a nose below the threshold: head and neck are hidden, the rest kept.
     k[0][2] = 0.2;
-    assert_eq!(
-        to_h36m(&k, Layout::Coco, 0.3, 1).unwrap_err().to_string(),
-        "person B: nose has confidence 0.200 < 0.3"
-    );
+    let (_, seen) = to_h36m(&k, Layout::Coco, 0.3, 1).unwrap();
+    let hidden: Vec<usize> = (0..NJ).filter(|&j| !seen[j]).collect();
+    assert_eq!(hidden, [joint::NECK, joint::HEAD]);
     // Ears are not used.
     let mut k = coco_person(0.0, 1.0);
     k[3][2] = 0.0;
     k[4][2] = 0.0;
     assert!(to_h36m(&k, Layout::Coco, 0.3, 0).is_ok());
+    // A missing elbow hides that joint alone; a missing shoulder (the torso) leaves the frame out.
     k[7] = [0.0, 0.0, 0.0];
+    let (_, seen) = to_h36m(&k, Layout::Coco, 0.3, 0).unwrap();
+    let hidden: Vec<usize> = (0..NJ).filter(|&j| !seen[j]).collect();
+    assert_eq!(hidden, [joint::L_ELBOW]);
+    k[5] = [0.0, 0.0, 0.0];
     assert_eq!(
         to_h36m(&k, Layout::Coco, 0.3, 0).unwrap_err().to_string(),
-        "person A: left_elbow is missing"
+        "person A: left_shoulder is missing"
     );
 }
 
@@ -69,15 +75,14 @@ fn posetrack_rule_by_hand() {
     k[1] = [0.0, 115.0, 1.0]; // head_bottom
     k[2] = [0.0, 75.0, 1.0]; // head_top
     k[0][2] = 0.0; // the nose is not used
-    let p = to_h36m(&k, Layout::PoseTrack, 0.3, 0).unwrap();
+    let (p, _) = to_h36m(&k, Layout::PoseTrack, 0.3, 0).unwrap();
     assert_eq!(p[joint::NECK], DVec2::new(0.0, 115.0));
     assert_eq!(p[joint::HEAD], DVec2::new(0.0, 95.0));
     k[2][2] = 0.0;
-    assert_eq!(
-        to_h36m(&k, Layout::PoseTrack, 0.3, 0)
-            .unwrap_err()
-            .to_string(),
-        "person A: head_top is missing"
+    let (_, seen) = to_h36m(&k, Layout::PoseTrack, 0.3, 0).unwrap();
+    assert!(
+        seen[joint::NECK] && !seen[joint::HEAD],
+        "head_top missing hides the head"
     );
 }
 
@@ -96,8 +101,11 @@ fn img(id: i64, file: &str) -> Value {
 
 #[test]
 fn coco_frames_kept_and_left_out_with_reasons() {
+    // A torso keypoint below the threshold leaves the frame out; an ankle only hides that joint.
     let mut low = coco_person(300.0, 1.0);
-    low[16][2] = 0.1;
+    low[12][2] = 0.1;
+    let mut ankle = coco_person(300.0, 1.0);
+    ankle[16][2] = 0.1;
     let empty = [[0.0; 3]; 17];
     let v = coco_file(
         vec![
@@ -105,6 +113,7 @@ fn coco_frames_kept_and_left_out_with_reasons() {
             img(2, "b.jpg"),
             img(3, "c.jpg"),
             img(4, "d.jpg"),
+            img(5, "e.jpg"),
         ],
         vec![
             // Image 1: B listed first but right of A; a crowd and an unlabelled person ignored.
@@ -118,10 +127,19 @@ fn coco_frames_kept_and_left_out_with_reasons() {
             ann(3, &coco_person(200.0, 2.0)),
             ann(4, &coco_person(0.0, 2.0)),
             ann(4, &low),
+            ann(5, &coco_person(0.0, 2.0)),
+            ann(5, &ankle),
         ],
     );
     let c = coco_from_value(&v, Path::new("k.json"), &KeypointOptions::default()).unwrap();
-    assert_eq!(c.kept(), 1);
+    assert_eq!(c.kept(), 2);
+    let e = &c.sequences[1];
+    assert_eq!(e.name, "e");
+    let hidden: Vec<(usize, usize)> = (0..2)
+        .flat_map(|p| (0..NJ).map(move |j| (p, j)))
+        .filter(|&(p, j)| !e.frames[0].seen[p][j])
+        .collect();
+    assert_eq!(hidden, [(1, joint::R_ANKLE)]);
     assert_eq!(c.sequences[0].name, "x");
     assert_eq!(
         c.sequences[0].frames[0].persons[0][joint::PELVIS].x,
@@ -139,13 +157,13 @@ fn coco_frames_kept_and_left_out_with_reasons() {
         [
             "b 0: 1 person (2 needed)",
             "c 0: 3 persons (2 needed)",
-            "d 0: person B: right_ankle has confidence 0.100 < 0.3",
+            "d 0: person B: right_hip has confidence 0.100 < 0.3",
         ]
     );
     let rep = c.report();
     assert!(
         rep.starts_with(
-            "kept 1 frames in 1 sequences; left out 3 (1 low confidence, 2 wrong person count)"
+            "kept 2 frames in 2 sequences; left out 3 (1 low confidence, 2 wrong person count)"
         ),
         "{rep}"
     );
@@ -159,7 +177,7 @@ fn coco_frames_kept_and_left_out_with_reasons() {
         coco_from_value(&v, Path::new("k.json"), &opts)
             .unwrap()
             .kept(),
-        2
+        3
     );
 }
 
