@@ -13,21 +13,7 @@ pub const MAX_EDGES: usize = 3 * NJ2 - 6;
 ///
 /// `None` when the points are not finite or all coincide (RMS below 1e-12 of their extent).
 pub fn normalize(pts: &[DVec2; NJ2]) -> Option<[DVec2; NJ2]> {
-    if !pts.iter().all(|p| p.is_finite()) {
-        return None;
-    }
-    let c = pts.iter().copied().sum::<DVec2>() / NJ2 as f64;
-    let ms = pts.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64;
-    let scale = pts
-        .iter()
-        .map(|p| p.abs().max_element())
-        .fold(0.0, f64::max)
-        .max(1.0);
-    let rms = ms.sqrt();
-    if rms.is_nan() || rms <= 1e-12 * scale {
-        return None;
-    }
-    Some(pts.map(|p| (p - c) / rms))
+    normalize_among(pts, &ALL_SEEN)
 }
 
 /// An undirected edge set over the 34 points, stored inline (no allocation).
@@ -185,14 +171,11 @@ pub const MIN_SEEN: usize = 3;
 /// seen it is [`normalize`] itself. `None` where fewer than [`MIN_SEEN`] are seen, or the seen
 /// points are not finite or all coincide; hidden points may hold anything (NaN included).
 pub fn normalize_seen(pts: &[DVec2; NJ2], seen: &Seen) -> Option<[DVec2; NJ2]> {
-    if seen == &ALL_SEEN {
-        return normalize(pts);
-    }
     normalize_among(pts, seen)
 }
 
-/// [`normalize_seen`] without the shortcut for all seen (the same operations as [`normalize`]
-/// in the same order then, which the tests check bit for bit).
+/// Both normalisations: with every point seen, the sums run over all 34 points in index order,
+/// exactly as SPEC 5 reads.
 fn normalize_among(pts: &[DVec2; NJ2], seen: &Seen) -> Option<[DVec2; NJ2]> {
     let n = seen.iter().filter(|s| **s).count();
     if n < MIN_SEEN {

@@ -136,7 +136,7 @@ pub fn pixels_to_camera(persons: &[[DVec2; NJ]; 2]) -> [DVec2; NJ2] {
 
 /// The points with each hidden joint moved onto its nearest seen ancestor (a zero-length bone),
 /// so that the view estimate's fallback (bone-length ratios) reads no hidden point.
-fn with_hidden_filled(pts: &[DVec2; NJ2], seen: &Seen) -> [DVec2; NJ2] {
+pub fn with_hidden_filled(pts: &[DVec2; NJ2], seen: &Seen) -> [DVec2; NJ2] {
     let mut out = *pts;
     for k in 0..NJ2 {
         let (base, j) = (k - k % NJ, k % NJ);

@@ -115,6 +115,28 @@ pub fn lift_with<L: JointLimits>(
     settings: &LiftSettings,
     skeleton: Option<&crate::pose::Skeleton>,
 ) -> Result<Lifted, LiftError> {
+    lift_seen(
+        pts,
+        &crate::interaction::ALL_SEEN,
+        prior,
+        settings,
+        skeleton,
+    )
+}
+
+/// As [`lift_with`], fitting the seen points alone (docs/SPEC.md 5a): a hidden joint adds no
+/// reprojection term (its point is not read), so the prior places it. The torso must be seen
+/// (it places the templates).
+pub fn lift_seen<L: JointLimits>(
+    pts: &[DVec2; NJ2],
+    seen: &crate::interaction::Seen,
+    prior: &PhysicalPrior<L>,
+    settings: &LiftSettings,
+    skeleton: Option<&crate::pose::Skeleton>,
+) -> Result<Lifted, LiftError> {
+    let filled = crate::knowledge::with_hidden_filled(pts, seen);
+    let pts = &filled;
+    let n_seen = seen.iter().filter(|s| **s).count();
     let est = estimate_torsos(pts).ok_or(LiftError::Degenerate)?;
     let s0 = est.scale;
     let target: Vec<DVec2> = pts.iter().map(|p| *p / s0).collect();
@@ -160,7 +182,7 @@ pub fn lift_with<L: JointLimits>(
     let residuals = |t: &Params, k: f64, off: DVec2| -> (DVector<f64>, PosePair) {
         let pair = fk(t);
         let mut r = DVector::<f64>::zeros(2 * NJ2 + 1);
-        for j in 0..NJ2 {
+        for j in (0..NJ2).filter(|&j| seen[j]) {
             let q = pair.0[j].truncate() * k + off;
             let d = (q - target[j]) / settings.sigma_r;
             r[2 * j] = d.x;
@@ -243,9 +265,10 @@ pub fn lift_with<L: JointLimits>(
     theta = tf;
     let pr = prior.evaluate(&pair, &theta);
     let rms = (0..NJ2)
+        .filter(|&j| seen[j])
         .map(|j| r[2 * j].powi(2) + r[2 * j + 1].powi(2))
         .sum::<f64>()
-        / NJ2 as f64;
+        / n_seen as f64;
     let lifted = Lifted {
         pair,
         reprojection_rms: rms.sqrt() * settings.sigma_r * s0,

@@ -2,7 +2,7 @@
 
 use anyhow::{Context, Result, bail};
 use pairlift_core::knowledge::pixels_to_camera;
-use pairlift_core::lift::{LiftSettings, lift};
+use pairlift_core::lift::{LiftSettings, lift_seen};
 use pairlift_io::json::{posepairs_json, write_atomic};
 use serde_json::json;
 use std::path::PathBuf;
@@ -47,7 +47,7 @@ pub fn run(a: Args) -> Result<()> {
         a.force,
     )?;
     let seqs = pairlift_io::json::read_annotations(&a.annotations)?;
-    let all: Vec<(String, i64, _, usize)> = seqs
+    let all: Vec<(String, i64, _, _)> = seqs
         .iter()
         .flat_map(|s| {
             s.frames.iter().map(move |f| {
@@ -55,7 +55,7 @@ pub fn run(a: Args) -> Result<()> {
                     s.name.clone(),
                     f.frame,
                     pixels_to_camera(&f.persons),
-                    f.hidden(),
+                    f.seen_pair(),
                 )
             })
         })
@@ -74,31 +74,11 @@ pub fn run(a: Args) -> Result<()> {
                         a.annotations.display()
                     )
                 })?;
-            if all[k].3 > 0 {
-                bail!(
-                    "{}: sequence {s:?}, frame {f} has {} hidden joints; `pairlift seed` lifts \
-                     only annotations with every joint seen (the lift reads all 34 points): \
-                     choose another, or ask for --best N",
-                    a.annotations.display(),
-                    all[k].3
-                );
-            }
             vec![k]
         }
-        (_, _, Some(n)) => {
-            // Annotations with hidden joints are not lifted (see above).
-            let full: Vec<usize> = (0..all.len()).filter(|&k| all[k].3 == 0).collect();
-            if full.is_empty() {
-                bail!(
-                    "{}: every annotation has hidden joints; `pairlift seed` lifts only \
-                     annotations with every joint seen",
-                    a.annotations.display()
-                );
-            }
-            (0..n.min(full.len()))
-                .map(|k| full[k * full.len() / n.min(full.len())])
-                .collect()
-        }
+        (_, _, Some(n)) => (0..n.min(all.len()))
+            .map(|k| k * all.len() / n.min(all.len()))
+            .collect(),
         _ => bail!("choose the annotation with --sequence S --frame F, or ask for --best N"),
     };
     let prior = pairlift::default_prior();
@@ -109,7 +89,8 @@ pub fn run(a: Args) -> Result<()> {
     let mut best: Option<(usize, pairlift_core::lift::Lifted)> = None;
     let mut last_err = None;
     for &k in &picks {
-        match lift(&all[k].2, &prior, &settings) {
+        // Hidden joints (docs/SPEC.md 5a) add no reprojection term: the prior places them.
+        match lift_seen(&all[k].2, &all[k].3, &prior, &settings, None) {
             Ok(l) => {
                 let better = best.as_ref().is_none_or(|(_, b)| l.energy.1 < b.energy.1);
                 if better {

@@ -197,17 +197,26 @@ fn posetrack_frames_left_out_are_reported() {
     let d = tmpdir("posetrack");
     let f = data.join("annotations/test_posetrack18_val.json");
     let out = d.join("ann.json");
+    // The frame missing a left elbow is kept with that joint hidden (issue 16; 0.2.0 left it
+    // out, and with it every frame of the file).
     let (ok, msg) = pairlift(&["convert", s(&f), "-o", s(&out)]);
-    assert!(!ok);
-    assert!(
-        msg.contains("left out 3 (1 missing joint, 2 wrong person count)"),
-        "{msg}"
-    );
-    assert!(
-        msg.contains("009473_mpii_test frame 0: person A: left_elbow is missing"),
-        "{msg}"
-    );
-    assert!(msg.contains("no frame could be kept"), "{msg}");
+    assert!(ok, "{msg}");
+    assert!(msg.contains("left out 2 (2 wrong person count)"), "{msg}");
+    let ann = pairlift_io::json::read_annotations(&out).unwrap();
+    assert_eq!(ann[0].name, "009473_mpii_test");
+    assert!(!ann[0].frames[0].seen[0][pairlift_core::skeleton::joint::L_ELBOW]);
+    std::fs::remove_file(&out).unwrap();
+    // A file in which no frame has two persons: nothing is written.
+    let kp: Vec<f64> = (0..17)
+        .flat_map(|k| [10.0 * k as f64, 5.0 * k as f64, 1.0])
+        .collect();
+    let one = serde_json::json!({"images": [{"id": 1, "file_name": "a.jpg"}],
+        "annotations": [{"image_id": 1, "keypoints": kp}],
+        "categories": [{"id": 1, "name": "person", "keypoints": pairlift_io::keypoints::COCO17}]});
+    let single = d.join("single.json");
+    std::fs::write(&single, one.to_string()).unwrap();
+    let (ok, msg) = pairlift(&["convert", s(&single), "-o", s(&out)]);
+    assert!(!ok && msg.contains("no frame could be kept"), "{msg}");
     assert!(!out.exists(), "nothing written");
     let report = d.join("r.json");
     let (ok, msg) = pairlift(&[

@@ -45,12 +45,18 @@ fn sample_and_score_take_hidden_joints() {
     let text = std::fs::read_to_string(&ann).unwrap();
     assert!(text.contains("\"version\":2") && text.contains("null"));
     let back = pairlift_io::json::read_annotations(&ann).unwrap();
-    let n: usize = back.iter().flat_map(|s| &s.frames).map(|f| f.hidden()).sum();
+    let n: usize = back
+        .iter()
+        .flat_map(|s| &s.frames)
+        .map(|f| f.hidden())
+        .sum();
     assert!(n > 0 && n <= hidden, "hidden joints read back: {n}");
 
     let out = d.join("run");
     let o = common::sample_cmd(&ann, &seed, &out)
-        .args(["--chains", "2", "--steps", "60", "--warmup", "10", "--views", "4"])
+        .args([
+            "--chains", "2", "--steps", "60", "--warmup", "10", "--views", "4",
+        ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -82,13 +88,36 @@ fn sample_and_score_take_hidden_joints() {
     let v: serde_json::Value = serde_json::from_str(line.trim()).unwrap();
     assert!(v["log_likelihood"].as_f64().unwrap().is_finite(), "{v}");
 
+    // `seed` lifts an annotation with hidden joints (the prior places them).
+    let hidden_frame = back
+        .iter()
+        .flat_map(|s| s.frames.iter().map(move |f| (s, f)))
+        .find(|(_, f)| f.hidden() > 0)
+        .unwrap();
+    let seed_out = d.join("seed-out.json");
+    let o = Command::new(env!("CARGO_BIN_EXE_pairlift"))
+        .args(["seed", "--annotations"])
+        .arg(&ann)
+        .args(["--sequence", &hidden_frame.0.name, "--frame"])
+        .arg(hidden_frame.1.frame.to_string())
+        .arg("--out")
+        .arg(&seed_out)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let lifted = pairlift_io::json::read_posepairs(&seed_out).unwrap();
+    assert!(lifted[0].0.iter().all(|p| p.is_finite()));
+
     // Dissimilarities defined over all 34 points refuse such annotations.
     let o = common::sample_cmd(&ann, &seed, &d.join("cart"))
         .args(["--steps", "5", "--dissimilarity", "cartesian"])
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success() && err.contains("hidden joints"), "{err}");
+    assert!(
+        !o.status.success() && err.contains("hidden joints"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 

@@ -36,7 +36,9 @@ fn d_i_against_hidden_joints_on_salsa() {
     assert!(pairs.len() > 300, "{}", pairs.len());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1216);
     let limbs: Vec<usize> = (0..NJ2).filter(|k| !TORSO.contains(&(k % NJ))).collect();
-    println!("| hidden joints | seen | median d_I, same pose, view 0.05 rad off | median d_I, another pose | ratio |");
+    println!(
+        "| hidden joints | seen | median d_I, same pose, view 0.05 rad off | median d_I, another pose | ratio |"
+    );
     println!("|---|---|---|---|---|");
     for k in [0usize, 2, 4, 8, 12] {
         let (mut near, mut far) = (Vec::new(), Vec::new());

@@ -229,10 +229,8 @@ pub fn lifted_pool<L: crate::prior::JointLimits, D: crate::likelihood::Dissimila
     let kb = likelihood.knowledge();
     let mut pool = vec![PoolEntry { theta, view }];
     let total = kb.len();
-    // Annotations with hidden joints are not lifted (the lift reads all 34 points).
     let picks: Vec<usize> = (0..n.min(total))
         .map(|i| i * total / n.min(total))
-        .filter(|&k| kb.entries()[k].mask.is_none())
         .collect();
     // A tighter fit to the 2D points than `pairlift seed`'s, with the run's own bone lengths: on
     // salsa, 2 cm of reprojection noise leaves log prior + l at -335 to -927, 5 mm at -67 to
@@ -247,13 +245,11 @@ pub fn lifted_pool<L: crate::prior::JointLimits, D: crate::likelihood::Dissimila
         picks
             .par_iter()
             .map(|&k| {
-                let lifted = crate::lift::lift_with(
-                    &kb.entries()[k].ic.pts,
-                    prior,
-                    &settings,
-                    Some(skeleton),
-                )
-                .ok()?;
+                // Hidden joints (docs/SPEC.md 5a) are placed by the prior.
+                let e = &kb.entries()[k];
+                let lifted =
+                    crate::lift::lift_seen(&e.ic.pts, &e.seen, prior, &settings, Some(skeleton))
+                        .ok()?;
                 // The lift is in the camera's axes: the camera looks along -z from +z.
                 let frame = crate::frame::LocalFrame::of(&lifted.pair).ok()?;
                 let seen = View::from_local_direction(frame.to_local(glam::DVec3::Z));
