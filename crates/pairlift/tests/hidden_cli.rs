@@ -108,6 +108,23 @@ fn sample_and_score_take_hidden_joints() {
     let lifted = pairlift_io::json::read_posepairs(&seed_out).unwrap();
     assert!(lifted[0].0.iter().all(|p| p.is_finite()));
 
+    // `lift` (retrieval over all 34 points) refuses them by name, for now.
+    let o = Command::new(env!("CARGO_BIN_EXE_pairlift"))
+        .args(["lift", "--run"])
+        .arg(&out)
+        .arg("--annotations")
+        .arg(&ann)
+        .arg("--out")
+        .arg(d.join("lifted.json"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success() && err.contains("hidden joints"),
+        "{err}"
+    );
+    assert!(!d.join("lifted.json").exists());
+
     // Dissimilarities defined over all 34 points refuse such annotations.
     let o = common::sample_cmd(&ann, &seed, &d.join("cart"))
         .args(["--steps", "5", "--dissimilarity", "cartesian"])

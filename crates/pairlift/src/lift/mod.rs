@@ -199,6 +199,16 @@ fn run_lift(a: LiftArgs) -> Result<()> {
         .iter()
         .flat_map(|s| s.frames.iter().map(move |f| (s, f)))
         .map(|(s, f)| {
+            if f.hidden() > 0 {
+                bail!(
+                    "{}: sequence {:?}, frame {}: {} hidden joints; `pairlift lift` needs every \
+                     joint seen (its index encodes all 34 points; docs/SPEC.md 5a)",
+                    ann.display(),
+                    s.name,
+                    f.frame,
+                    f.hidden()
+                );
+            }
             let ic = Ic::from_raw(&pixels_to_camera(&f.persons)).with_context(|| {
                 format!(
                     "{}: sequence {:?}, frame {}: the 34 points coincide (nothing to match)",
