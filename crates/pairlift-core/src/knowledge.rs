@@ -176,13 +176,13 @@ impl KnowledgeBase {
                         prev: pf,
                     });
                 }
-                let names = crate::skeleton::NAMES;
+                let joint_names = crate::skeleton::NAMES;
                 for (pi, person) in fr.persons.iter().enumerate() {
                     let seen = &fr.seen[pi];
                     if let Some(j) = (0..NJ).find(|&j| seen[j] && !person[j].is_finite()) {
                         return Err(bad(&format!(
                             "person {pi}, joint {} ({}) is not a finite number",
-                            j, names[j]
+                            j, joint_names[j]
                         )));
                     }
                     if !seen.iter().any(|s| *s) {
@@ -194,7 +194,7 @@ impl KnowledgeBase {
                         return Err(bad(&format!(
                             "person {pi}'s {} is hidden: the torso (hips, shoulders, pelvis, \
                              thorax) must be seen to estimate the view",
-                            names[j]
+                            joint_names[j]
                         )));
                     }
                 }
