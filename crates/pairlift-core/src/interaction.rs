@@ -13,7 +13,7 @@ pub const MAX_EDGES: usize = 3 * NJ2 - 6;
 ///
 /// `None` when the points are not finite or all coincide (RMS below 1e-12 of their extent).
 pub fn normalize(pts: &[DVec2; NJ2]) -> Option<[DVec2; NJ2]> {
-    normalize_among(pts, &ALL_SEEN)
+    normalize_among(pts, &ALL_SEEN).map(|(n, _)| n)
 }
 
 /// An undirected edge set over the 34 points, stored inline (no allocation).
@@ -171,12 +171,18 @@ pub const MIN_SEEN: usize = 3;
 /// seen it is [`normalize`] itself. `None` where fewer than [`MIN_SEEN`] are seen, or the seen
 /// points are not finite or all coincide; hidden points may hold anything (NaN included).
 pub fn normalize_seen(pts: &[DVec2; NJ2], seen: &Seen) -> Option<[DVec2; NJ2]> {
+    normalize_among(pts, seen).map(|(n, _)| n)
+}
+
+/// [`normalize_seen`] with the RMS distance it divided by (the normalised unit in the input's
+/// units), for callers that map normalised motion back.
+pub fn normalize_seen_scaled(pts: &[DVec2; NJ2], seen: &Seen) -> Option<([DVec2; NJ2], f64)> {
     normalize_among(pts, seen)
 }
 
 /// Both normalisations: with every point seen, the sums run over all 34 points in index order,
 /// exactly as SPEC 5 reads.
-fn normalize_among(pts: &[DVec2; NJ2], seen: &Seen) -> Option<[DVec2; NJ2]> {
+fn normalize_among(pts: &[DVec2; NJ2], seen: &Seen) -> Option<([DVec2; NJ2], f64)> {
     let n = seen.iter().filter(|s| **s).count();
     if n < MIN_SEEN {
         return None;
@@ -195,13 +201,14 @@ fn normalize_among(pts: &[DVec2; NJ2], seen: &Seen) -> Option<[DVec2; NJ2]> {
     if rms.is_nan() || rms <= 1e-12 * scale {
         return None;
     }
-    Some(std::array::from_fn(|i| {
+    let out = std::array::from_fn(|i| {
         if seen[i] {
             (pts[i] - c) / rms
         } else {
             DVec2::ZERO
         }
-    }))
+    });
+    Some((out, rms))
 }
 
 /// A normalised 2D pose-pair with its Delaunay edges and their lengths: what d_I reads.
@@ -740,7 +747,7 @@ mod tests {
         #[test]
         fn all_seen_is_spec_d_i(c in proptest::collection::vec(-2.0f64..2.0, NJ2 * 4)) {
             let (p, q) = (pts_of(&c[..2 * NJ2]), pts_of(&c[2 * NJ2..]));
-            prop_assert_eq!(normalize_among(&p, &ALL_SEEN), normalize(&p));
+            prop_assert_eq!(normalize_among(&p, &ALL_SEEN).map(|(n, _)| n), normalize(&p));
             prop_assert_eq!(delaunay_edges_seen(&p, &ALL_SEEN), delaunay_edges(&p));
             let full = d_i(&Ic::from_raw(&p).unwrap(), &Ic::from_raw(&q).unwrap());
             prop_assert_eq!(d_i_seen(&p, &q, &ALL_SEEN), Some(full));

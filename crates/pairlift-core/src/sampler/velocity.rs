@@ -116,19 +116,8 @@ pub fn lift_motion(
         return None;
     }
     let q = project(&at.base, view)?;
-    let (qn, rms) = if e.mask.is_none() {
-        let qn = interaction::normalize(&q)?;
-        let c = q.iter().copied().sum::<DVec2>() / NJ2 as f64;
-        let rms = (q.iter().map(|p| (*p - c).length_squared()).sum::<f64>() / NJ2 as f64).sqrt();
-        (qn, rms)
-    } else {
-        let qn = interaction::normalize_seen(&q, &e.seen)?;
-        let on = || q.iter().zip(&e.seen).filter(|(_, s)| **s).map(|(p, _)| *p);
-        let n = on().count() as f64;
-        let c = on().sum::<DVec2>() / n;
-        let rms = (on().map(|p| (p - c).length_squared()).sum::<f64>() / n).sqrt();
-        (qn, rms)
-    };
+    // The RMS is the normalisation's own: normalised motion maps back to metres with it.
+    let (qn, rms) = interaction::normalize_seen_scaled(&q, &e.seen)?;
     let sim = interaction::align(&e.ic.pts, &qn);
     let s2 = sim.length_squared();
     if s2 < 1e-18 {
