@@ -166,6 +166,15 @@ pub const ALL_SEEN: Seen = [true; NJ2];
 /// The least number of seen points d_I is defined over (a triangle).
 pub const MIN_SEEN: usize = 3;
 
+/// The factor d_I over what is seen is multiplied by where annotations with different hidden
+/// sets compete for a projection (the likelihood's max, docs/SPEC.md 5a), `hidden` points
+/// hidden: 1 + 0.011 k + 0.0017 k^2, fitted on salsa so that an annotation with k hidden is
+/// the best as often as a complete one (docs/results/hidden.md); 1 where nothing is hidden.
+pub fn hidden_scale(hidden: usize) -> f64 {
+    let k = hidden as f64;
+    1.0 + 0.011 * k + 0.0017 * k * k
+}
+
 /// [`normalize`] over the seen points alone (their centroid and RMS distance); hidden points
 /// are set to 0, the centroid, so that they add nothing to the alignment. With every point
 /// seen it is [`normalize`] itself. `None` where fewer than [`MIN_SEEN`] are seen, or the seen

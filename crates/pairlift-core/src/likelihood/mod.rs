@@ -244,7 +244,8 @@ pub struct ViewMatch {
     pub view: View,
     /// Index of the best annotation in the knowledge base.
     pub best: usize,
-    /// Its dissimilarity.
+    /// Its dissimilarity; for an annotation with hidden joints, d_I over what is seen times
+    /// [`interaction::hidden_scale`] (docs/SPEC.md 5a).
     pub d: f64,
     /// l_i = -d / (2 sigma_l^2).
     pub l: f64,
@@ -260,8 +261,17 @@ pub struct Likelihood<'a, D: Dissimilarity = InteractionCoordinates> {
     dissim: D,
     /// Each annotation prepared for `dissim`, in knowledge-base order.
     prepared: Vec<D::Annotation>,
+    /// Each hidden-joint pattern's calibration factor ([`interaction::hidden_scale`]).
+    mask_scale: Vec<f64>,
     sigma_l: f64,
     candidates: Candidates,
+}
+
+/// `dissimilarity_within` of a gapped annotation, calibrated by `scale`: pruned against the
+/// bound divided by the scale (widened by 1e-12 so that rounding never prunes what the
+/// multiplied value would keep), then multiplied.
+fn scaled(scale: f64, bound: f64, within: impl FnOnce(f64) -> Option<f64>) -> Option<f64> {
+    within(bound / scale * (1.0 + 1e-12)).map(|d| d * scale)
 }
 
 impl<'a> Likelihood<'a, InteractionCoordinates> {
@@ -298,10 +308,16 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .iter()
             .map(|e| dissim.prepare_annotation(e))
             .collect();
+        let mask_scale = kb
+            .masks()
+            .iter()
+            .map(|m| interaction::hidden_scale(m.iter().filter(|s| !**s).count()))
+            .collect();
         Likelihood {
             kb,
             dissim,
             prepared,
+            mask_scale,
             sigma_l,
             candidates,
         }
@@ -387,14 +403,14 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .collect();
         let mut visit = |k: usize| {
             scored += 1;
-            let (q, qa) = match entries[k].mask {
-                Some(mi) => (&masked[mi].0, &masked[mi].1),
-                None => (q, &qa),
+            let (q, qa, scale) = match entries[k].mask {
+                Some(mi) => (&masked[mi].0, &masked[mi].1, self.mask_scale[mi]),
+                None => (q, &qa, 1.0),
             };
-            if let Some(d) =
+            if let Some(d) = scaled(scale, best.0, |b| {
                 self.dissim
-                    .dissimilarity_within(&entries[k], &self.prepared[k], q, qa, best.0)
-            {
+                    .dissimilarity_within(&entries[k], &self.prepared[k], q, qa, b)
+            }) {
                 evaluated += 1;
                 if d < best.0 || (d == best.0 && k < best.1) {
                     best = (d, k);
@@ -422,10 +438,13 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         let full = interaction::Query::new(q.clone());
         let mut score = |k: usize| {
             let d = match entries[k].mask {
-                Some(mi) => self.dissim.dissimilarity(
-                    &entries[k].ic,
-                    &Self::masked_query(&full, &self.kb.masks()[mi]).ic,
-                ),
+                Some(mi) => {
+                    self.mask_scale[mi]
+                        * self.dissim.dissimilarity(
+                            &entries[k].ic,
+                            &Self::masked_query(&full, &self.kb.masks()[mi]).ic,
+                        )
+                }
                 None => self.dissim.dissimilarity(&entries[k].ic, q),
             };
             scored += 1;
@@ -554,19 +573,16 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             })
             .collect();
         let query_of = |k: usize, i: usize| match entries[k].mask {
-            Some(m) => (&masked[m][i].0, &masked[m][i].1),
-            None => (&queries[i], &prepared[i]),
+            Some(m) => (&masked[m][i].0, &masked[m][i].1, self.mask_scale[m]),
+            None => (&queries[i], &prepared[i], 1.0),
         };
         for (i, s) in searches.iter_mut().enumerate() {
             if let Some(h) = s.hint {
-                let (q, qa) = query_of(h, i);
-                let d = self.dissim.dissimilarity_within(
-                    &entries[h],
-                    &self.prepared[h],
-                    q,
-                    qa,
-                    s.best.0,
-                );
+                let (q, qa, scale) = query_of(h, i);
+                let d = scaled(scale, s.best.0, |b| {
+                    self.dissim
+                        .dissimilarity_within(&entries[h], &self.prepared[h], q, qa, b)
+                });
                 take(s, h, d);
             }
         }
@@ -580,8 +596,10 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 // Hidden joints: one view at a time against the pattern's own queries.
                 for (i, s) in searches.iter_mut().enumerate() {
                     if Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all) {
-                        let (q, qa) = query_of(k, i);
-                        let d = self.dissim.dissimilarity_within(entry, pa, q, qa, s.best.0);
+                        let (q, qa, scale) = query_of(k, i);
+                        let d = scaled(scale, s.best.0, |b| {
+                            self.dissim.dissimilarity_within(entry, pa, q, qa, b)
+                        });
                         take(s, k, d);
                     }
                 }
@@ -831,6 +849,20 @@ mod tests {
                 &Likelihood::<InteractionCoordinates>::masked_query(&qs[4], &e.seen).ic,
             );
             assert!((got - want).abs() < 1e-9, "entry {k}: {got} vs {want}");
+            // Alone in a knowledge base, its d competes calibrated by its hidden count.
+            let one = KnowledgeBase::new(&[Sequence {
+                name: "one".into(),
+                frames: vec![fr.clone()],
+            }])
+            .unwrap();
+            let m = Likelihood::new(&one, Candidates::Exact).best_match(&qs[4].ic, views[4]);
+            let scale = interaction::hidden_scale(fr.hidden());
+            assert!(scale > 1.0);
+            assert!(
+                (m.d - scale * want).abs() < 1e-9,
+                "entry {k}: {} vs {scale} x {want}",
+                m.d
+            );
         }
     }
 
