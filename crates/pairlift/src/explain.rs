@@ -3,9 +3,10 @@
 
 use anyhow::{Context, Result, bail};
 use glam::DVec3;
-use pairlift_core::interaction::Ic;
+use pairlift_core::interaction::{Ic, Seen};
 use pairlift_core::retrieval::{
-    BuildSettings, Hit, Index, Sample, Scratch, SearchSettings, ViewSetSpec, place, refine_view,
+    BuildSettings, Hit, Index, Sample, Scratch, SearchSettings, ViewSetSpec, place_seen,
+    refine_view_seen,
 };
 use pairlift_core::skeleton::{NJ2, PosePair};
 use pairlift_core::view::View;
@@ -110,19 +111,20 @@ pub struct ExplainSettings {
     pub min_dc: f64,
     /// The index search's settings (raised for `top > 1`, see [`explain`]).
     pub search: SearchSettings,
-    /// The best hits whose view is refined ([`refine_view`]) before the choice.
+    /// The best hits whose view is refined ([`refine_view_seen`]) before the choice.
     pub refine: usize,
 }
 
 /// The `top` best explanations of a normalised annotation among `samples` (indexed by
-/// `index`), best d_I first, each at least `min_dc` metres (D_C) from every better one. The
-/// `refine` best hits get their view refined ([`refine_view`]) before the choice. With
+/// `index`), best d_I first (over the `seen` points, `query` built over them: docs/SPEC.md 5a), each at least `min_dc` metres (D_C) from every better one. The
+/// `refine` best hits get their view refined ([`refine_view_seen`]) before the choice. With
 /// `top > 1` the shortlist is at least 64 and the exact hits 16 a wanted explanation; fewer come
 /// back when those hold fewer distinct ones.
 pub fn explain(
     samples: &[Sample],
     index: &Index,
     query: &Ic,
+    seen: &Seen,
     settings: &ExplainSettings,
     buf: &mut ExplainScratch,
 ) -> Vec<Explanation> {
@@ -147,12 +149,12 @@ pub fn explain(
         .max(refine),
         ..*search
     };
-    index.search(samples, query, &s, &mut buf.scratch, &mut buf.hits);
+    index.search_seen(samples, query, seen, &s, &mut buf.scratch, &mut buf.hits);
     buf.refined.clear();
     for (k, h) in buf.hits.iter().enumerate() {
         let view = index.views()[h.view];
         let (view, d_i) = if k < refine {
-            refine_view(&samples[h.sample], view, query)
+            refine_view_seen(&samples[h.sample], view, query, seen)
         } else {
             (view, h.d_i)
         };
@@ -170,7 +172,7 @@ pub fn explain(
         if buf.chosen.iter().any(|c| d_c(c, &pair) < min_dc) {
             continue;
         }
-        let Some(placed) = place(&samples[sample], view, query) else {
+        let Some(placed) = place_seen(&samples[sample], view, query, seen) else {
             continue;
         };
         buf.chosen.push(pair);

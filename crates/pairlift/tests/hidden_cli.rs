@@ -108,22 +108,39 @@ fn sample_and_score_take_hidden_joints() {
     let lifted = pairlift_io::json::read_posepairs(&seed_out).unwrap();
     assert!(lifted[0].0.iter().all(|p| p.is_finite()));
 
-    // `lift` (retrieval over all 34 points) refuses them by name, for now.
+    // `lift` explains them by retrieval over what is seen, and names the hidden joints.
+    let lifted = d.join("lifted.json");
     let o = Command::new(env!("CARGO_BIN_EXE_pairlift"))
         .args(["lift", "--run"])
         .arg(&out)
         .arg("--annotations")
         .arg(&ann)
         .arg("--out")
-        .arg(d.join("lifted.json"))
+        .arg(&lifted)
+        .args(["--views", "8"])
         .output()
         .unwrap();
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        !o.status.success() && err.contains("hidden joints"),
-        "{err}"
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&lifted).unwrap()).unwrap();
+    let frames = doc["lift"]["frames"].as_array().unwrap();
+    let total: usize = back.iter().map(|s| s.frames.len()).sum();
+    assert_eq!(frames.len(), total);
+    let with_hidden: Vec<_> = frames
+        .iter()
+        .filter(|f| f.get("hidden").is_some())
+        .collect();
+    assert_eq!(
+        with_hidden.len(),
+        back.iter()
+            .flat_map(|s| &s.frames)
+            .filter(|f| f.hidden() > 0)
+            .count()
     );
-    assert!(!d.join("lifted.json").exists());
+    assert!(with_hidden.iter().all(|f| {
+        f["explanations"][0]["d_I"].as_f64().unwrap().is_finite()
+            && !f["hidden"].as_array().unwrap().is_empty()
+    }));
 
     // Dissimilarities defined over all 34 points refuse such annotations.
     let o = common::sample_cmd(&ann, &seed, &d.join("cart"))

@@ -38,6 +38,42 @@ impl Encoder {
         out
     }
 
+    /// The descriptor of points normalised over `seen` ([`interaction::normalize_seen`]): the
+    /// hidden points are filled from the reference shape, moved by the similarity that best
+    /// takes its seen points onto the query's, and the whole renormalised before
+    /// [`Encoder::encode`]. With every point seen it is `encode` itself. The fill only picks the
+    /// shortlist; ranking is by exact d_I over what is seen.
+    pub fn encode_seen(&self, p: &[DVec2; NJ2], seen: &interaction::Seen) -> [f32; DIM] {
+        if seen.iter().all(|s| *s) {
+            return self.encode(p);
+        }
+        let n = seen.iter().filter(|s| **s).count().max(1) as f64;
+        let c = self
+            .reference
+            .iter()
+            .zip(seen)
+            .filter(|(_, s)| **s)
+            .map(|(x, _)| *x)
+            .sum::<DVec2>()
+            / n;
+        let r: [DVec2; NJ2] = std::array::from_fn(|k| {
+            if seen[k] {
+                self.reference[k] - c
+            } else {
+                DVec2::ZERO
+            }
+        });
+        let m = interaction::align(p, &r);
+        let filled: [DVec2; NJ2] = std::array::from_fn(|k| {
+            if seen[k] {
+                p[k]
+            } else {
+                m.rotate(self.reference[k] - c)
+            }
+        });
+        self.encode(&interaction::normalize(&filled).unwrap_or(*p))
+    }
+
     /// Fits the reference and the axes to normalised projections (at least one).
     ///
     /// The axes are those of largest variance under a metric fitted to d_I: a pair of joints

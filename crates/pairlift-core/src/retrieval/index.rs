@@ -116,7 +116,7 @@ impl Index {
                 let e = k * total / t;
                 let pair = PosePair::from_stored(&samples[e / nv]);
                 let f = LocalFrame::of(&pair).ok()?;
-                projection(&pair, &Camera::new(&f, views[e % nv]))
+                projection(&pair, &Camera::new(&f, views[e % nv]), &ALL_SEEN)
             })
             .collect();
         let encoder = Encoder::fit(&train).ok_or(RetrievalError::Empty)?;
@@ -131,7 +131,7 @@ impl Index {
                     let pair = PosePair::from_stored(sample);
                     if !repeats(samples, s) && cameras(&pair, &views, &mut cams).is_some() {
                         for (v, cam) in cams.iter().enumerate() {
-                            if let Some(p) = projection(&pair, cam) {
+                            if let Some(p) = projection(&pair, cam, &ALL_SEEN) {
                                 out.push(((s * nv + v) as u32, encoder.encode(&p)));
                             }
                         }
@@ -248,8 +248,8 @@ impl Index {
     }
 
     /// The shortlist's entry ids, nearest descriptor first (no d_I yet).
-    fn shortlist(&self, query: &Ic, s: &SearchSettings, scratch: &mut Scratch) {
-        let code = self.parts.encoder.encode(&query.pts);
+    fn shortlist(&self, query: &Ic, seen: &Seen, s: &SearchSettings, scratch: &mut Scratch) {
+        let code = self.parts.encoder.encode_seen(&query.pts, seen);
         let p = &self.parts;
         scratch.lists.clear();
         scratch.lists.extend(
@@ -295,7 +295,23 @@ impl Index {
         scratch: &mut Scratch,
         out: &mut Vec<Hit>,
     ) {
-        self.shortlist(query, s, scratch);
+        self.search_seen(samples, query, &ALL_SEEN, s, scratch, out);
+    }
+
+    /// [`Index::search`] for a query with hidden points: `query` is built over `seen`
+    /// ([`Ic::from_raw_seen`]), candidates are ranked by d_I over what is seen (docs/SPEC.md
+    /// 5a), and the descriptor fills the hidden points from the reference shape
+    /// ([`Encoder::encode_seen`]).
+    pub fn search_seen(
+        &self,
+        samples: &[Sample],
+        query: &Ic,
+        seen: &Seen,
+        s: &SearchSettings,
+        scratch: &mut Scratch,
+        out: &mut Vec<Hit>,
+    ) {
+        self.shortlist(query, seen, s, scratch);
         out.clear();
         let nv = self.views.len();
         scratch.bounds.clear();
@@ -303,7 +319,7 @@ impl Index {
             let (sample, view) = (id as usize / nv, id as usize % nv);
             if let Some(p) = samples
                 .get(sample)
-                .and_then(|x| normalised(x, self.views[view]))
+                .and_then(|x| normalised(x, self.views[view], seen))
             {
                 scratch.bounds.push((interaction::d_i_lower(query, &p), id));
             }
@@ -317,7 +333,7 @@ impl Index {
                 break;
             }
             let (sample, view) = (id as usize / nv, id as usize % nv);
-            let Some(q) = project(&samples[sample], self.views[view]) else {
+            let Some(q) = project_seen(&samples[sample], self.views[view], seen) else {
                 continue;
             };
             let h = Hit {

@@ -13,7 +13,7 @@
 //! shortlist enough; the lists are also plain arrays that serialise as they are.
 
 use crate::frame::LocalFrame;
-use crate::interaction::{self, Ic};
+use crate::interaction::{self, ALL_SEEN, Ic, Seen};
 use crate::skeleton::{NJ2, PosePair};
 use crate::view::{Camera, View};
 use glam::{DVec2, DVec3};
@@ -30,7 +30,7 @@ mod tests;
 
 pub use encoder::Encoder;
 pub use index::{BuildSettings, Hit, Index, IndexParts, Scratch, SearchSettings};
-pub use refine::{brute_force, place, refine_view};
+pub use refine::{brute_force, brute_force_seen, place, place_seen, refine_view, refine_view_seen};
 
 /// One sample as stored in a run folder: 34 joints, metres, float32.
 pub type Sample = crate::skeleton::StoredPair;
@@ -95,18 +95,27 @@ fn repeats(samples: &[Sample], s: usize) -> bool {
     s > 0 && samples[s - 1] == samples[s]
 }
 
-/// The normalised projection of a pair by a camera, `None` if degenerate (SPEC 5).
-fn projection(pair: &PosePair, cam: &Camera) -> Option<[DVec2; NJ2]> {
+/// The projection of a pair by a camera normalised over the `seen` points, `None` if
+/// degenerate there (SPEC 5, 5a).
+fn projection(pair: &PosePair, cam: &Camera, seen: &Seen) -> Option<[DVec2; NJ2]> {
     let mut pts = [DVec2::ZERO; NJ2];
     cam.project_pair(&pair.0, &mut pts);
-    interaction::normalize(&pts)
+    interaction::normalize_seen(&pts, seen)
 }
 
 /// The prepared projection (IC) of `sample` under `view`, `None` if it has no frame or is degenerate.
 pub fn project(sample: &Sample, view: View) -> Option<Ic> {
+    project_seen(sample, view, &ALL_SEEN)
+}
+
+/// [`project`] over the `seen` points alone (docs/SPEC.md 5a): what a query with those points
+/// hidden is compared with.
+pub fn project_seen(sample: &Sample, view: View, seen: &Seen) -> Option<Ic> {
     let pair = PosePair::from_stored(sample);
     let f = LocalFrame::of(&pair).ok()?;
-    projection(&pair, &Camera::new(&f, view)).map(Ic::new)
+    let mut pts = [DVec2::ZERO; NJ2];
+    Camera::new(&f, view).project_pair(&pair.0, &mut pts);
+    Ic::from_raw_seen(&pts, seen)
 }
 
 /// Why an index could not be built or read.

@@ -4,17 +4,25 @@
 use super::*;
 
 /// The normalised projection of a stored sample under a view, without triangulation.
-pub(super) fn normalised(sample: &Sample, view: View) -> Option<[DVec2; NJ2]> {
+pub(super) fn normalised(sample: &Sample, view: View, seen: &Seen) -> Option<[DVec2; NJ2]> {
     let pair = PosePair::from_stored(sample);
     let f = LocalFrame::of(&pair).ok()?;
-    projection(&pair, &Camera::new(&f, view))
+    projection(&pair, &Camera::new(&f, view), seen)
 }
 
 /// The view near `view` that lowers d_I of `sample`'s projection to `query` most: a compass
 /// search on (psi, phi) from steps of 0.1 rad down to 0.003 rad (at most 6 x 8 trials a step).
 /// Returns the view and its d_I (the start's if nothing is better).
 pub fn refine_view(sample: &Sample, view: View, query: &Ic) -> (View, f64) {
-    let score = |v: View| project(sample, v).map_or(f64::INFINITY, |q| interaction::d_i(query, &q));
+    refine_view_seen(sample, view, query, &ALL_SEEN)
+}
+
+/// [`refine_view`] for a query with hidden points (`query` built over `seen`, d_I over what is
+/// seen).
+pub fn refine_view_seen(sample: &Sample, view: View, query: &Ic, seen: &Seen) -> (View, f64) {
+    let score = |v: View| {
+        project_seen(sample, v, seen).map_or(f64::INFINITY, |q| interaction::d_i(query, &q))
+    };
     let mut best = (view, score(view));
     let mut step = 0.1;
     while step > 0.003 {
@@ -48,6 +56,16 @@ pub fn refine_view(sample: &Sample, view: View, query: &Ic) -> (View, f64) {
 /// (no triangulation) bounds every entry from below, and entries are scored exactly in the
 /// order of that bound until it passes the best d_I found.
 pub fn brute_force(samples: &[Sample], views: &[View], query: &Ic) -> Option<Hit> {
+    brute_force_seen(samples, views, query, &ALL_SEEN)
+}
+
+/// [`brute_force`] for a query with hidden points (`query` built over `seen`).
+pub fn brute_force_seen(
+    samples: &[Sample],
+    views: &[View],
+    query: &Ic,
+    seen: &Seen,
+) -> Option<Hit> {
     let nv = views.len();
     let mut lower: Vec<(f64, u32)> = samples
         .par_iter()
@@ -58,7 +76,7 @@ pub fn brute_force(samples: &[Sample], views: &[View], query: &Ic) -> Option<Hit
                 let pair = PosePair::from_stored(sample);
                 if !repeats(samples, s) && cameras(&pair, views, &mut cams).is_some() {
                     for (v, cam) in cams.iter().enumerate() {
-                        if let Some(p) = projection(&pair, cam) {
+                        if let Some(p) = projection(&pair, cam, seen) {
                             out.push((interaction::d_i_lower(query, &p), (s * nv + v) as u32));
                         }
                     }
@@ -78,7 +96,7 @@ pub fn brute_force(samples: &[Sample], views: &[View], query: &Ic) -> Option<Hit
             break;
         }
         let (sample, view) = (id as usize / nv, id as usize % nv);
-        let Some(q) = project(&samples[sample], views[view]) else {
+        let Some(q) = project_seen(&samples[sample], views[view], seen) else {
             continue;
         };
         let d = interaction::d_i(query, &q);
@@ -98,10 +116,15 @@ pub fn brute_force(samples: &[Sample], views: &[View], query: &Ic) -> Option<Hit
 /// sample's own scale), turned in the image plane as d_I's alignment turns its projection onto
 /// `query`, its 34-joint centroid at the origin. `None` where its local frame is undefined.
 pub fn place(sample: &Sample, view: View, query: &Ic) -> Option<PosePair> {
+    place_seen(sample, view, query, &ALL_SEEN)
+}
+
+/// [`place`] for a query with hidden points: turned as d_I over what is seen aligns it.
+pub fn place_seen(sample: &Sample, view: View, query: &Ic, seen: &Seen) -> Option<PosePair> {
     let pair = PosePair::from_stored(sample);
     let f = LocalFrame::of(&pair).ok()?;
     let cam = Camera::new(&f, view);
-    let q = projection(&pair, &cam).unwrap_or([DVec2::ZERO; NJ2]);
+    let q = projection(&pair, &cam, seen).unwrap_or([DVec2::ZERO; NJ2]);
     let m = interaction::align(&query.pts, &q);
     let r = if m.length() > 1e-12 {
         m / m.length()

@@ -30,8 +30,8 @@ fn view_set_is_in_its_zone_and_spread() {
     assert!(min_sep > 0.15, "views too close: {min_sep}");
 }
 
-#[test]
-fn full_shortlist_matches_brute_force() {
+/// 60 demo samples under 8 views in 4 lists.
+fn small_index() -> (Vec<Sample>, Index) {
     let samples = demo_samples(60);
     let settings = BuildSettings {
         views: ViewSetSpec {
@@ -42,6 +42,12 @@ fn full_shortlist_matches_brute_force() {
         seed: 3,
     };
     let index = Index::build(&samples, &settings).unwrap();
+    (samples, index)
+}
+
+#[test]
+fn full_shortlist_matches_brute_force() {
+    let (samples, index) = small_index();
     assert_eq!(index.len(), 60 * 8);
     let all = SearchSettings {
         probe: 4,
@@ -146,4 +152,56 @@ proptest! {
             prop_assert!((x - y).abs() < 1e-4, "{a:?} vs {b:?}");
         }
     }
+}
+
+#[test]
+fn hidden_points_search_equals_brute_force_over_what_is_seen() {
+    let (samples, index) = small_index();
+    let all = SearchSettings {
+        probe: 4,
+        shortlist: index.len(),
+        exact: 1,
+    };
+    let (mut scratch, mut hits) = (Scratch::default(), Vec::new());
+    let test = demo_samples(7);
+    for (k, s) in test.iter().enumerate() {
+        let v = View::new(0.3 * k as f64 - 1.0, 1.3);
+        let mut raw = [DVec2::ZERO; NJ2];
+        let pair = PosePair::from_stored(s);
+        Camera::new(&LocalFrame::of(&pair).unwrap(), v).project_pair(&pair.0, &mut raw);
+        let mut seen = ALL_SEEN;
+        // One arm of each person, and a knee: the hidden points are moved far away, which
+        // must change nothing.
+        for j in [12, 13, 17 + 15, 17 + 16, 5] {
+            seen[j] = false;
+            raw[j] = DVec2::new(1e3, -1e3);
+        }
+        let q = Ic::from_raw_seen(&raw, &seen).unwrap();
+        index.search_seen(&samples, &q, &seen, &all, &mut scratch, &mut hits);
+        let bf = brute_force_seen(&samples, index.views(), &q, &seen).unwrap();
+        assert_eq!((hits[0].sample, hits[0].view), (bf.sample, bf.view));
+        assert_eq!(hits[0].d_i.to_bits(), bf.d_i.to_bits());
+        let want = interaction::d_i_seen(
+            &raw,
+            &{
+                let p = PosePair::from_stored(&samples[bf.sample]);
+                let mut out = [DVec2::ZERO; NJ2];
+                Camera::new(&LocalFrame::of(&p).unwrap(), index.views()[bf.view])
+                    .project_pair(&p.0, &mut out);
+                out
+            },
+            &seen,
+        )
+        .unwrap();
+        assert!((bf.d_i - want).abs() < 1e-12, "{} vs {want}", bf.d_i);
+        // A refined view is never worse; the placed pair is finite.
+        let (_, d) = refine_view_seen(&samples[bf.sample], index.views()[bf.view], &q, &seen);
+        assert!(d <= bf.d_i);
+        let placed = place_seen(&samples[bf.sample], index.views()[bf.view], &q, &seen).unwrap();
+        assert!(placed.0.iter().all(|p| p.is_finite()));
+    }
+    // With every point seen the descriptor is the full one.
+    let q = query_of(&test[0], View::new(0.2, 1.2));
+    let e = &index.parts().encoder;
+    assert_eq!(e.encode_seen(&q.pts, &ALL_SEEN), e.encode(&q.pts));
 }

@@ -5,7 +5,7 @@ use anyhow::{Context, Result, bail};
 use pairlift::explain::{Database, ExplainScratch, ExplainSettings, build_index, explain};
 use pairlift::reference::{ClipSettings, close, salsa_clips};
 use pairlift_core::frame::LocalFrame;
-use pairlift_core::interaction::Ic;
+use pairlift_core::interaction::{ALL_SEEN, Ic};
 use pairlift_core::knowledge::{Frame, KnowledgeBase, pixels_to_camera};
 use pairlift_core::lift::{LiftSettings, lift};
 use pairlift_core::likelihood::{Candidates, Likelihood};
@@ -302,7 +302,7 @@ fn top1(g: &PosePair, db: &Database, q: &Ic, buf: &mut ExplainScratch) -> ((f64,
         search: SearchSettings::default(),
         refine: REFINE,
     };
-    let best = explain(samples, index, q, &wanted, buf);
+    let best = explain(samples, index, q, &ALL_SEEN, &wanted, buf);
     best.first().map_or(((f64::NAN, f64::NAN), f64::NAN), |e| {
         (errors(g, &PosePair::from_stored(&samples[e.sample])), e.d_i)
     })

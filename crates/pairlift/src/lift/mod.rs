@@ -5,9 +5,10 @@ mod eval;
 
 use anyhow::{Context, Result, bail};
 use pairlift::explain::{ExplainScratch, ExplainSettings, Opened, build_index, explain, open};
-use pairlift_core::interaction::Ic;
+use pairlift_core::interaction::{ALL_SEEN, Ic, Seen};
 use pairlift_core::knowledge::pixels_to_camera;
 use pairlift_core::retrieval::{BuildSettings, SearchSettings, ViewSetSpec};
+use pairlift_core::skeleton::{NJ, NJ2};
 use pairlift_io::bvh::write::{BvhExport, pairs_bvh};
 use pairlift_io::json::{posepairs_json, read_annotations, write_atomic};
 use rayon::prelude::*;
@@ -161,6 +162,22 @@ fn run_index(a: IndexArgs) -> Result<()> {
     Ok(())
 }
 
+/// One annotated frame to lift: normalised over its seen points (docs/SPEC.md 5a).
+struct Query<'a> {
+    sequence: &'a str,
+    frame: i64,
+    ic: Ic,
+    seen: Seen,
+}
+
+/// The hidden joints of a frame as [person, joint] pairs (H36M order), for the output's record.
+fn hidden_joints(seen: &Seen) -> Vec<[usize; 2]> {
+    (0..NJ2)
+        .filter(|k| !seen[*k])
+        .map(|k| [k / NJ, k % NJ])
+        .collect()
+}
+
 fn file_name(sequence: &str) -> String {
     sequence
         .chars()
@@ -195,31 +212,27 @@ fn run_lift(a: LiftArgs) -> Result<()> {
         crate::cli::output::check_dir("--bvh-out", dir, &[], a.force)?;
     }
     let seqs = read_annotations(&ann)?;
-    let frames: Vec<(&str, i64, Ic)> = seqs
-        .iter()
-        .flat_map(|s| s.frames.iter().map(move |f| (s, f)))
-        .map(|(s, f)| {
-            if f.hidden() > 0 {
-                bail!(
-                    "{}: sequence {:?}, frame {}: {} hidden joints; `pairlift lift` needs every \
-                     joint seen (its index encodes all 34 points; docs/SPEC.md 5a)",
-                    ann.display(),
-                    s.name,
-                    f.frame,
-                    f.hidden()
-                );
-            }
-            let ic = Ic::from_raw(&pixels_to_camera(&f.persons)).with_context(|| {
+    let frames: Vec<Query> =
+        seqs.iter()
+            .flat_map(|s| s.frames.iter().map(move |f| (s, f)))
+            .map(|(s, f)| {
+                let seen = f.seen_pair();
+                let ic = Ic::from_raw_seen(&pixels_to_camera(&f.persons), &seen).with_context(|| {
                 format!(
-                    "{}: sequence {:?}, frame {}: the 34 points coincide (nothing to match)",
+                    "{}: sequence {:?}, frame {}: the seen points coincide (nothing to match)",
                     ann.display(),
                     s.name,
                     f.frame
                 )
             })?;
-            Ok((s.name.as_str(), f.frame, ic))
-        })
-        .collect::<Result<_>>()?;
+                Ok(Query {
+                    sequence: s.name.as_str(),
+                    frame: f.frame,
+                    ic,
+                    seen,
+                })
+            })
+            .collect::<Result<_>>()?;
     if frames.is_empty() {
         bail!("{}: no annotated frames", ann.display());
     }
@@ -246,14 +259,14 @@ fn run_lift(a: LiftArgs) -> Result<()> {
     let t = std::time::Instant::now();
     let explained: Vec<_> = frames
         .par_iter()
-        .map_init(ExplainScratch::default, |buf, (_, _, q)| {
-            explain(&db.samples, &db.index, q, &wanted, buf)
+        .map_init(ExplainScratch::default, |buf, q| {
+            explain(&db.samples, &db.index, &q.ic, &q.seen, &wanted, buf)
         })
         .collect();
     let secs = t.elapsed().as_secs_f64();
     let mut pairs = Vec::new();
     let mut records = Vec::with_capacity(frames.len());
-    for ((seq, frame, _), ex) in frames.iter().zip(&explained) {
+    for (q, ex) in frames.iter().zip(&explained) {
         let list: Vec<Value> = ex
             .iter()
             .map(|e| {
@@ -262,7 +275,11 @@ fn run_lift(a: LiftArgs) -> Result<()> {
                        "phi": e.view.phi, "d_I": e.d_i})
             })
             .collect();
-        records.push(json!({"sequence": seq, "frame": frame, "explanations": list}));
+        let mut rec = json!({"sequence": q.sequence, "frame": q.frame, "explanations": list});
+        if q.seen != ALL_SEEN {
+            rec["hidden"] = json!(hidden_joints(&q.seen));
+        }
+        records.push(rec);
     }
     let mut doc: Value = serde_json::from_str(&posepairs_json(&pairs))?;
     doc["lift"] = json!({"format": "pairlift.lift", "version": 1, "run": run,
@@ -290,14 +307,17 @@ fn run_lift(a: LiftArgs) -> Result<()> {
 /// Each sequence's best explanations, frame by frame, as DIR/<sequence>.bvh.
 fn write_bvh(
     dir: &Path,
-    frames: &[(&str, i64, Ic)],
+    frames: &[Query],
     explained: &[Vec<pairlift::explain::Explanation>],
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut k = 0;
     while k < frames.len() {
-        let name = frames[k].0;
-        let end = k + frames[k..].iter().take_while(|f| f.0 == name).count();
+        let name = frames[k].sequence;
+        let end = k + frames[k..]
+            .iter()
+            .take_while(|f| f.sequence == name)
+            .count();
         let pairs: Vec<_> = explained[k..end]
             .iter()
             .filter_map(|e| e.first().map(|x| x.pair))
