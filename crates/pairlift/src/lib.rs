@@ -43,6 +43,7 @@
 //! [`eval`] reports and pictures. The `pairlift` command line is a thin layer over them.
 
 pub mod arviz;
+pub mod completion2d;
 pub mod explain;
 pub mod reference;
 pub mod run;

@@ -5,6 +5,7 @@
 
 mod bench;
 mod cli;
+mod complete;
 mod convert;
 mod demo;
 mod eval;
@@ -38,6 +39,7 @@ enum Command {
     Convert(convert::Args),
     View(viewer::Args),
     Lift(lift::Args),
+    Complete(complete::Args),
 }
 
 fn main() -> ExitCode {
@@ -53,6 +55,7 @@ fn main() -> ExitCode {
         Command::Convert(a) => convert::run(a),
         Command::View(a) => viewer::run(a),
         Command::Lift(a) => lift::run(a),
+        Command::Complete(a) => complete::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -12,7 +12,7 @@ pub fn is_run_folder(dir: &Path) -> bool {
 
 /// The path `p` will have once written: its parent resolved through links, then its name.
 /// `None` where the parent does not exist (then nothing there can be an input either).
-fn resolved(p: &Path) -> Option<PathBuf> {
+pub fn resolved(p: &Path) -> Option<PathBuf> {
     if let Ok(c) = std::fs::canonicalize(p) {
         return Some(c);
     }

@@ -1,0 +1,316 @@
+//! `pairlift complete eval`: held-out pose-pairs rendered under random views, joints hidden
+//! synthetically (an arm, the contact region, k random), completed by each method, and the
+//! error on the hidden joints reported (docs/results/completion.md).
+
+use anyhow::{Result, bail};
+use glam::{DVec2, DVec3};
+use pairlift::completion2d::{CompleteScratch, CompleteSettings, nearest_placed, placed};
+use pairlift::explain::{Database, open};
+use pairlift_core::completion::{Similarity2, complete_2d, median_pair};
+use pairlift_core::interaction::{ALL_SEEN, Seen, normalize_seen_scaled};
+use pairlift_core::knowledge::{TORSO, pixels_to_camera};
+use pairlift_core::lift::{LiftSettings, lift_seen};
+use pairlift_core::skeleton::{NJ, NJ2, PosePair};
+use pairlift_core::synth::{Pixels, realistic_view, render_clip};
+use pairlift_eval::metrics::kabsch;
+use pairlift_io::json::{read_posepairs, write_atomic};
+use rand::{RngExt, SeedableRng};
+use rayon::prelude::*;
+use serde_json::json;
+use std::fmt::Write as _;
+use std::path::PathBuf;
+
+/// The held-out completion table (docs/results/completion.md).
+#[derive(clap::Args)]
+#[command(after_help = "Example (the table of docs/results/completion.md):
+  pairlift complete eval --run held-out-run --prior-run prior-run \\
+      --truth held-out/data/ground_truth.json --frames 200 --report docs/results/completion.md
+
+TRUTH is pairlift.posepairs3d: pose-pairs of takes the run's knowledge base did not see. Each
+is rendered under a random realistic view (SPEC 4; 400 px a metre), then every occlusion kind
+hides joints of it and every method fills them in.")]
+pub struct Args {
+    /// The run whose samples complete (its knowledge base must not hold the truth's takes).
+    #[arg(long)]
+    run: PathBuf,
+    /// A prior-only run (`pairlift sample --prior-only`) for the prior-only row.
+    #[arg(long)]
+    prior_run: Option<PathBuf>,
+    /// Held-out 3D pose-pairs (pairlift.posepairs3d).
+    #[arg(long)]
+    truth: PathBuf,
+    /// Pose-pairs taken from TRUTH, evenly spread.
+    #[arg(long, default_value_t = 200, value_parser = crate::cli::args::count::<usize>)]
+    frames: usize,
+    /// Seed of the views and the random occlusions.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Nearest samples of the paper's recipe.
+    #[arg(long, default_value_t = pairlift_core::completion::NEAREST, value_parser = crate::cli::args::count::<usize>)]
+    nearest: usize,
+    /// Width of the blending Gaussian, metres.
+    #[arg(long, default_value_t = pairlift_core::completion::BLEND_SIGMA, value_parser = crate::cli::args::positive)]
+    blend_sigma: f64,
+    /// Write the table as Markdown here.
+    #[arg(long)]
+    report: Option<PathBuf>,
+    /// Write every error as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// The occlusion kinds of the table.
+const KINDS: [&str; 5] = [
+    "one arm",
+    "contact region",
+    "2 random",
+    "4 random",
+    "8 random",
+];
+/// The methods, in table order.
+const METHODS: [&str; 5] = [
+    "paper: median of nearest + blending",
+    "median of nearest, no blending",
+    "nearest sample alone",
+    "lifting + IK on the seen joints",
+    "prior-only run, paper's recipe",
+];
+
+/// The joints `kind` hides in `g` (truth, 3D); never a torso joint.
+fn occlusion(kind: usize, g: &PosePair, rng: &mut rand_chacha::ChaCha8Rng) -> Seen {
+    let limbs: Vec<usize> = (0..NJ2).filter(|k| !TORSO.contains(&(k % NJ))).collect();
+    let mut seen = ALL_SEEN;
+    match kind {
+        0 => {
+            // Elbow and wrist of one arm of one person (H36M: 12, 13 left; 15, 16 right).
+            let p = rng.random_range(0..2usize);
+            let side: [usize; 2] = if rng.random_bool(0.5) {
+                [12, 13]
+            } else {
+                [15, 16]
+            };
+            for j in side {
+                seen[p * NJ + j] = false;
+            }
+        }
+        1 => {
+            // The 4 limb joints nearest the other person.
+            let mut near: Vec<(f64, usize)> = limbs
+                .iter()
+                .map(|&k| {
+                    let other = if k < NJ { NJ..NJ2 } else { 0..NJ };
+                    let d = other
+                        .map(|o| (g.0[k] - g.0[o]).length())
+                        .fold(f64::INFINITY, f64::min);
+                    (d, k)
+                })
+                .collect();
+            near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            for (_, k) in &near[..4] {
+                seen[*k] = false;
+            }
+        }
+        _ => {
+            let k = [2, 4, 8][kind - 2];
+            while seen.iter().filter(|s| !**s).count() < k {
+                seen[limbs[rng.random_range(0..limbs.len())]] = false;
+            }
+        }
+    }
+    seen
+}
+
+/// One case: a truth pair's image and an occlusion of it.
+struct Case {
+    kind: usize,
+    truth: PosePair,
+    /// The image, camera plane (y up), pixels.
+    image: [DVec2; NJ2],
+    seen: Seen,
+}
+
+/// A method's answer: the 2D points (observation units) and the 3D pair; `None` = failed.
+type Answer = Option<([DVec2; NJ2], PosePair)>;
+
+/// Errors on the hidden joints: normalised units, pixels, metres (after the rigid alignment
+/// of the answer onto the truth on the seen joints).
+fn errors(c: &Case, a: &([DVec2; NJ2], PosePair)) -> [f64; 3] {
+    let hidden: Vec<usize> = (0..NJ2).filter(|k| !c.seen[*k]).collect();
+    let unit = normalize_seen_scaled(&c.image, &c.seen).map_or(1.0, |(_, s)| s);
+    let px = hidden
+        .iter()
+        .map(|&k| (a.0[k] - c.image[k]).length())
+        .sum::<f64>()
+        / hidden.len() as f64;
+    let n = c.seen.iter().filter(|s| **s).count() as f64;
+    let centre = |p: &PosePair| {
+        (0..NJ2)
+            .filter(|k| c.seen[*k])
+            .map(|k| p.0[k])
+            .sum::<DVec3>()
+            / n
+    };
+    let (cg, cs) = (centre(&c.truth), centre(&a.1));
+    let on = |p: &PosePair, ctr: DVec3| -> [DVec3; NJ2] {
+        std::array::from_fn(|k| if c.seen[k] { p.0[k] - ctr } else { DVec3::ZERO })
+    };
+    let r = kabsch(&on(&c.truth, cg), &on(&a.1, cs));
+    let m = hidden
+        .iter()
+        .map(|&k| ((c.truth.0[k] - cg) - r * (a.1.0[k] - cs)).length())
+        .sum::<f64>()
+        / hidden.len() as f64;
+    [px / unit, px, m]
+}
+
+/// The hidden points of `image` read off a placed 3D pair by the similarity on the seen ones.
+fn read_off(pair: &PosePair, obs: &[DVec2; NJ2], seen: &Seen) -> Answer {
+    let im: [DVec2; NJ2] = pair.0.map(|p| p.truncate());
+    let t = Similarity2::fit(obs, &im, seen)?;
+    let pts = std::array::from_fn(|k| if seen[k] { obs[k] } else { t.invert(im[k]) });
+    Some((pts, *pair))
+}
+
+/// The run-based answers for a case: paper, median without blending, nearest alone.
+fn from_run(
+    db: &Database,
+    c: &Case,
+    s: &CompleteSettings,
+    buf: &mut CompleteScratch,
+) -> [Answer; 3] {
+    if nearest_placed(&db.samples, &db.index, &c.image, &c.seen, s, buf).is_none() {
+        return [None, None, None];
+    }
+    let ps = placed(buf);
+    let Some(median) = median_pair(ps) else {
+        return [None, None, None];
+    };
+    let paper = complete_2d(&median, &c.image, &c.seen, s.sigma).map(|x| (x.points, x.pair));
+    [
+        paper,
+        read_off(&median, &c.image, &c.seen),
+        read_off(&ps[0], &c.image, &c.seen),
+    ]
+}
+
+pub fn run(a: Args) -> Result<()> {
+    let truth = read_posepairs(&a.truth)?;
+    if truth.is_empty() {
+        bail!("{}: no pose-pairs", a.truth.display());
+    }
+    let n = a.frames.min(truth.len());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);
+    let mut cases = Vec::with_capacity(n * KINDS.len());
+    for i in 0..n {
+        let g = truth[i * truth.len() / n];
+        let clip = render_clip(&[g], realistic_view(&mut rng), Pixels::default(), 0)
+            .map_err(|e| anyhow::anyhow!("{}: pair #{i}: {e}", a.truth.display()))?;
+        let image = pixels_to_camera(&clip.frames[0].persons);
+        for kind in 0..KINDS.len() {
+            let seen = occlusion(kind, &g, &mut rng);
+            cases.push(Case {
+                kind,
+                truth: g,
+                image,
+                seen,
+            });
+        }
+    }
+    let (db, _) = open(&a.run, None)?;
+    let prior_db = a
+        .prior_run
+        .as_ref()
+        .map(|p| open(p, None))
+        .transpose()?
+        .map(|x| x.0);
+    let s = CompleteSettings {
+        nearest: a.nearest,
+        sigma: a.blend_sigma,
+        ..CompleteSettings::default()
+    };
+    let prior = pairlift::default_prior();
+    let lift = LiftSettings::default();
+    let t = std::time::Instant::now();
+    let answers: Vec<[Answer; 5]> = cases
+        .par_iter()
+        .map_init(CompleteScratch::default, |buf, c| {
+            let [paper, median, nearest] = from_run(&db, c, &s, buf);
+            let lifted = lift_seen(&c.image, &c.seen, &prior, &lift, None)
+                .ok()
+                .and_then(|l| read_off(&l.pair, &c.image, &c.seen));
+            let prior_only = prior_db.as_ref().and_then(|p| from_run(p, c, &s, buf)[0]);
+            [paper, median, nearest, lifted, prior_only]
+        })
+        .collect();
+    let secs = t.elapsed().as_secs_f64();
+    let mut md = String::new();
+    writeln!(
+        md,
+        "| occlusion | method | hidden joints | failed | 2D, normalised (median) | 2D, px (mean) | 2D, px (median) | 3D, m (mean) | 3D, m (median) |"
+    )?;
+    writeln!(md, "|---|---|---|---|---|---|---|---|---|")?;
+    let mut all = Vec::new();
+    for (kind, kname) in KINDS.iter().enumerate() {
+        for (m, mname) in METHODS.iter().enumerate() {
+            if m == 4 && prior_db.is_none() {
+                continue;
+            }
+            let ours: Vec<(&Case, &Answer)> = cases
+                .iter()
+                .zip(&answers)
+                .filter(|(c, _)| c.kind == kind)
+                .map(|(c, a)| (c, &a[m]))
+                .collect();
+            let hidden = ours
+                .iter()
+                .map(|(c, _)| c.seen.iter().filter(|s| !**s).count())
+                .sum::<usize>() as f64
+                / ours.len() as f64;
+            let errs: Vec<[f64; 3]> = ours
+                .iter()
+                .filter_map(|(c, a)| a.as_ref().map(|a| errors(c, a)))
+                .collect();
+            let failed = ours.len() - errs.len();
+            let col = |i: usize| -> Vec<f64> { errs.iter().map(|e| e[i]).collect() };
+            let (norm, px, m3) = (col(0), col(1), col(2));
+            writeln!(
+                md,
+                "| {kname} | {mname} | {hidden:.1} | {failed} | {:.3} | {:.1} | {:.1} | {:.3} | {:.3} |",
+                median(&norm),
+                mean(&px),
+                median(&px),
+                mean(&m3),
+                median(&m3)
+            )?;
+            all.push(
+                json!({"occlusion": kname, "method": mname, "cases": ours.len(), "failed": failed,
+                "normalised": norm, "pixels": px, "metres": m3}),
+            );
+        }
+    }
+    print!("{md}");
+    eprintln!(
+        "{} cases ({n} pose-pairs x {} occlusions) in {secs:.1} s",
+        cases.len(),
+        KINDS.len()
+    );
+    if let Some(p) = &a.report {
+        write_atomic(p, md.as_bytes())?;
+    }
+    if let Some(p) = &a.json {
+        let doc = json!({"run": a.run, "prior_run": a.prior_run, "truth": a.truth, "frames": n,
+            "seed": a.seed, "nearest": a.nearest, "sigma_m": a.blend_sigma, "rows": all});
+        write_atomic(p, doc.to_string().as_bytes())?;
+    }
+    Ok(())
+}
+
+fn mean(x: &[f64]) -> f64 {
+    x.iter().sum::<f64>() / x.len().max(1) as f64
+}
+
+fn median(x: &[f64]) -> f64 {
+    let mut v = x.to_vec();
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+}
