@@ -132,6 +132,14 @@ pub trait Dissimilarity: Send + Sync {
         qa: &Self::Query,
         bound: f64,
     ) -> Option<f64>;
+    /// A lower bound of the dissimilarity of annotation `p` (hidden joints) to the projection
+    /// whose points normalised over `p`'s seen set are `pts`, needing no triangulation: the
+    /// search sets a gapped annotation aside with it before it builds the masked query.
+    /// Default 0 (never sets one aside).
+    fn masked_lower(&self, p: &Entry, pts: &[DVec2; NJ2]) -> f64 {
+        let _ = (p, pts);
+        0.0
+    }
     /// [`Dissimilarity::dissimilarity_within`] of one annotation against the views of a block
     /// (`lanes`), for the lanes set in `active`. Default: one at a time.
     fn dissimilarity_within_lanes(
@@ -216,6 +224,9 @@ impl Dissimilarity for InteractionCoordinates {
     ) -> Option<f64> {
         interaction::d_i_within(&p.ic, &p.weights, q, bound)
     }
+    fn masked_lower(&self, p: &Entry, pts: &[DVec2; NJ2]) -> f64 {
+        interaction::d_i_lower(&p.ic, pts)
+    }
     fn dissimilarity_within_lanes(
         &self,
         p: &Entry,
@@ -272,6 +283,26 @@ pub struct Likelihood<'a, D: Dissimilarity = InteractionCoordinates> {
 /// multiplied value would keep), then multiplied.
 fn scaled(scale: f64, bound: f64, within: impl FnOnce(f64) -> Option<f64>) -> Option<f64> {
     within(bound / scale * (1.0 + 1e-12)).map(|d| d * scale)
+}
+
+/// One evaluation's queries for the knowledge base's hidden-joint patterns, slot
+/// `mask * views + view`, each built when first needed: the points normalised over the
+/// pattern (cheap; enough for [`Dissimilarity::masked_lower`]), then the triangulated query
+/// (a Delaunay triangulation: built only for annotations the bound did not set aside).
+struct MaskedQueries<Q> {
+    views: usize,
+    pts: Vec<Option<[DVec2; NJ2]>>,
+    full: Vec<Option<(interaction::Query, Q)>>,
+}
+
+impl<Q> MaskedQueries<Q> {
+    fn new(masks: usize, views: usize) -> Self {
+        MaskedQueries {
+            views,
+            pts: (0..masks * views).map(|_| None).collect(),
+            full: (0..masks * views).map(|_| None).collect(),
+        }
+    }
 }
 
 impl<'a> Likelihood<'a, InteractionCoordinates> {
@@ -349,6 +380,39 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         )
     }
 
+    /// The calibrated dissimilarity of gapped annotation `k` (pattern `m`) to view `i`'s full
+    /// query `q`, or `None` where it is provably above `bound`: first the bound on the pattern's
+    /// normalised points, then, only if that leaves it in, the triangulated masked query.
+    fn masked_within(
+        &self,
+        cache: &mut MaskedQueries<D::Query>,
+        (k, m, i): (usize, usize, usize),
+        q: &interaction::Query,
+        bound: f64,
+    ) -> Option<f64> {
+        let (entry, scale, mask) = (
+            &self.kb.entries()[k],
+            self.mask_scale[m],
+            &self.kb.masks()[m],
+        );
+        let slot = m * cache.views + i;
+        let pts = cache.pts[slot].get_or_insert_with(|| {
+            interaction::normalize_seen(&q.ic.pts, mask).unwrap_or([DVec2::ZERO; NJ2])
+        });
+        if self.dissim.masked_lower(entry, pts) > bound / scale * (1.0 + 1e-12) {
+            return None;
+        }
+        let (mq, ma) = cache.full[slot].get_or_insert_with(|| {
+            let mq = Self::masked_query(q, mask);
+            let ma = self.dissim.prepare_query(&mq);
+            (mq, ma)
+        });
+        scaled(scale, bound, |b| {
+            self.dissim
+                .dissimilarity_within(entry, &self.prepared[k], mq, ma, b)
+        })
+    }
+
     /// The best candidate annotation for a prepared projection seen under `view`.
     pub fn best_match(&self, q: &Ic, view: View) -> ViewMatch {
         self.best_match_from(&interaction::Query::new(q.clone()), view, None)
@@ -390,27 +454,18 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         let mut best = (f64::INFINITY, 0usize);
         let (mut scored, mut evaluated) = (0, 0);
         let qa = self.dissim.prepare_query(q);
-        // One query a hidden-joint pattern of the knowledge base (docs/SPEC.md 5a).
-        let masked: Vec<(interaction::Query, D::Query)> = self
-            .kb
-            .masks()
-            .iter()
-            .map(|m| {
-                let mq = Self::masked_query(q, m);
-                let ma = self.dissim.prepare_query(&mq);
-                (mq, ma)
-            })
-            .collect();
+        // The hidden-joint patterns' queries, built as needed (docs/SPEC.md 5a).
+        let mut masked = MaskedQueries::new(self.kb.masks().len(), 1);
         let mut visit = |k: usize| {
             scored += 1;
-            let (q, qa, scale) = match entries[k].mask {
-                Some(mi) => (&masked[mi].0, &masked[mi].1, self.mask_scale[mi]),
-                None => (q, &qa, 1.0),
+            let d = match entries[k].mask {
+                Some(m) => self.masked_within(&mut masked, (k, m, 0), q, best.0),
+                None => {
+                    self.dissim
+                        .dissimilarity_within(&entries[k], &self.prepared[k], q, &qa, best.0)
+                }
             };
-            if let Some(d) = scaled(scale, best.0, |b| {
-                self.dissim
-                    .dissimilarity_within(&entries[k], &self.prepared[k], q, qa, b)
-            }) {
+            if let Some(d) = d {
                 evaluated += 1;
                 if d < best.0 || (d == best.0 && k < best.1) {
                     best = (d, k);
@@ -556,33 +611,21 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .iter()
             .map(|q| self.dissim.prepare_query(q))
             .collect();
-        // Each view's query for each hidden-joint pattern (docs/SPEC.md 5a): masked[m][i].
-        let masked: Vec<Vec<(interaction::Query, D::Query)>> = self
-            .kb
-            .masks()
-            .iter()
-            .map(|m| {
-                queries
-                    .iter()
-                    .map(|q| {
-                        let mq = Self::masked_query(q, m);
-                        let ma = self.dissim.prepare_query(&mq);
-                        (mq, ma)
-                    })
-                    .collect()
-            })
-            .collect();
-        let query_of = |k: usize, i: usize| match entries[k].mask {
-            Some(m) => (&masked[m][i].0, &masked[m][i].1, self.mask_scale[m]),
-            None => (&queries[i], &prepared[i], 1.0),
+        // Each view's query for each hidden-joint pattern, built as needed (docs/SPEC.md 5a).
+        let mut masked = MaskedQueries::new(self.kb.masks().len(), queries.len());
+        let mut within = |k: usize, i: usize, bound: f64| match entries[k].mask {
+            Some(m) => self.masked_within(&mut masked, (k, m, i), &queries[i], bound),
+            None => self.dissim.dissimilarity_within(
+                &entries[k],
+                &self.prepared[k],
+                &queries[i],
+                &prepared[i],
+                bound,
+            ),
         };
         for (i, s) in searches.iter_mut().enumerate() {
             if let Some(h) = s.hint {
-                let (q, qa, scale) = query_of(h, i);
-                let d = scaled(scale, s.best.0, |b| {
-                    self.dissim
-                        .dissimilarity_within(&entries[h], &self.prepared[h], q, qa, b)
-                });
+                let d = within(h, i, s.best.0);
                 take(s, h, d);
             }
         }
@@ -596,10 +639,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 // Hidden joints: one view at a time against the pattern's own queries.
                 for (i, s) in searches.iter_mut().enumerate() {
                     if Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all) {
-                        let (q, qa, scale) = query_of(k, i);
-                        let d = scaled(scale, s.best.0, |b| {
-                            self.dissim.dissimilarity_within(entry, pa, q, qa, b)
-                        });
+                        let d = within(k, i, s.best.0);
                         take(s, k, d);
                     }
                 }
