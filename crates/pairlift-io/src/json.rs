@@ -1,7 +1,8 @@
 //! The project's JSON formats (SPEC 2): `pairlift.annotations2d` and `pairlift.posepairs3d`.
 
 use glam::DVec2;
-use pairlift_core::knowledge::{Frame, Sequence};
+use pairlift_core::interaction::Seen;
+use pairlift_core::knowledge::{Frame, Sequence, TORSO};
 use pairlift_core::skeleton::{NJ, NJ2, PosePair};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
@@ -455,10 +456,45 @@ fn read_confidence(
     Ok(())
 }
 
-/// Reads a `pairlift.posepairs3d` file.
+/// Reads a `pairlift.posepairs3d` file of complete pairs (version 1, or version 2 without a
+/// missing joint); a missing joint is refused, pointing to `pairlift complete`.
 pub fn read_posepairs(path: &Path) -> Result<Vec<PosePair>, FormatError> {
+    let read = read_posepairs_seen(path)?;
+    if let Some((k, j)) = read
+        .iter()
+        .enumerate()
+        .find_map(|(k, (_, seen))| seen.iter().position(|s| !*s).map(|j| (k, j)))
+    {
+        return Err(invalid(
+            path,
+            format!("pair #{k}"),
+            format!(
+                "{} is missing (null): this command needs complete pairs; fill the missing \
+                 joints from a run's samples with `pairlift complete --pairs` first",
+                joint_label(j)
+            ),
+        ));
+    }
+    Ok(read.into_iter().map(|(p, _)| p).collect())
+}
+
+/// Joint `j` of a pair (0-33) as messages name it: `joint 20 (person B's l_hip)`.
+fn joint_label(j: usize) -> String {
+    format!(
+        "joint {j} (person {}'s {})",
+        ["A", "B"][j / NJ],
+        pairlift_core::skeleton::NAMES[j % NJ]
+    )
+}
+
+/// Reads a `pairlift.posepairs3d` file whose pairs may miss joints (version 2: a point may be
+/// `null`, e.g. from a depth sensor), with each pair's observed joints; version 1 files read
+/// with every joint seen. Missing points hold 0. Each person's torso
+/// ([`pairlift_core::knowledge::TORSO`]) must be observed: it fixes the alignment.
+pub fn read_posepairs_seen(path: &Path) -> Result<Vec<(PosePair, Seen)>, FormatError> {
     let v = read_json(path)?;
-    check_header(path, &v, "pairlift.posepairs3d", &[1])?;
+    check_header(path, &v, "pairlift.posepairs3d", &[1, 2])?;
+    let version = v.get("version").and_then(Value::as_u64);
     if v.get("pairs").is_none() {
         let other = if v.get("sequences").is_some() {
             " (it has \"sequences\": 2D annotations, pairlift.annotations2d?)"
@@ -497,10 +533,54 @@ pub fn read_posepairs(path: &Path) -> Result<Vec<PosePair>, FormatError> {
             ));
         }
         let mut rows = [[0.0; 3]; NJ2];
+        let mut seen: Seen = [true; NJ2];
         for (j, q) in joints.iter().enumerate() {
+            if q.is_null() {
+                if version == Some(1) {
+                    return Err(invalid(
+                        path,
+                        &at,
+                        format!(
+                            "{}: a missing joint (null) needs \"version\": 2 (docs/formats.md)",
+                            joint_label(j)
+                        ),
+                    ));
+                }
+                seen[j] = false;
+                continue;
+            }
             rows[j] = point::<3>(q).map_err(|e| invalid(path, &at, format!("joint {j}: {e}")))?;
         }
-        out.push(PosePair::from_rows(&rows));
+        if seen.iter().all(|s| !*s) {
+            return Err(invalid(path, &at, "every joint is missing (null)"));
+        }
+        for pi in 0..2 {
+            if seen[pi * NJ..(pi + 1) * NJ].iter().all(|s| !*s) {
+                return Err(invalid(
+                    path,
+                    &at,
+                    format!(
+                        "person {} is missing whole (every joint null): both persons are needed",
+                        ["A", "B"][pi]
+                    ),
+                ));
+            }
+        }
+        if let Some(j) = (0..2)
+            .flat_map(|pi| TORSO.iter().map(move |t| pi * NJ + t))
+            .find(|&j| !seen[j])
+        {
+            return Err(invalid(
+                path,
+                &at,
+                format!(
+                    "{} is missing: the torso (pelvis, hips, thorax, shoulders) of both persons \
+                     must be observed, it fixes the alignment",
+                    joint_label(j)
+                ),
+            ));
+        }
+        out.push((PosePair::from_rows(&rows), seen));
     }
     Ok(out)
 }
@@ -711,6 +791,89 @@ mod tests {
             err.contains("pair #0") && err.contains("33 points"),
             "{err}"
         );
+    }
+
+    /// A posepairs3d text of one pair whose joints `missing` are null.
+    fn with_missing(version: u64, missing: &[usize]) -> String {
+        let pair = PosePair::from_rows(&std::array::from_fn(|k| [k as f64 * 0.1, 1.0, -0.5]));
+        let mut v: Value = serde_json::from_str(&posepairs_json(&[pair])).unwrap();
+        v["version"] = version.into();
+        for &j in missing {
+            v["pairs"][0][j] = Value::Null;
+        }
+        v.to_string()
+    }
+
+    #[test]
+    fn posepairs_seen_reads_version_1_and_2() {
+        let pair = PosePair::from_rows(&std::array::from_fn(|k| [k as f64 * 0.1, 1.0, -0.5]));
+        let v1 = read_posepairs_seen(&tmp("s1.json", &posepairs_json(&[pair]))).unwrap();
+        assert_eq!(v1, vec![(pair, [true; NJ2])]);
+        // Version 2: person A's right elbow and wrist and B's right knee are missing; they read
+        // as 0 and unseen.
+        let missing = [15, 16, NJ + 2];
+        let v2 = read_posepairs_seen(&tmp("s2.json", &with_missing(2, &missing))).unwrap();
+        assert_eq!(v2.len(), 1);
+        let (p, seen) = &v2[0];
+        for j in 0..NJ2 {
+            assert_eq!(seen[j], !missing.contains(&j), "joint {j}");
+            let want = if seen[j] { pair.0[j] } else { glam::DVec3::ZERO };
+            assert_eq!(p.0[j], want, "joint {j}");
+        }
+        // Version 2 without a null is complete: both readers take it.
+        let full = tmp("s3.json", &with_missing(2, &[]));
+        assert_eq!(read_posepairs(&full).unwrap(), vec![pair]);
+    }
+
+    #[test]
+    fn posepairs_seen_refusals_name_file_pair_and_joint() {
+        let torso_a = pairlift_core::knowledge::TORSO;
+        let all: Vec<usize> = (0..NJ2).collect();
+        let person_b: Vec<usize> = (NJ..NJ2).collect();
+        let cases: [(u64, Vec<usize>, &[&str]); 4] = [
+            (1, vec![15], &["pair #0", "joint 15", "needs \"version\": 2"]),
+            (2, all, &["pair #0", "every joint is missing"]),
+            (2, person_b, &["pair #0", "person B is missing whole"]),
+            (
+                2,
+                vec![NJ + torso_a[4]],
+                &["pair #0", "joint 28 (person B's l_shoulder)", "torso"],
+            ),
+        ];
+        for (version, missing, want) in cases {
+            let err = read_posepairs_seen(&tmp("bad3.json", &with_missing(version, &missing)))
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains("bad3.json"), "{err}");
+            for w in want {
+                assert!(err.contains(w), "{w:?} not in {err}");
+            }
+        }
+        for j in torso_a {
+            let err = read_posepairs_seen(&tmp("bad4.json", &with_missing(2, &[j])))
+                .unwrap_err()
+                .to_string();
+            assert!(
+                err.contains(pairlift_core::skeleton::NAMES[j]) && err.contains("torso"),
+                "{err}"
+            );
+        }
+        // The complete-pairs reader refuses a version-2 null, pointing to `pairlift complete`,
+        // and a version-1 null as before.
+        let err = read_posepairs(&tmp("bad5.json", &with_missing(2, &[16])))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("bad5.json")
+                && err.contains("pair #0")
+                && err.contains("r_wrist")
+                && err.contains("pairlift complete"),
+            "{err}"
+        );
+        let err = read_posepairs(&tmp("bad6.json", &with_missing(1, &[16])))
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("needs \"version\": 2"), "{err}");
     }
 
     #[test]
