@@ -6,7 +6,8 @@ use crate::delaunay3;
 use glam::{DMat3, DVec3};
 use nalgebra::{Matrix3, Vector3};
 use pairlift_core::frame::LocalFrame;
-use pairlift_core::skeleton::{NJ2, PosePair};
+use pairlift_core::interaction::Seen;
+use pairlift_core::skeleton::{NJ, NJ2, PosePair, joint};
 
 /// The rigid (rotation + translation, no scale, no reflection) least-squares map of `s` onto
 /// `g` (Kabsch), as a rotation applied to s's centred points.
@@ -231,6 +232,168 @@ pub fn d_i3_lower_fast(g: &Prepared, s: &Prepared) -> f64 {
     lb * (1.0 - 1e-5) - 1e-6
 }
 
+/// The centroid of the seen joints (the origin where none is seen).
+fn seen_centroid(p: &PosePair, seen: &Seen) -> DVec3 {
+    let n = seen.iter().filter(|x| **x).count();
+    let sum: DVec3 =
+        p.0.iter()
+            .zip(seen)
+            .filter(|(_, s)| **s)
+            .map(|(x, _)| *x)
+            .sum();
+    sum / n.max(1) as f64
+}
+
+/// The seen joints minus `c`, hidden ones at 0 (so that the Kabsch sum reads them as nothing).
+fn seen_centred(p: &PosePair, seen: &Seen, c: DVec3) -> [DVec3; NJ2] {
+    std::array::from_fn(|k| if seen[k] { p.0[k] - c } else { DVec3::ZERO })
+}
+
+/// The rigid map (rotation and translation, no scale, no reflection) of `s` onto `g` fitted on
+/// the seen joints alone (Kabsch about the seen centroids): `x -> to + r (x - from)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RigidSeen {
+    /// The rotation.
+    pub r: DMat3,
+    /// s's seen centroid.
+    pub from: DVec3,
+    /// g's seen centroid.
+    pub to: DVec3,
+}
+
+impl RigidSeen {
+    /// The fit of `s` onto `g` over `seen`; what hidden joints hold is not read.
+    pub fn fit(g: &PosePair, s: &PosePair, seen: &Seen) -> Self {
+        let (to, from) = (seen_centroid(g, seen), seen_centroid(s, seen));
+        let r = kabsch(&seen_centred(g, seen, to), &seen_centred(s, seen, from));
+        RigidSeen { r, from, to }
+    }
+
+    /// The image of `x`.
+    pub fn apply(&self, x: DVec3) -> DVec3 {
+        self.to + self.r * (x - self.from)
+    }
+}
+
+/// D_C over what is seen: the mean distance of the seen joints after the rigid alignment of
+/// `s` onto `g` fitted on them alone (with every joint seen, [`d_c`]). No allocation, so that
+/// a run's every sample can be ranked by it.
+pub fn d_c_seen(g: &PosePair, s: &PosePair, seen: &Seen) -> f64 {
+    let (cg, cs) = (seen_centroid(g, seen), seen_centroid(s, seen));
+    let (a, b) = (seen_centred(g, seen, cg), seen_centred(s, seen, cs));
+    let r = kabsch(&a, &b);
+    let n = seen.iter().filter(|x| **x).count();
+    a.iter()
+        .zip(&b)
+        .zip(seen)
+        .filter(|(_, s)| **s)
+        .map(|((x, y), _)| (*x - r * *y).length())
+        .sum::<f64>()
+        / n.max(1) as f64
+}
+
+/// A pose prepared for D_I3 over what is seen: the seen joints about their centroid and the
+/// edges of the 3D Delaunay tetrahedralisation of the seen points alone.
+#[derive(Clone, Debug)]
+pub struct PreparedSeen {
+    /// Which joints are seen.
+    pub seen: Seen,
+    /// The seen joints minus their centroid, metres; hidden joints at 0.
+    pub centred: [DVec3; NJ2],
+    /// Delaunay edges of the seen points (i < j, joint numbers 0-33).
+    pub edges: Vec<(u8, u8)>,
+    /// Each edge's weight 1 / max(beta, length), beta = [`BETA3`].
+    pub weights: Vec<f64>,
+}
+
+impl PreparedSeen {
+    /// Prepares a pose's seen joints (hidden ones are not read). Tetrahedralised in the pair's
+    /// own frame where both pelvises and thoraxes are seen, as [`Prepared::new`] is.
+    pub fn new(p: &PosePair, seen: &Seen) -> Self {
+        let c = seen_centroid(p, seen);
+        let centred = seen_centred(p, seen, c);
+        let index: Vec<u8> = (0..NJ2 as u8).filter(|k| seen[*k as usize]).collect();
+        let frame_joints = [
+            joint::PELVIS,
+            joint::THORAX,
+            NJ + joint::PELVIS,
+            NJ + joint::THORAX,
+        ];
+        let frame = frame_joints
+            .iter()
+            .all(|j| seen[*j])
+            .then(|| LocalFrame::of(p).ok())
+            .flatten();
+        let canonical: Vec<DVec3> = index
+            .iter()
+            .map(|&k| {
+                let x = centred[k as usize];
+                frame.map_or(x, |f| f.to_local(x))
+            })
+            .collect();
+        let edges: Vec<(u8, u8)> = delaunay3::edges(&canonical)
+            .into_iter()
+            .map(|(i, j)| (index[i as usize], index[j as usize]))
+            .collect();
+        let weights = edges
+            .iter()
+            .map(|&(i, j)| {
+                1.0 / (centred[i as usize] - centred[j as usize])
+                    .length()
+                    .max(BETA3)
+            })
+            .collect();
+        PreparedSeen {
+            seen: *seen,
+            centred,
+            edges,
+            weights,
+        }
+    }
+}
+
+/// D_I3 over what is seen: SPEC 8's D_I3 after the rigid alignment of s onto g fitted on the
+/// seen joints, over the edges of each pose's tetrahedralisation of its seen points (with every
+/// joint seen, [`d_i3`]). Both are meant to be prepared with the same seen set; otherwise the
+/// joints both see count, and edges touching any other joint are left out.
+pub fn d_i3_seen(g: &PreparedSeen, s: &PreparedSeen) -> f64 {
+    let both: Seen = std::array::from_fn(|k| g.seen[k] && s.seen[k]);
+    let on = |p: &PreparedSeen| -> [DVec3; NJ2] {
+        if p.seen == both {
+            return p.centred;
+        }
+        // Recentred on the common set.
+        let n = both.iter().filter(|x| **x).count().max(1) as f64;
+        let c = (0..NJ2)
+            .filter(|k| both[*k])
+            .map(|k| p.centred[k])
+            .sum::<DVec3>()
+            / n;
+        std::array::from_fn(|k| {
+            if both[k] {
+                p.centred[k] - c
+            } else {
+                DVec3::ZERO
+            }
+        })
+    };
+    let (gc, sc) = (on(g), on(s));
+    let r = kabsch(&gc, &sc);
+    let sr: [DVec3; NJ2] = sc.map(|x| r * x);
+    let term = |p: &PreparedSeen| {
+        let (mut t, mut wsum) = (0.0, 0.0);
+        for (&(i, j), w) in p.edges.iter().zip(&p.weights) {
+            let (i, j) = (i as usize, j as usize);
+            if both[i] && both[j] {
+                t += w * ((gc[i] - gc[j]) - (sr[i] - sr[j])).length();
+                wsum += w;
+            }
+        }
+        if wsum > 0.0 { t / wsum } else { 0.0 }
+    };
+    term(g) + term(s)
+}
+
 /// Shape-context bins: 5 log-radius x 8 azimuth x 4 elevation = 160.
 pub const SC_R: usize = 5;
 /// Azimuth bins of a shape context (the full circle about the local j axis).
@@ -445,6 +608,126 @@ mod tests {
         }
     }
 }
+#[cfg(test)]
+mod seen_tests {
+    use super::*;
+    use pairlift_core::interaction::ALL_SEEN;
+    use pairlift_core::knowledge::TORSO;
+    use proptest::prelude::*;
+
+    /// The demo couple at `t`, and another moment of it with up to 2 cm of jitter from `seed`
+    /// (as the tests above: no exact ties).
+    fn two_poses(t: f64, seed: u64) -> (PosePair, PosePair) {
+        use rand::{RngExt, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut jitter = |mut p: PosePair| {
+            for x in p.0.iter_mut() {
+                *x += DVec3::new(
+                    rng.random_range(-0.02..0.02),
+                    rng.random_range(-0.02..0.02),
+                    rng.random_range(-0.02..0.02),
+                );
+            }
+            p
+        };
+        let a = jitter(pairlift_core::demo::couple(t));
+        let b = jitter(pairlift_core::demo::couple((t + 1.3) % 8.0));
+        (a, b)
+    }
+
+    /// Every joint seen but those of `hide` that are not torso joints.
+    fn seen_but(hide: &[usize]) -> Seen {
+        let mut seen = ALL_SEEN;
+        for &h in hide {
+            if !TORSO.contains(&(h % NJ)) {
+                seen[h] = false;
+            }
+        }
+        seen
+    }
+
+    proptest! {
+        #[test]
+        fn with_every_joint_seen_they_are_d_c_and_d_i3(t in 0.0f64..8.0, seed in 0u64..1_000_000) {
+            let (a, b) = two_poses(t, seed);
+            let (pa, pb) = (Prepared::new(&a), Prepared::new(&b));
+            let (sa, sb) = (PreparedSeen::new(&a, &ALL_SEEN), PreparedSeen::new(&b, &ALL_SEEN));
+            prop_assert_eq!(&sa.edges, &pa.edges);
+            prop_assert!((d_c_seen(&a, &b, &ALL_SEEN) - d_c(&pa, &pb)).abs() < 1e-9);
+            prop_assert!((d_i3_seen(&sa, &sb) - d_i3(&pa, &pb)).abs() < 1e-9);
+        }
+
+        #[test]
+        fn hidden_joints_are_not_read(
+            t in 0.0f64..8.0, seed in 0u64..1_000_000,
+            hide in proptest::collection::vec(0usize..NJ2, 1..20),
+            keep_torso in any::<bool>(), far in 10.0f64..1e4,
+        ) {
+            let (a, b) = two_poses(t, seed);
+            let seen = if keep_torso {
+                seen_but(&hide)
+            } else {
+                let mut s = ALL_SEEN;
+                for &h in &hide { s[h] = false; }
+                s
+            };
+            prop_assume!(seen.iter().filter(|x| **x).count() >= 4);
+            let mut fa = a;
+            let mut fb = b;
+            for k in (0..NJ2).filter(|k| !seen[*k]) {
+                fa.0[k] = DVec3::new(far, -far * 0.5, far * k as f64);
+                fb.0[k] = DVec3::new(-far * k as f64, far, 0.3);
+            }
+            prop_assert_eq!(d_c_seen(&a, &b, &seen), d_c_seen(&fa, &fb, &seen));
+            let (sa, sb) = (PreparedSeen::new(&a, &seen), PreparedSeen::new(&b, &seen));
+            let (sfa, sfb) = (PreparedSeen::new(&fa, &seen), PreparedSeen::new(&fb, &seen));
+            prop_assert_eq!(&sa.edges, &sfa.edges);
+            prop_assert_eq!(d_i3_seen(&sa, &sb), d_i3_seen(&sfa, &sfb));
+            prop_assert_eq!(RigidSeen::fit(&a, &b, &seen), RigidSeen::fit(&fa, &fb, &seen));
+        }
+
+        #[test]
+        fn a_rigid_motion_of_s_changes_nothing(
+            t in 0.0f64..8.0, seed in 0u64..1_000_000, angle in -3.0f64..3.0, tx in -2.0f64..2.0,
+            hide in proptest::collection::vec(0usize..NJ2, 0..20),
+        ) {
+            let (a, b) = two_poses(t, seed);
+            let seen = seen_but(&hide);
+            let r = glam::DQuat::from_axis_angle(DVec3::new(0.2, 1.0, 0.4).normalize(), angle);
+            let m = PosePair(b.0.map(|x| r * x + DVec3::new(tx, 0.3, -tx)));
+            prop_assert!((d_c_seen(&a, &b, &seen) - d_c_seen(&a, &m, &seen)).abs() < 1e-9);
+            let (sa, sb, sm) = (
+                PreparedSeen::new(&a, &seen),
+                PreparedSeen::new(&b, &seen),
+                PreparedSeen::new(&m, &seen),
+            );
+            prop_assert_eq!(&sb.edges, &sm.edges);
+            prop_assert!((d_i3_seen(&sa, &sb) - d_i3_seen(&sa, &sm)).abs() < 1e-9);
+            // The fitted map takes m's seen joints back onto where b's land.
+            let (fb, fm) = (RigidSeen::fit(&a, &b, &seen), RigidSeen::fit(&a, &m, &seen));
+            for k in (0..NJ2).filter(|k| seen[*k]) {
+                prop_assert!((fb.apply(b.0[k]) - fm.apply(m.0[k])).length() < 1e-9);
+            }
+        }
+    }
+
+    #[test]
+    fn a_pose_is_at_zero_from_itself_over_any_seen_set() {
+        let (a, _) = two_poses(2.0, 7);
+        let seen = seen_but(&[12, 13, 15, 16, NJ + 3]);
+        let p = PreparedSeen::new(&a, &seen);
+        assert!(d_c_seen(&a, &a, &seen) < 1e-12 && d_i3_seen(&p, &p) < 1e-12);
+        assert!(
+            p.edges
+                .iter()
+                .all(|&(i, j)| seen[i as usize] && seen[j as usize])
+        );
+        // Against a pose prepared with more joints seen, only the common joints count.
+        let full = PreparedSeen::new(&a, &ALL_SEEN);
+        assert!(d_i3_seen(&p, &full) < 1e-12);
+    }
+}
+
 #[cfg(test)]
 mod regressions {
     use super::*;

@@ -817,7 +817,11 @@ mod tests {
         let (p, seen) = &v2[0];
         for j in 0..NJ2 {
             assert_eq!(seen[j], !missing.contains(&j), "joint {j}");
-            let want = if seen[j] { pair.0[j] } else { glam::DVec3::ZERO };
+            let want = if seen[j] {
+                pair.0[j]
+            } else {
+                glam::DVec3::ZERO
+            };
             assert_eq!(p.0[j], want, "joint {j}");
         }
         // Version 2 without a null is complete: both readers take it.
@@ -831,7 +835,11 @@ mod tests {
         let all: Vec<usize> = (0..NJ2).collect();
         let person_b: Vec<usize> = (NJ..NJ2).collect();
         let cases: [(u64, Vec<usize>, &[&str]); 4] = [
-            (1, vec![15], &["pair #0", "joint 15", "needs \"version\": 2"]),
+            (
+                1,
+                vec![15],
+                &["pair #0", "joint 15", "needs \"version\": 2"],
+            ),
             (2, all, &["pair #0", "every joint is missing"]),
             (2, person_b, &["pair #0", "person B is missing whole"]),
             (
