@@ -43,6 +43,8 @@
 //! [`eval`] reports and pictures. The `pairlift` command line is a thin layer over them.
 
 pub mod arviz;
+/// 3D pose-pairs with missing joints completed from a run's samples (`pairlift complete --pairs`).
+pub mod completion3d;
 pub mod explain;
 pub mod reference;
 pub mod run;
