@@ -5,6 +5,11 @@
 
 mod bench;
 mod cli;
+// TEMP: until complete/mod.rs declares it (the command is wired in there).
+#[allow(dead_code)]
+mod complete {
+    pub mod pairs;
+}
 mod convert;
 mod demo;
 mod eval;
