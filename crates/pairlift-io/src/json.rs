@@ -815,9 +815,9 @@ mod tests {
         let v2 = read_posepairs_seen(&tmp("s2.json", &with_missing(2, &missing))).unwrap();
         assert_eq!(v2.len(), 1);
         let (p, seen) = &v2[0];
-        for j in 0..NJ2 {
-            assert_eq!(seen[j], !missing.contains(&j), "joint {j}");
-            let want = if seen[j] {
+        for (j, s) in seen.iter().enumerate() {
+            assert_eq!(*s, !missing.contains(&j), "joint {j}");
+            let want = if *s {
                 pair.0[j]
             } else {
                 glam::DVec3::ZERO
