@@ -221,10 +221,10 @@ mod tests {
             let t = Similarity2::fit(&obs, &m.0.map(|p| p.truncate()), &seen).unwrap();
             prop_assert!((t.scale() - 1.0 / s).abs() < 1e-9 / s);
             let c = complete_2d(&m, &obs, &seen, BLEND_SIGMA).unwrap();
-            for j in 0..NJ2 {
-                prop_assert!((c.points[j] - obs[j]).length() < 1e-7 * (1.0 + s), "joint {}", j);
+            for (j, o) in obs.iter().enumerate() {
+                prop_assert!((c.points[j] - *o).length() < 1e-7 * (1.0 + s), "joint {}", j);
                 prop_assert!((c.pair.0[j] - m.0[j]).length() < 1e-7, "joint {}", j);
-                prop_assert!((t.invert(t.apply(obs[j])) - obs[j]).length() < 1e-9 * (1.0 + s + tx.abs() + ty.abs()));
+                prop_assert!((t.invert(t.apply(*o)) - *o).length() < 1e-9 * (1.0 + s + tx.abs() + ty.abs()));
             }
         }
     }
