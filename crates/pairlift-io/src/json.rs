@@ -817,11 +817,7 @@ mod tests {
         let (p, seen) = &v2[0];
         for (j, s) in seen.iter().enumerate() {
             assert_eq!(*s, !missing.contains(&j), "joint {j}");
-            let want = if *s {
-                pair.0[j]
-            } else {
-                glam::DVec3::ZERO
-            };
+            let want = if *s { pair.0[j] } else { glam::DVec3::ZERO };
             assert_eq!(p.0[j], want, "joint {j}");
         }
         // Version 2 without a null is complete: both readers take it.
