@@ -87,7 +87,7 @@ pub fn run(job: &PairsJob) -> Result<()> {
         .collect();
     let mut doc: Value = serde_json::from_str(&posepairs_json(&completed))?;
     doc["complete"] = json!({"format": "pairlift.complete", "version": 1, "mode": "pairs3d",
-        "run": job.run, "nearest": job.nearest, "sigma_m": job.sigma, "pairs": records});
+        "run": job.run.display().to_string(), "nearest": job.nearest, "sigma_m": job.sigma, "pairs": records});
     write_atomic(job.out, doc.to_string().as_bytes())?;
     Ok(())
 }
