@@ -44,6 +44,7 @@
 
 pub mod arviz;
 pub mod completion2d;
+pub mod completion3d;
 pub mod explain;
 pub mod reference;
 pub mod run;
