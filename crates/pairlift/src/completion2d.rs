@@ -10,6 +10,8 @@ use pairlift_core::retrieval::{Hit, Index, Sample, Scratch, SearchSettings, plac
 use pairlift_core::skeleton::{NJ2, PosePair};
 
 /// How a 2D completion searches and blends.
+///
+/// The consensus is over `nearest` distinct samples, each at its best view of the index.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct CompleteSettings {
     /// Nearest (sample, view) hits the consensus is the median of.
@@ -18,7 +20,7 @@ pub struct CompleteSettings {
     pub sigma: f64,
     /// Coarse lists scanned (retrieval).
     pub probe: usize,
-    /// Candidates re-ranked by exact d_I over what is seen; at least `4 x nearest` is used.
+    /// Candidates re-ranked by exact d_I over what is seen; at least `8 x nearest` is used.
     pub shortlist: usize,
 }
 
@@ -63,16 +65,24 @@ pub fn nearest_placed(
     buf: &mut CompleteScratch,
 ) -> Option<Vec<Hit>> {
     let q = Ic::from_raw_seen(obs, seen)?;
+    // A sample seen under neighbouring views is one pose-pair: each counts once, at its
+    // best view, so ask for more hits than pose-pairs wanted.
     let s = SearchSettings {
         probe: settings.probe,
-        shortlist: settings.shortlist.max(4 * settings.nearest),
-        exact: settings.nearest.max(1),
+        shortlist: settings.shortlist.max(8 * settings.nearest),
+        exact: 3 * settings.nearest.max(1),
     };
     index.search_seen(samples, &q, seen, &s, &mut buf.scratch, &mut buf.hits);
     buf.placed.clear();
     let views = index.views();
     let mut kept = Vec::with_capacity(buf.hits.len());
     for h in &buf.hits {
+        if kept.len() == settings.nearest.max(1) {
+            break;
+        }
+        if kept.iter().any(|k: &Hit| k.sample == h.sample) {
+            continue;
+        }
         if let Some(p) = place_seen(&samples[h.sample], views[h.view], &q, seen) {
             // Centred on the seen joints, so that the median compares like with like.
             let n = seen.iter().filter(|s| **s).count() as f64;

@@ -14,9 +14,9 @@ pub const PRESELECT_MIN: usize = 1000;
 /// Samples preselected by D_C per neighbour kept.
 pub const PRESELECT_PER_NEIGHBOUR: usize = 10;
 
-/// A run's distinct samples, converted once for every observation: a sample equal to the one
-/// before it (a rejected MH step) is left out, so that a stuck chain does not fill the
-/// neighbours with copies.
+/// A run's distinct samples, converted once for every observation: a sample equal to an
+/// earlier one (a rejected MH step; [`pairlift_core::retrieval::repeats`]) is left out, so that
+/// a stuck chain does not fill the neighbours with copies.
 #[derive(Clone, Debug, Default)]
 pub struct Candidates {
     /// The distinct samples, in run order.
@@ -29,8 +29,9 @@ impl Candidates {
     /// The distinct samples of `samples` (rows of samples.npy, in order).
     pub fn new(samples: &[Sample]) -> Self {
         let mut c = Candidates::default();
+        let repeat = pairlift_core::retrieval::repeats(samples);
         for (k, s) in samples.iter().enumerate() {
-            if k > 0 && samples[k - 1] == *s {
+            if repeat[k] {
                 continue;
             }
             c.pairs.push(PosePair::from_stored(s));

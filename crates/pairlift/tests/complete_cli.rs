@@ -134,6 +134,77 @@ fn complete_fills_hidden_joints_of_demo_and_posetrack() {
         );
     }
 
+    // 3D input (paper Fig. 12): the seed pair with person B's left forearm missing.
+    let pair = pairlift_core::demo::couple(4.0);
+    let (elbow, wrist) = (
+        NJ + pairlift_core::skeleton::joint::L_ELBOW,
+        NJ + pairlift_core::skeleton::joint::L_WRIST,
+    );
+    let pts: Vec<serde_json::Value> = pair
+        .0
+        .iter()
+        .enumerate()
+        .map(|(k, p)| {
+            if k == elbow || k == wrist {
+                serde_json::Value::Null
+            } else {
+                serde_json::json!([p.x, p.y, p.z])
+            }
+        })
+        .collect();
+    let doc = serde_json::json!({"format": "pairlift.posepairs3d", "version": 2,
+        "skeleton": "h36m17", "units": "m", "pairs": [pts]});
+    let gapped3 = d.join("gapped3.json");
+    std::fs::write(&gapped3, doc.to_string()).unwrap();
+    let out3 = d.join("completed3.json");
+    let (ok, msg) = pairlift(&[
+        "complete".as_ref(),
+        "--run".as_ref(),
+        run.as_os_str(),
+        "--pairs".as_ref(),
+        gapped3.as_os_str(),
+        "--out".as_ref(),
+        out3.as_os_str(),
+        "--nearest".as_ref(),
+        "10".as_ref(),
+    ]);
+    assert!(ok, "{msg}");
+    let back = pairlift_io::json::read_posepairs(&out3).unwrap();
+    assert_eq!(back.len(), 1);
+    for k in 0..2 * NJ {
+        if k == elbow || k == wrist {
+            assert!(back[0].0[k].is_finite());
+        } else {
+            assert!(
+                (back[0].0[k] - pair.0[k]).length() < 1e-6,
+                "seen joint {k} kept"
+            );
+        }
+    }
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&out3).unwrap()).unwrap();
+    assert_eq!(doc["complete"]["mode"], "pairs3d");
+    assert_eq!(
+        doc["complete"]["pairs"][0]["filled"],
+        serde_json::json!([
+            [1, pairlift_core::skeleton::joint::L_ELBOW],
+            [1, pairlift_core::skeleton::joint::L_WRIST]
+        ])
+    );
+    // --points-out is 2D only.
+    let (ok, msg) = pairlift(&[
+        "complete".as_ref(),
+        "--run".as_ref(),
+        run.as_os_str(),
+        "--pairs".as_ref(),
+        gapped3.as_os_str(),
+        "--out".as_ref(),
+        d.join("x.json").as_os_str(),
+        "--points-out".as_ref(),
+        d.join("y.json").as_os_str(),
+    ]);
+    assert!(!ok && msg.contains("--annotations"), "{msg}");
+
     // Bad input: no output written, the reason named.
     std::fs::remove_file(d.join("completed.json")).unwrap();
     let bad = d.join("bad.json");

@@ -122,6 +122,7 @@ impl Index {
         let encoder = Encoder::fit(&train).ok_or(RetrievalError::Empty)?;
         drop(train);
         // Encode every entry.
+        let repeat = repeats(samples);
         let entries: Vec<(u32, [f32; DIM])> = samples
             .par_iter()
             .enumerate()
@@ -129,7 +130,7 @@ impl Index {
                 || (Vec::new(), Vec::with_capacity(nv)),
                 |(mut out, mut cams): (Vec<(u32, [f32; DIM])>, Vec<Camera>), (s, sample)| {
                     let pair = PosePair::from_stored(sample);
-                    if !repeats(samples, s) && cameras(&pair, &views, &mut cams).is_some() {
+                    if !repeat[s] && cameras(&pair, &views, &mut cams).is_some() {
                         for (v, cam) in cams.iter().enumerate() {
                             if let Some(p) = projection(&pair, cam, &ALL_SEEN) {
                                 out.push(((s * nv + v) as u32, encoder.encode(&p)));

@@ -89,10 +89,19 @@ fn cameras(pair: &PosePair, views: &[View], out: &mut Vec<Camera>) -> Option<()>
     Some(())
 }
 
-/// Whether sample `s` repeats the one before it (a rejected Metropolis-Hastings step): such a
-/// sample gets no entry, it would only crowd shortlists with copies.
-fn repeats(samples: &[Sample], s: usize) -> bool {
-    s > 0 && samples[s - 1] == samples[s]
+/// Which samples repeat an earlier one bit for bit (a rejected Metropolis-Hastings step keeps
+/// its chain's state, and a run's rows interleave its chains, so the copy is rarely the row
+/// just before): such a sample gets no entry, it would only crowd shortlists with copies.
+/// `true` marks a repeat; the first occurrence is kept.
+pub fn repeats(samples: &[Sample]) -> Vec<bool> {
+    let mut first = std::collections::HashSet::with_capacity(samples.len());
+    samples
+        .iter()
+        .map(|s| {
+            let bits: [[u32; 3]; NJ2] = s.map(|j| j.map(f32::to_bits));
+            !first.insert(bits)
+        })
+        .collect()
 }
 
 /// The projection of a pair by a camera normalised over the `seen` points, `None` if

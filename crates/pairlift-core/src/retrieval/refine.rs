@@ -67,6 +67,7 @@ pub fn brute_force_seen(
     seen: &Seen,
 ) -> Option<Hit> {
     let nv = views.len();
+    let repeat = repeats(samples);
     let mut lower: Vec<(f64, u32)> = samples
         .par_iter()
         .enumerate()
@@ -74,7 +75,7 @@ pub fn brute_force_seen(
             || (Vec::new(), Vec::with_capacity(nv)),
             |(mut out, mut cams): (Vec<(f64, u32)>, Vec<Camera>), (s, sample)| {
                 let pair = PosePair::from_stored(sample);
-                if !repeats(samples, s) && cameras(&pair, views, &mut cams).is_some() {
+                if !repeat[s] && cameras(&pair, views, &mut cams).is_some() {
                     for (v, cam) in cams.iter().enumerate() {
                         if let Some(p) = projection(&pair, cam, seen) {
                             out.push((interaction::d_i_lower(query, &p), (s * nv + v) as u32));

@@ -205,3 +205,20 @@ fn hidden_points_search_equals_brute_force_over_what_is_seen() {
     let e = &index.parts().encoder;
     assert_eq!(e.encode_seen(&q.pts, &ALL_SEEN), e.encode(&q.pts));
 }
+
+#[test]
+fn repeats_are_found_across_interleaved_chains() {
+    let s = demo_samples(3);
+    // Two chains' rows interleaved: chain 0 stays put at step 2, chain 1 at step 1.
+    let rows = [s[0], s[1], s[0], s[1], s[0], s[2]];
+    assert_eq!(repeats(&rows), vec![false, false, true, true, true, false]);
+    let mut neg = s[0];
+    neg[0][0] = -0.0;
+    let mut pos = s[0];
+    pos[0][0] = 0.0;
+    assert_eq!(
+        repeats(&[pos, neg]),
+        vec![false, false],
+        "bit patterns, not =="
+    );
+}

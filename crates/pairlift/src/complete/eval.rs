@@ -5,6 +5,7 @@
 use anyhow::{Result, bail};
 use glam::{DVec2, DVec3};
 use pairlift::completion2d::{CompleteScratch, CompleteSettings, nearest_placed, placed};
+use pairlift::completion3d::{Candidates, complete, nearest_seen};
 use pairlift::explain::{Database, open};
 use pairlift_core::completion::{Similarity2, complete_2d, median_pair};
 use pairlift_core::interaction::{ALL_SEEN, Seen, normalize_seen_scaled};
@@ -12,6 +13,7 @@ use pairlift_core::knowledge::{TORSO, pixels_to_camera};
 use pairlift_core::lift::{LiftSettings, lift_seen};
 use pairlift_core::skeleton::{NJ, NJ2, PosePair};
 use pairlift_core::synth::{Pixels, realistic_view, render_clip};
+use pairlift_eval::metrics::RigidSeen;
 use pairlift_eval::metrics::kabsch;
 use pairlift_io::json::{read_posepairs, write_atomic};
 use rand::{RngExt, SeedableRng};
@@ -288,9 +290,59 @@ pub fn run(a: Args) -> Result<()> {
             );
         }
     }
+    // The paper's Fig. 12 case: the 3D pair itself observed with the same joints missing.
+    let t3 = std::time::Instant::now();
+    writeln!(
+        md,
+        "\n3D input (the truth pose-pair with the same joints missing; error in metres on them, in the observation's own frame):\n"
+    )?;
+    writeln!(md, "| occlusion | method | 3D, m (mean) | 3D, m (median) |")?;
+    writeln!(md, "|---|---|---|---|")?;
+    let mut sets = vec![("run", Candidates::new(&db.samples))];
+    if let Some(p) = &prior_db {
+        sets.push(("prior-only run", Candidates::new(&p.samples)));
+    }
+    let three: Vec<Vec<[Option<f64>; 2]>> = sets
+        .iter()
+        .map(|(_, cands)| {
+            cases
+                .par_iter()
+                .map(|c| three_d(cands, c, a.nearest, a.blend_sigma))
+                .collect()
+        })
+        .collect();
+    for (kind, kname) in KINDS.iter().enumerate() {
+        for ((sname, _), res) in sets.iter().zip(&three) {
+            for (m, mname) in [
+                "D_I3 nearest: median + blending",
+                "D_I3 nearest sample alone",
+            ]
+            .iter()
+            .enumerate()
+            {
+                let e: Vec<f64> = cases
+                    .iter()
+                    .zip(res)
+                    .filter(|(c, _)| c.kind == kind)
+                    .filter_map(|(_, r)| r[m])
+                    .collect();
+                writeln!(
+                    md,
+                    "| {kname} | {sname}, {mname} | {:.3} | {:.3} |",
+                    mean(&e),
+                    median(&e)
+                )?;
+                all.push(
+                    json!({"occlusion": kname, "method": format!("3D input: {sname}, {mname}"),
+                    "metres": e}),
+                );
+            }
+        }
+    }
+    let secs3 = t3.elapsed().as_secs_f64();
     print!("{md}");
     eprintln!(
-        "{} cases ({n} pose-pairs x {} occlusions) in {secs:.1} s",
+        "{} cases ({n} pose-pairs x {} occlusions) in {secs:.1} s (2D input), {secs3:.1} s (3D input)",
         cases.len(),
         KINDS.len()
     );
@@ -303,6 +355,31 @@ pub fn run(a: Args) -> Result<()> {
         write_atomic(p, doc.to_string().as_bytes())?;
     }
     Ok(())
+}
+
+/// The 3D-input answers' errors on the hidden joints (metres, in the truth's frame): the
+/// paper's recipe, and the nearest sample alone aligned on the seen joints.
+fn three_d(cands: &Candidates, c: &Case, nearest: usize, sigma: f64) -> [Option<f64>; 2] {
+    let err = |p: &PosePair| {
+        let h: Vec<usize> = (0..NJ2).filter(|k| !c.seen[*k]).collect();
+        h.iter()
+            .map(|&k| (p.0[k] - c.truth.0[k]).length())
+            .sum::<f64>()
+            / h.len() as f64
+    };
+    // The observation: the truth with its hidden joints wiped, so nothing can leak.
+    let obs = PosePair(std::array::from_fn(|k| {
+        if c.seen[k] { c.truth.0[k] } else { DVec3::ZERO }
+    }));
+    let paper = complete(cands, &obs, &c.seen, nearest, sigma).map(|x| err(&x.pair));
+    let alone = nearest_seen(cands, &obs, &c.seen, 1)
+        .first()
+        .map(|&(_, k)| {
+            let s = &cands.pairs[k];
+            let t = RigidSeen::fit(&obs, s, &c.seen);
+            err(&PosePair(s.0.map(|x| t.apply(x))))
+        });
+    [paper, alone]
 }
 
 fn mean(x: &[f64]) -> f64 {

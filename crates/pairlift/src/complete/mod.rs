@@ -26,8 +26,9 @@ use std::path::PathBuf;
   pairlift complete --run run1 --pairs kinect.json --out completed.json
   pairlift complete eval --run run1 --prior-run prior1 --truth ground_truth.json --report docs/results/completion.md
 
-2D: each frame's nearest --nearest (sample, view) hits in d_I over its seen points (the run's
-retrieval index, built on first use as by `pairlift lift`), placed in the annotation's camera;
+2D: each frame's --nearest nearest distinct samples in d_I over its seen points, each at its
+best view of the run's retrieval index (built on first use as by `pairlift lift`), placed in
+the annotation's camera;
 their median pose-pair, deformed onto the seen points by Gaussian-weighted linear blending.
 3D: the samples nearest in D_I3 over the observed joints, aligned rigidly, the same median and
 blending. OUT is pairlift.posepairs3d with a \"complete\" section naming each frame's filled
@@ -98,6 +99,9 @@ fn run_job(a: JobArgs) -> Result<()> {
         &[("the input", input.as_path()), ("--run", &run)],
         a.force,
     )?;
+    if a.points_out.is_some() && a.annotations.is_none() {
+        bail!("--points-out writes 2D points: it needs --annotations, not --pairs");
+    }
     if let Some(p) = &a.points_out {
         crate::cli::output::check(
             "--points-out",
@@ -135,11 +139,9 @@ fn run_job(a: JobArgs) -> Result<()> {
             db.index.len()
         );
     }
-    let distinct = db
-        .samples
+    let distinct = pairlift_core::retrieval::repeats(&db.samples)
         .iter()
-        .enumerate()
-        .filter(|(k, s)| *k == 0 || db.samples[k - 1] != **s)
+        .filter(|r| !**r)
         .count();
     if a.nearest > distinct * db.index.views().len() {
         bail!(

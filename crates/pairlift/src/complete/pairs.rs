@@ -56,7 +56,7 @@ pub fn run(job: &PairsJob) -> Result<()> {
     if job.nearest > candidates.len() {
         bail!(
             "{}: --nearest {} is more than the run's {} distinct samples ({} rows; a rejected \
-             step repeats the sample before it and counts once); ask for at most {}",
+             step repeats an earlier sample and counts once); ask for at most {}",
             npy.display(),
             job.nearest,
             candidates.len(),

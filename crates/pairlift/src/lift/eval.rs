@@ -558,8 +558,9 @@ fn test_set(a: &Args, takes: &[Take], sizes: &Sizes, sampled: &Sampled) -> Resul
     let held_in_pairs = close_frames(takes, &a.split.kb_takes, sampled.n_unique.max(1));
     let held_in_db = pairs_index(&held_in_pairs, sizes.views)?;
     let samples = &sampled.db.samples;
+    let repeat = pairlift_core::retrieval::repeats(samples);
     let unique: Vec<PosePair> = (0..samples.len())
-        .filter(|&s| s == 0 || samples[s] != samples[s - 1])
+        .filter(|&s| !repeat[s])
         .map(|s| PosePair::from_stored(&samples[s]))
         .collect();
     Ok(TestSet {
