@@ -163,6 +163,15 @@ pub type Seen = [bool; NJ2];
 /// Every point seen.
 pub const ALL_SEEN: Seen = [true; NJ2];
 
+/// The hidden points of `seen` as `[person, joint]` (H36M joint order), the way output files
+/// name them.
+pub fn hidden_joints(seen: &Seen) -> Vec<[usize; 2]> {
+    (0..NJ2)
+        .filter(|k| !seen[*k])
+        .map(|k| [k / crate::NJ, k % crate::NJ])
+        .collect()
+}
+
 /// The least number of seen points d_I is defined over (a triangle).
 pub const MIN_SEEN: usize = 3;
 

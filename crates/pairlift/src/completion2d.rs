@@ -55,7 +55,8 @@ pub struct CompleteScratch {
 }
 
 /// The `nearest` hits for an annotation (`obs`: camera plane, y up; `seen` its seen points),
-/// each placed in its camera and centred on its seen joints (kept in `buf`, see [`placed`]); `None` where the seen points coincide or nothing is found.
+/// each placed in its camera and centred on its seen joints (kept in `buf`, see [`placed`]);
+/// `None` where the seen points coincide or nothing is found.
 pub fn nearest_placed(
     samples: &[Sample],
     index: &Index,

@@ -207,16 +207,28 @@ mod tests {
 
     #[test]
     fn ranking_is_deterministic_with_ties_by_index() {
-        // Every sample the same pose (not consecutive copies): all tie, the earliest win.
+        // Every other sample the same pose on the seen joints, distinct only in the missing
+        // ones (which D_C and D_I3 over what is seen never read): all tie, the earliest win.
         let p = pairlift_core::demo::couple(1.0);
         let q = pairlift_core::demo::couple(2.3);
+        let seen = arm_missing();
         let samples: Vec<Sample> = (0..1500)
-            .map(|k| if k % 2 == 0 { p } else { q }.to_stored())
+            .map(|k| {
+                if k % 2 == 1 {
+                    return q.to_stored();
+                }
+                let mut x = p;
+                for j in (0..NJ2).filter(|j| !seen[*j]) {
+                    x.0[j].x += 0.001 * k as f64;
+                }
+                x.to_stored()
+            })
             .collect();
         let c = Candidates::new(&samples);
-        let near = nearest_seen(&c, &p, &arm_missing(), 4);
+        assert_eq!(c.len(), 751, "the copies of q count once");
+        let near = nearest_seen(&c, &p, &seen, 4);
         assert_eq!(
-            near.iter().map(|n| n.1).collect::<Vec<_>>(),
+            near.iter().map(|n| c.index[n.1]).collect::<Vec<_>>(),
             vec![0, 2, 4, 6]
         );
     }

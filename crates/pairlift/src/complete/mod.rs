@@ -8,9 +8,8 @@ pub mod pairs;
 use anyhow::{Context, Result, bail};
 use pairlift::completion2d::{CompleteScratch, CompleteSettings, complete_annotation};
 use pairlift::explain::{Opened, open};
-use pairlift_core::interaction::Seen;
 use pairlift_core::knowledge::{Frame, Sequence, pixels_to_camera};
-use pairlift_core::skeleton::{NJ, NJ2};
+use pairlift_core::skeleton::NJ;
 use pairlift_io::json::{annotations_json, posepairs_json, read_annotations, write_atomic};
 use rayon::prelude::*;
 use serde_json::{Value, json};
@@ -189,7 +188,7 @@ fn run_job(a: JobArgs) -> Result<()> {
             .collect();
         records.push(
             json!({"sequence": s.name, "frame": f.frame, "pair": pairs.len(),
-            "filled": filled(&f.seen_pair()), "nearest_d_I": c.hits[0].d_i,
+            "filled": pairlift_core::interaction::hidden_joints(&f.seen_pair()), "nearest_d_I": c.hits[0].d_i,
             "median_over": c.hits.len(), "neighbours": neighbours}),
         );
         pairs.push(c.completed.pair);
@@ -234,12 +233,4 @@ fn run_job(a: JobArgs) -> Result<()> {
         1e3 * secs / frames.len() as f64
     );
     Ok(())
-}
-
-/// The hidden joints of a frame as [person, joint] pairs (H36M order).
-pub fn filled(seen: &Seen) -> Vec<[usize; 2]> {
-    (0..NJ2)
-        .filter(|k| !seen[*k])
-        .map(|k| [k / NJ, k % NJ])
-        .collect()
 }

@@ -3,8 +3,6 @@
 
 use anyhow::{Context, Result, bail};
 use pairlift::completion3d::{Candidates, complete};
-use pairlift_core::interaction::Seen;
-use pairlift_core::skeleton::{NJ, NJ2};
 use pairlift_io::json::{posepairs_json, read_posepairs_seen, write_atomic};
 use rayon::prelude::*;
 use serde_json::{Value, json};
@@ -22,14 +20,6 @@ pub struct PairsJob<'a> {
     pub nearest: usize,
     /// Width of the blending Gaussian, metres.
     pub sigma: f64,
-}
-
-/// The missing joints of a pair as `[person, joint]` (H36M order), as the output records them.
-fn missing(seen: &Seen) -> Vec<[usize; 2]> {
-    (0..NJ2)
-        .filter(|k| !seen[*k])
-        .map(|k| [k / NJ, k % NJ])
-        .collect()
 }
 
 /// Completes every pair of `job.pairs` and writes `job.out`.
@@ -82,7 +72,7 @@ pub fn run(job: &PairsJob) -> Result<()> {
         .zip(&observed)
         .enumerate()
         .map(|(k, (d, (_, seen)))| {
-            json!({"pair": k, "filled": missing(seen), "neighbours": d.neighbours, "d_i3": d.d_i3})
+            json!({"pair": k, "filled": pairlift_core::interaction::hidden_joints(seen), "neighbours": d.neighbours, "d_i3": d.d_i3})
         })
         .collect();
     let mut doc: Value = serde_json::from_str(&posepairs_json(&completed))?;
@@ -96,7 +86,7 @@ pub fn run(job: &PairsJob) -> Result<()> {
 mod tests {
     use super::*;
     use glam::{DQuat, DVec3};
-    use pairlift_core::skeleton::{PosePair, joint};
+    use pairlift_core::skeleton::{NJ, NJ2, PosePair, joint};
     use std::path::PathBuf;
 
     fn moved(p: &PosePair, k: f64) -> PosePair {

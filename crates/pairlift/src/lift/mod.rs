@@ -8,7 +8,6 @@ use pairlift::explain::{ExplainScratch, ExplainSettings, Opened, build_index, ex
 use pairlift_core::interaction::{ALL_SEEN, Ic, Seen};
 use pairlift_core::knowledge::pixels_to_camera;
 use pairlift_core::retrieval::{BuildSettings, SearchSettings, ViewSetSpec};
-use pairlift_core::skeleton::{NJ, NJ2};
 use pairlift_io::bvh::write::{BvhExport, pairs_bvh};
 use pairlift_io::json::{posepairs_json, read_annotations, write_atomic};
 use rayon::prelude::*;
@@ -170,14 +169,6 @@ struct Query<'a> {
     seen: Seen,
 }
 
-/// The hidden joints of a frame as [person, joint] pairs (H36M order), for the output's record.
-fn hidden_joints(seen: &Seen) -> Vec<[usize; 2]> {
-    (0..NJ2)
-        .filter(|k| !seen[*k])
-        .map(|k| [k / NJ, k % NJ])
-        .collect()
-}
-
 fn file_name(sequence: &str) -> String {
     sequence
         .chars()
@@ -277,7 +268,7 @@ fn run_lift(a: LiftArgs) -> Result<()> {
             .collect();
         let mut rec = json!({"sequence": q.sequence, "frame": q.frame, "explanations": list});
         if q.seen != ALL_SEEN {
-            rec["hidden"] = json!(hidden_joints(&q.seen));
+            rec["hidden"] = json!(pairlift_core::interaction::hidden_joints(&q.seen));
         }
         records.push(rec);
     }
