@@ -14,7 +14,6 @@ use pairlift_core::lift::{LiftSettings, lift_seen};
 use pairlift_core::skeleton::{NJ, NJ2, PosePair};
 use pairlift_core::synth::{Pixels, realistic_view, render_clip};
 use pairlift_eval::metrics::RigidSeen;
-use pairlift_eval::metrics::kabsch;
 use pairlift_io::json::{read_posepairs, write_atomic};
 use rand::{RngExt, SeedableRng};
 use rayon::prelude::*;
@@ -144,22 +143,10 @@ fn errors(c: &Case, a: &([DVec2; NJ2], PosePair)) -> [f64; 3] {
         .map(|&k| (a.0[k] - c.image[k]).length())
         .sum::<f64>()
         / hidden.len() as f64;
-    let n = c.seen.iter().filter(|s| **s).count() as f64;
-    let centre = |p: &PosePair| {
-        (0..NJ2)
-            .filter(|k| c.seen[*k])
-            .map(|k| p.0[k])
-            .sum::<DVec3>()
-            / n
-    };
-    let (cg, cs) = (centre(&c.truth), centre(&a.1));
-    let on = |p: &PosePair, ctr: DVec3| -> [DVec3; NJ2] {
-        std::array::from_fn(|k| if c.seen[k] { p.0[k] - ctr } else { DVec3::ZERO })
-    };
-    let r = kabsch(&on(&c.truth, cg), &on(&a.1, cs));
+    let t = RigidSeen::fit(&c.truth, &a.1, &c.seen);
     let m = hidden
         .iter()
-        .map(|&k| ((c.truth.0[k] - cg) - r * (a.1.0[k] - cs)).length())
+        .map(|&k| (c.truth.0[k] - t.apply(a.1.0[k])).length())
         .sum::<f64>()
         / hidden.len() as f64;
     [px / unit, px, m]
