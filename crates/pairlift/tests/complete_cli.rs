@@ -24,6 +24,27 @@ fn pairlift(args: &[&std::ffi::OsStr]) -> (bool, String) {
     (o.status.success(), msg)
 }
 
+/// `pairlift complete --run RUN FLAG INPUT --out OUT EXTRA...`.
+fn complete(
+    run: &Path,
+    flag: &str,
+    input: &Path,
+    out: &Path,
+    extra: &[&std::ffi::OsStr],
+) -> (bool, String) {
+    let mut args: Vec<&std::ffi::OsStr> = vec![
+        "complete".as_ref(),
+        "--run".as_ref(),
+        run.as_os_str(),
+        flag.as_ref(),
+        input.as_os_str(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ];
+    args.extend_from_slice(extra);
+    pairlift(&args)
+}
+
 /// A small demo run (2 chains x 100 steps) in `dir`/run.
 fn demo_run(dir: &Path) -> PathBuf {
     let (ann, seed) = common::demo_inputs(dir);
@@ -41,20 +62,19 @@ fn demo_run(dir: &Path) -> PathBuf {
 /// Runs `complete` on `ann` and checks its outputs against the input.
 fn complete_and_check(run: &Path, ann: &Path, d: &Path) -> serde_json::Value {
     let (out, pts) = (d.join("completed.json"), d.join("filled.json"));
-    let (ok, msg) = pairlift(&[
-        "complete".as_ref(),
-        "--run".as_ref(),
-        run.as_os_str(),
-        "--annotations".as_ref(),
-        ann.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-        "--points-out".as_ref(),
-        pts.as_os_str(),
-        "--nearest".as_ref(),
-        "20".as_ref(),
-        "--force".as_ref(),
-    ]);
+    let (ok, msg) = complete(
+        run,
+        "--annotations",
+        ann,
+        &out,
+        &[
+            "--points-out".as_ref(),
+            pts.as_os_str(),
+            "--nearest".as_ref(),
+            "20".as_ref(),
+            "--force".as_ref(),
+        ],
+    );
     assert!(ok, "{msg}");
     let input = pairlift_io::json::read_annotations(ann).unwrap();
     let filled = pairlift_io::json::read_annotations(&pts).unwrap();
@@ -157,17 +177,13 @@ fn complete_fills_hidden_joints_of_demo_and_posetrack() {
     let gapped3 = d.join("gapped3.json");
     std::fs::write(&gapped3, doc.to_string()).unwrap();
     let out3 = d.join("completed3.json");
-    let (ok, msg) = pairlift(&[
-        "complete".as_ref(),
-        "--run".as_ref(),
-        run.as_os_str(),
-        "--pairs".as_ref(),
-        gapped3.as_os_str(),
-        "--out".as_ref(),
-        out3.as_os_str(),
-        "--nearest".as_ref(),
-        "10".as_ref(),
-    ]);
+    let (ok, msg) = complete(
+        &run,
+        "--pairs",
+        &gapped3,
+        &out3,
+        &["--nearest".as_ref(), "10".as_ref()],
+    );
     assert!(ok, "{msg}");
     let back = pairlift_io::json::read_posepairs(&out3).unwrap();
     assert_eq!(back.len(), 1);
@@ -192,17 +208,13 @@ fn complete_fills_hidden_joints_of_demo_and_posetrack() {
         ])
     );
     // --points-out is 2D only.
-    let (ok, msg) = pairlift(&[
-        "complete".as_ref(),
-        "--run".as_ref(),
-        run.as_os_str(),
-        "--pairs".as_ref(),
-        gapped3.as_os_str(),
-        "--out".as_ref(),
-        d.join("x.json").as_os_str(),
-        "--points-out".as_ref(),
-        d.join("y.json").as_os_str(),
-    ]);
+    let (ok, msg) = complete(
+        &run,
+        "--pairs",
+        &gapped3,
+        &d.join("x.json"),
+        &["--points-out".as_ref(), d.join("y.json").as_os_str()],
+    );
     assert!(!ok && msg.contains("--annotations"), "{msg}");
 
     // Bad input: no output written, the reason named.
@@ -214,28 +226,16 @@ fn complete_fills_hidden_joints_of_demo_and_posetrack() {
     )
     .unwrap();
     let out = d.join("completed.json");
-    let (ok, msg) = pairlift(&[
-        "complete".as_ref(),
-        "--run".as_ref(),
-        run.as_os_str(),
-        "--annotations".as_ref(),
-        bad.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-    ]);
+    let (ok, msg) = complete(&run, "--annotations", &bad, &out, &[]);
     assert!(!ok && msg.contains("bad.json"), "{msg}");
     assert!(!out.exists());
-    let (ok, msg) = pairlift(&[
-        "complete".as_ref(),
-        "--run".as_ref(),
-        run.as_os_str(),
-        "--annotations".as_ref(),
-        ann.as_os_str(),
-        "--out".as_ref(),
-        out.as_os_str(),
-        "--nearest".as_ref(),
-        "100000".as_ref(),
-    ]);
+    let (ok, msg) = complete(
+        &run,
+        "--annotations",
+        &ann,
+        &out,
+        &["--nearest".as_ref(), "100000".as_ref()],
+    );
     assert!(
         !ok && msg.contains("--nearest 100000 is more than"),
         "{msg}"
