@@ -4,6 +4,9 @@
 use crate::skeleton::NJ2;
 use glam::DVec2;
 
+mod group;
+pub use group::{GroupShape, d_i_group_lower, group_pruned};
+
 /// The weight floor beta of eq. 8, in normalised units.
 pub const BETA: f64 = 0.05;
 /// The most edges a 34-point planar graph built here can have (3n - 6).

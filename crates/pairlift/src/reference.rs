@@ -132,9 +132,16 @@ pub fn all_takes(data: &Path) -> Result<Vec<Take>> {
 /// `pairlift prepare salsa`; more clips are cut the same way, synthetic but realistic) and the
 /// seed of take 01, frame 1200.
 pub fn fixture(takes: &[Take], clips: usize) -> Result<Fixture> {
+    fixture_at(takes, clips, ClipSettings::default().stride)
+}
+
+/// [`fixture`] with its clips' frames `stride` mocap frames apart (4: 30 fps video; 1: the
+/// mocap's own 120 fps, a denser knowledge base).
+pub fn fixture_at(takes: &[Take], clips: usize, stride: usize) -> Result<Fixture> {
     let names: Vec<String> = takes.iter().map(|t| t.name.clone()).collect();
     let s = ClipSettings {
         clips,
+        stride,
         ..ClipSettings::default()
     };
     let (seqs, _, _) = salsa_clips(takes, &names, &s)?;

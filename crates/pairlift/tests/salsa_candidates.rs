@@ -55,21 +55,37 @@ fn restricted_candidates_against_exact() {
 fn pruned_exact_search_equals_brute_force_on_salsa() {
     // The knowledge base of `pairlift prepare salsa` (first 100 clips' worth: 2,000 annotations),
     // queries from every take under random views, hints from nowhere, a neighbour and random.
-    use pairlift_core::frame::LocalFrame;
-    use pairlift_core::interaction::Query;
-    use pairlift_core::likelihood::InteractionCoordinates;
     let Some(dir) = pairlift_io::data::test_data("cmu-salsa") else {
         return;
     };
     let takes = pairlift::reference::all_takes(&dir).unwrap();
-    let fx = pairlift::reference::fixture(&takes, 100).unwrap();
+    // 30 fps clips (the exact index does not pay there and is left out), and 120 fps clips
+    // (it is kept: most annotations in bounded groups).
+    for (clips, stride, indexed) in [(100, 4, false), (50, 1, true)] {
+        let fx = pairlift::reference::fixture_at(&takes, clips, stride).unwrap();
+        exact_searches(&takes, &fx.kb, indexed);
+    }
+}
+
+/// Every search (all views at once with random hints; one view with no, a neighbour's and a
+/// random hint; exact and restricted candidates) equals brute force on `kb`; `indexed`: the
+/// likelihood keeps its exact index and it sets candidates aside.
+fn exact_searches(takes: &[pairlift_io::salsa::Take], kb: &KnowledgeBase, indexed: bool) {
+    use pairlift_core::frame::LocalFrame;
+    use pairlift_core::interaction::Query;
+    use pairlift_core::likelihood::InteractionCoordinates;
+    struct Fx<'a> {
+        kb: &'a KnowledgeBase,
+    }
+    let fx = Fx { kb };
     let kde = ViewKde::new(fx.kb.views(), SIGMA_V).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let n = fx.kb.len();
-    let (mut checked, mut evaluated) = (0usize, 0usize);
+    let (mut checked, mut evaluated, mut grouped) = (0usize, 0usize, 0usize);
     for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
-        let lik = Likelihood::new(&fx.kb, cands);
-        for t in &takes {
+        let lik = Likelihood::new(fx.kb, cands);
+        assert_eq!(lik.groups().is_some(), indexed, "{} annotations", n);
+        for t in takes {
             for pair in t.pairs.iter().step_by(401) {
                 let Ok(f) = LocalFrame::of(pair) else {
                     continue;
@@ -86,6 +102,7 @@ fn pruned_exact_search_equals_brute_force_on_salsa() {
                     assert_eq!((got.best, got.d.to_bits()), (brute.best, brute.d.to_bits()));
                     checked += 1;
                     evaluated += got.evaluated;
+                    grouped += got.grouped;
                 }
                 for _ in 0..4 {
                     let v = kde.sample(&mut rng);
@@ -98,14 +115,21 @@ fn pruned_exact_search_equals_brute_force_on_salsa() {
                         assert_eq!((got.best, got.d.to_bits()), (brute.best, brute.d.to_bits()));
                         checked += 1;
                         evaluated += got.evaluated;
+                        grouped += got.grouped;
                     }
                 }
             }
         }
     }
     eprintln!(
-        "pruned search = brute force on {checked} searches; {:.2} % of candidates evaluated in full",
-        100.0 * evaluated as f64 / (checked * n) as f64
+        "pruned search = brute force on {checked} searches of {n} annotations; {:.2} % of candidates evaluated in full, {:.2} % set aside by the index",
+        100.0 * evaluated as f64 / (checked * n) as f64,
+        100.0 * grouped as f64 / (checked * n) as f64
     );
     assert!(checked > 500);
+    assert_eq!(
+        grouped > checked * n / 4,
+        indexed,
+        "the index sets most candidates aside"
+    );
 }

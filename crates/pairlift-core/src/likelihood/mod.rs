@@ -31,6 +31,7 @@ impl Candidates {
 }
 
 mod cartesian;
+pub mod groups;
 mod shape_context;
 
 pub use cartesian::Cartesian;
@@ -140,6 +141,23 @@ pub trait Dissimilarity: Send + Sync {
         let _ = (p, pts);
         0.0
     }
+    /// Whether [`Dissimilarity::group_lower`] bounds anything: then the likelihood builds its
+    /// exact index of groups ([`groups`]). Default no.
+    fn bounds_groups(&self) -> bool {
+        false
+    }
+    /// A lower bound of the dissimilarity of every member of a group of shape `g` to the
+    /// projection whose normalised points are `pts` (`graph`: its Delaunay edges and their
+    /// lengths, where built). Default 0 (sets nothing aside).
+    fn group_lower(
+        &self,
+        g: &interaction::GroupShape,
+        pts: &[DVec2; NJ2],
+        graph: Option<(&interaction::Edges, &[f64])>,
+    ) -> f64 {
+        let _ = (g, pts, graph);
+        0.0
+    }
     /// [`Dissimilarity::dissimilarity_within`] of one annotation against the views of a block
     /// (`lanes`), for the lanes set in `active`. Default: one at a time.
     fn dissimilarity_within_lanes(
@@ -227,6 +245,17 @@ impl Dissimilarity for InteractionCoordinates {
     fn masked_lower(&self, p: &Entry, pts: &[DVec2; NJ2]) -> f64 {
         interaction::d_i_lower(&p.ic, pts)
     }
+    fn bounds_groups(&self) -> bool {
+        true
+    }
+    fn group_lower(
+        &self,
+        g: &interaction::GroupShape,
+        pts: &[DVec2; NJ2],
+        graph: Option<(&interaction::Edges, &[f64])>,
+    ) -> f64 {
+        interaction::d_i_group_lower(g, pts, graph)
+    }
     fn dissimilarity_within_lanes(
         &self,
         p: &Entry,
@@ -264,6 +293,8 @@ pub struct ViewMatch {
     pub scored: usize,
     /// How many of them were evaluated to the end (the rest were pruned by a bound).
     pub evaluated: usize,
+    /// How many of them a group bound set aside without reading their points ([`groups`]).
+    pub grouped: usize,
 }
 
 /// The likelihood L(theta) of eq. 6 over a knowledge base.
@@ -276,6 +307,8 @@ pub struct Likelihood<'a, D: Dissimilarity = InteractionCoordinates> {
     mask_scale: Vec<f64>,
     sigma_l: f64,
     candidates: Candidates,
+    /// The exact index ([`groups`]), where the dissimilarity bounds groups.
+    groups: Option<groups::Groups>,
 }
 
 /// `dissimilarity_within` of a gapped annotation, calibrated by `scale`: pruned against the
@@ -303,6 +336,19 @@ impl<Q> MaskedQueries<Q> {
             full: (0..masks * views).map(|_| None).collect(),
         }
     }
+
+    /// View `i`'s points normalised over pattern `m`'s seen set (built on first use).
+    fn pts(
+        &mut self,
+        m: usize,
+        i: usize,
+        q: &interaction::Query,
+        mask: &interaction::Seen,
+    ) -> &[DVec2; NJ2] {
+        self.pts[m * self.views + i].get_or_insert_with(|| {
+            interaction::normalize_seen(&q.ic.pts, mask).unwrap_or([DVec2::ZERO; NJ2])
+        })
+    }
 }
 
 impl<'a> Likelihood<'a, InteractionCoordinates> {
@@ -319,8 +365,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         &self,
         view: View,
         best: (f64, usize),
-        scored: usize,
-        evaluated: usize,
+        [scored, evaluated, grouped]: [usize; 3],
     ) -> ViewMatch {
         ViewMatch {
             view,
@@ -329,6 +374,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             l: -best.0 / (2.0 * self.sigma_l * self.sigma_l),
             scored,
             evaluated,
+            grouped,
         }
     }
 
@@ -344,6 +390,11 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .iter()
             .map(|m| interaction::hidden_scale(m.iter().filter(|s| !**s).count()))
             .collect();
+        // The index where it pays: most annotations in bounded groups (a dense knowledge base).
+        let groups = dissim
+            .bounds_groups()
+            .then(|| groups::Groups::build(kb, groups::GROUP_RADIUS, groups::GROUP_SIZE))
+            .filter(|g| g.bounded_share() >= groups::MIN_BOUNDED_SHARE);
         Likelihood {
             kb,
             dissim,
@@ -351,7 +402,66 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             mask_scale,
             sigma_l,
             candidates,
+            groups,
         }
+    }
+
+    /// The same likelihood without its exact index: every candidate is tried (with the
+    /// per-candidate bound only), as before issue 17. For tests and benchmarks of the index.
+    pub fn without_index(mut self) -> Self {
+        self.groups = None;
+        self
+    }
+
+    /// The same likelihood with its index rebuilt at another group radius and size, kept
+    /// however few groups carry a bound (for tests and benchmarks); a dissimilarity that bounds
+    /// no group keeps none.
+    pub fn with_index(mut self, radius: f64, size: usize) -> Self {
+        self.groups = self
+            .dissim
+            .bounds_groups()
+            .then(|| groups::Groups::build(self.kb, radius, size.max(1)));
+        self
+    }
+
+    /// The exact index's groups, where built.
+    pub fn groups(&self) -> Option<&groups::Groups> {
+        self.groups.as_ref()
+    }
+
+    /// The lower bound of group `g`'s dissimilarity to view `i`'s query `q` (`masked` holds the
+    /// hidden-joint patterns' points): -infinity for a group of one.
+    fn group_lower_of(
+        &self,
+        g: &groups::Group,
+        masked: &mut MaskedQueries<D::Query>,
+        i: usize,
+        q: &interaction::Query,
+    ) -> f64 {
+        match (&g.shape, g.mask) {
+            (None, _) => f64::NEG_INFINITY,
+            (Some(sh), None) => {
+                self.dissim
+                    .group_lower(sh, &q.ic.pts, Some((&q.ic.edges, &q.ic.lens[..])))
+            }
+            (Some(sh), Some(m)) => {
+                let pts = masked.pts(m, i, q, &self.kb.masks()[m]);
+                self.mask_scale[m] * self.dissim.group_lower(sh, pts, None)
+            }
+        }
+    }
+
+    /// How many annotations of `range` compete for a view (`dir`, `cos`, `all` as for
+    /// [`Likelihood::competes`]), `hint` left out (it is tried first, apart).
+    fn competing(
+        &self,
+        range: std::ops::Range<usize>,
+        (dir, cos, all): (glam::DVec3, f64, bool),
+        hint: Option<usize>,
+    ) -> usize {
+        range
+            .filter(|&k| Some(k) != hint && self.competes(k, dir, cos, all))
+            .count()
     }
 
     /// The bandwidth sigma_l of l = -d / (2 sigma_l^2).
@@ -396,9 +506,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             &self.kb.masks()[m],
         );
         let slot = m * cache.views + i;
-        let pts = cache.pts[slot].get_or_insert_with(|| {
-            interaction::normalize_seen(&q.ic.pts, mask).unwrap_or([DVec2::ZERO; NJ2])
-        });
+        let pts = cache.pts(m, i, q, mask);
         if self.dissim.masked_lower(entry, pts) > bound / scale * (1.0 + 1e-12) {
             return None;
         }
@@ -450,14 +558,25 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     ) -> ViewMatch {
         let entries = self.kb.entries();
         let n = entries.len();
-        let (dir, cos, all) = self.candidate_set(view);
+        let set = self.candidate_set(view);
+        let (dir, cos, all) = set;
         let mut best = (f64::INFINITY, 0usize);
-        let (mut scored, mut evaluated) = (0, 0);
+        // Candidates scored, evaluated to the end, set aside by a group bound.
+        let mut counts = [0usize; 3];
         let qa = self.dissim.prepare_query(q);
         // The hidden-joint patterns' queries, built as needed (docs/SPEC.md 5a).
         let mut masked = MaskedQueries::new(self.kb.masks().len(), 1);
-        let mut visit = |k: usize| {
-            scored += 1;
+        let (mut lower, mut order) = (Vec::new(), Vec::new());
+        if let Some(g) = &self.groups {
+            lower.extend(
+                g.list
+                    .iter()
+                    .map(|grp| self.group_lower_of(grp, &mut masked, 0, q)),
+            );
+            groups::visiting_order(&lower, &mut order);
+        }
+        let mut visit = |k: usize, best: &mut (f64, usize), counts: &mut [usize; 3]| {
+            counts[0] += 1;
             let d = match entries[k].mask {
                 Some(m) => self.masked_within(&mut masked, (k, m, 0), q, best.0),
                 None => {
@@ -466,22 +585,46 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 }
             };
             if let Some(d) = d {
-                evaluated += 1;
+                counts[1] += 1;
                 if d < best.0 || (d == best.0 && k < best.1) {
-                    best = (d, k);
+                    *best = (d, k);
                 }
             }
         };
         let hint = hint.filter(|&h| h < n && self.competes(h, dir, cos, all));
         if let Some(h) = hint {
-            visit(h);
+            visit(h, &mut best, &mut counts);
         }
-        for k in 0..n {
-            if Some(k) != hint && self.competes(k, dir, cos, all) {
-                visit(k);
+        match &self.groups {
+            None => {
+                for k in 0..n {
+                    if Some(k) != hint && self.competes(k, dir, cos, all) {
+                        visit(k, &mut best, &mut counts);
+                    }
+                }
+            }
+            Some(g) => {
+                // Groups by increasing bound: once one is set aside, so is every later one.
+                for (pos, &gi) in order.iter().enumerate() {
+                    if interaction::group_pruned(lower[gi as usize], best.0) {
+                        for &gj in &order[pos..] {
+                            let grp = &g.list[gj as usize];
+                            let c = self.competing(grp.start..grp.end, set, hint);
+                            counts[0] += c;
+                            counts[2] += c;
+                        }
+                        break;
+                    }
+                    let grp = &g.list[gi as usize];
+                    for k in grp.start..grp.end {
+                        if Some(k) != hint && self.competes(k, dir, cos, all) {
+                            visit(k, &mut best, &mut counts);
+                        }
+                    }
+                }
             }
         }
-        self.view_match(view, best, scored, evaluated)
+        self.view_match(view, best, counts)
     }
 
     /// The reference search: every candidate scored in full, in index order, the first of
@@ -524,7 +667,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 }
             }
         }
-        self.view_match(view, best, scored, scored)
+        self.view_match(view, best, [scored, scored, 0])
     }
 
     /// log L(theta) over the view samples, filling `matches` (one per view); the pair's frame
@@ -568,13 +711,16 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         matches: &mut Vec<ViewMatch>,
     ) {
         struct Search {
-            dir: glam::DVec3,
-            cos: f64,
-            all: bool,
+            set: (glam::DVec3, f64, bool),
             hint: Option<usize>,
             best: (f64, usize),
-            scored: usize,
-            evaluated: usize,
+            /// Scored, evaluated to the end, set aside by a group bound.
+            counts: [usize; 3],
+        }
+        matches.clear();
+        let m = views.len();
+        if m == 0 {
+            return;
         }
         let entries = self.kb.entries();
         let n = entries.len();
@@ -582,26 +728,23 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .iter()
             .enumerate()
             .map(|(i, view)| {
-                let (dir, cos, all) = self.candidate_set(*view);
+                let set = self.candidate_set(*view);
                 let hint = hints
                     .get(i)
                     .copied()
-                    .filter(|&h| h < n && self.competes(h, dir, cos, all));
+                    .filter(|&h| h < n && self.competes(h, set.0, set.1, set.2));
                 Search {
-                    dir,
-                    cos,
-                    all,
+                    set,
                     hint,
                     best: (f64::INFINITY, 0),
-                    scored: 0,
-                    evaluated: 0,
+                    counts: [0; 3],
                 }
             })
             .collect();
         let take = |s: &mut Search, k: usize, d: Option<f64>| {
-            s.scored += 1;
+            s.counts[0] += 1;
             if let Some(d) = d {
-                s.evaluated += 1;
+                s.counts[1] += 1;
                 if d < s.best.0 || (d == s.best.0 && k < s.best.1) {
                     s.best = (d, k);
                 }
@@ -613,8 +756,23 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .collect();
         // Each view's query for each hidden-joint pattern, built as needed (docs/SPEC.md 5a).
         let mut masked = MaskedQueries::new(self.kb.masks().len(), queries.len());
+        // Each group's bound for each view (group-major), and the groups by their least bound.
+        let (mut lower, mut order) = (Vec::new(), Vec::new());
+        if let Some(g) = &self.groups {
+            lower.reserve(g.len() * m);
+            for grp in &g.list {
+                for (i, q) in queries.iter().enumerate() {
+                    lower.push(self.group_lower_of(grp, &mut masked, i, q));
+                }
+            }
+            let least: Vec<f64> = lower
+                .chunks(m)
+                .map(|c| c.iter().copied().fold(f64::INFINITY, f64::min))
+                .collect();
+            groups::visiting_order(&least, &mut order);
+        }
         let mut within = |k: usize, i: usize, bound: f64| match entries[k].mask {
-            Some(m) => self.masked_within(&mut masked, (k, m, i), &queries[i], bound),
+            Some(mi) => self.masked_within(&mut masked, (k, mi, i), &queries[i], bound),
             None => self.dissim.dissimilarity_within(
                 &entries[k],
                 &self.prepared[k],
@@ -634,57 +792,87 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .chunks(interaction::LANES)
             .map(interaction::ViewBlock::new)
             .collect();
-        for (k, (entry, pa)) in entries.iter().zip(&self.prepared).enumerate() {
-            if entry.mask.is_some() {
-                // Hidden joints: one view at a time against the pattern's own queries.
-                for (i, s) in searches.iter_mut().enumerate() {
-                    if Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all) {
-                        let d = within(k, i, s.best.0);
-                        take(s, k, d);
+        // Which views a span of annotations is tried against (a group bound sets views aside).
+        let mut allowed = vec![true; m];
+        if self.groups.is_none() {
+            order.push(0); // one span: the whole knowledge base
+        }
+        for &gi in &order {
+            let range = match &self.groups {
+                None => 0..n,
+                Some(g) => {
+                    let gi = gi as usize;
+                    let grp = &g.list[gi];
+                    for (i, s) in searches.iter_mut().enumerate() {
+                        allowed[i] = !interaction::group_pruned(lower[gi * m + i], s.best.0);
+                        if !allowed[i] {
+                            let c = self.competing(grp.start..grp.end, s.set, s.hint);
+                            s.counts[0] += c;
+                            s.counts[2] += c;
+                        }
                     }
+                    grp.start..grp.end
                 }
+            };
+            if !allowed.iter().any(|a| *a) {
                 continue;
             }
-            for (bi, (block, (qs, qas))) in blocks
-                .iter()
-                .zip(
-                    queries
-                        .chunks(interaction::LANES)
-                        .zip(prepared.chunks(interaction::LANES)),
-                )
-                .enumerate()
-            {
-                let ss = &mut searches[bi * interaction::LANES..bi * interaction::LANES + qs.len()];
-                let mut active = [false; interaction::LANES];
-                let mut bounds = [f64::INFINITY; interaction::LANES];
-                for (l, s) in ss.iter().enumerate() {
-                    active[l] = Some(k) != s.hint && self.competes(k, s.dir, s.cos, s.all);
-                    bounds[l] = s.best.0;
-                }
-                if !active.iter().any(|a| *a) {
+            for k in range {
+                let (entry, pa) = (&entries[k], &self.prepared[k]);
+                let tries = |s: &Search, i: usize| {
+                    allowed[i] && Some(k) != s.hint && self.competes(k, s.set.0, s.set.1, s.set.2)
+                };
+                if entry.mask.is_some() {
+                    // Hidden joints: one view at a time against the pattern's own queries.
+                    for (i, s) in searches.iter_mut().enumerate() {
+                        if tries(s, i) {
+                            let d = within(k, i, s.best.0);
+                            take(s, k, d);
+                        }
+                    }
                     continue;
                 }
-                let mut out = [None; interaction::LANES];
-                let lanes = Lanes {
-                    block,
-                    queries: qs,
-                    prepared: qas,
-                };
-                self.dissim
-                    .dissimilarity_within_lanes(entry, pa, &lanes, &bounds, active, &mut out);
-                for (l, s) in ss.iter_mut().enumerate() {
-                    if active[l] {
-                        take(s, k, out[l]);
+                for (bi, (block, (qs, qas))) in blocks
+                    .iter()
+                    .zip(
+                        queries
+                            .chunks(interaction::LANES)
+                            .zip(prepared.chunks(interaction::LANES)),
+                    )
+                    .enumerate()
+                {
+                    let base = bi * interaction::LANES;
+                    let ss = &mut searches[base..base + qs.len()];
+                    let mut active = [false; interaction::LANES];
+                    let mut bounds = [f64::INFINITY; interaction::LANES];
+                    for (l, s) in ss.iter().enumerate() {
+                        active[l] = tries(s, base + l);
+                        bounds[l] = s.best.0;
+                    }
+                    if !active.iter().any(|a| *a) {
+                        continue;
+                    }
+                    let mut out = [None; interaction::LANES];
+                    let lanes = Lanes {
+                        block,
+                        queries: qs,
+                        prepared: qas,
+                    };
+                    self.dissim
+                        .dissimilarity_within_lanes(entry, pa, &lanes, &bounds, active, &mut out);
+                    for (l, s) in ss.iter_mut().enumerate() {
+                        if active[l] {
+                            take(s, k, out[l]);
+                        }
                     }
                 }
             }
         }
-        matches.clear();
         matches.extend(
             searches
                 .iter()
                 .zip(views)
-                .map(|(s, view)| self.view_match(*view, s.best, s.scored, s.evaluated)),
+                .map(|(s, view)| self.view_match(*view, s.best, s.counts)),
         );
     }
 }
@@ -703,6 +891,12 @@ mod tests {
     use crate::knowledge::{Frame, Sequence};
     use crate::skeleton::NJ;
     use crate::testutil::facing_pair;
+
+    /// What a search's result must not depend on (the visiting order changes only its counts
+    /// of evaluated and set-aside candidates).
+    fn same(m: &ViewMatch) -> (View, usize, u64, u64, usize) {
+        (m.view, m.best, m.d.to_bits(), m.l.to_bits(), m.scored)
+    }
 
     /// The pair projected under `view`, drawn as a pixel annotation (y down, scaled, moved).
     fn annotation_of(pair: &PosePair, view: View, n: i64) -> Frame {
@@ -866,7 +1060,7 @@ mod tests {
             lik.best_matches_from(&qs, &views, &hints, &mut all);
             for (i, (q, v)) in qs.iter().zip(&views).enumerate() {
                 let one = lik.best_match_from(q, *v, hints.get(i).copied());
-                assert_eq!(all[i], one, "view {i}");
+                assert_eq!(same(&all[i]), same(&one), "view {i}");
                 let brute = lik.best_match_brute_force(&q.ic, *v);
                 assert_eq!((one.best, one.d.to_bits()), (brute.best, brute.d.to_bits()));
                 assert_eq!(brute.best % 2, 0, "of two equal annotations the first wins");
@@ -932,8 +1126,14 @@ mod tests {
         let views: Vec<View> = (0..11)
             .map(|k| View::new(-2.9 + 0.5 * k as f64, 1.5))
             .collect();
-        for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
-            let lik = Likelihood::with(&kb, dissim, SIGMA_L, cands);
+        let mut grouped = 0;
+        for (cands, index) in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED]
+            .into_iter()
+            .flat_map(|c| [(c, false), (c, true)])
+        {
+            // Without the index, and with one forced (groups of up to 6 within 0.3).
+            let lik = Likelihood::with(&kb, dissim, SIGMA_L, cands).without_index();
+            let lik = if index { lik.with_index(0.3, 6) } else { lik };
             let qs: Vec<interaction::Query> = views
                 .iter()
                 .map(|v| {
@@ -947,15 +1147,70 @@ mod tests {
                 lik.best_matches_from(&qs, &views, &hints, &mut all);
                 for (i, (q, v)) in qs.iter().zip(&views).enumerate() {
                     let one = lik.best_match_from(q, *v, hints.get(i).copied());
-                    assert_eq!(all[i], one, "{cands:?}, view {i}");
+                    assert_eq!(same(&all[i]), same(&one), "{cands:?}, view {i}");
                     let brute = lik.best_match_brute_force(&q.ic, *v);
                     assert_eq!(
                         (all[i].best, all[i].d.to_bits()),
                         (brute.best, brute.d.to_bits())
                     );
+                    grouped += all[i].grouped + one.grouped;
                 }
             }
         }
+        // d_I bounds groups, and here they set candidates aside; the others bound none.
+        assert_eq!(grouped > 0, dissim.bounds_groups(), "{}", dissim.name());
+    }
+
+    #[test]
+    fn the_index_over_hidden_joints_equals_brute_force() {
+        // One hidden-joint pattern over a ring of views: the groups' bounds use the masked
+        // points (first term alone, calibrated); every search still equals brute force.
+        let pair = facing_pair();
+        let mut frames: Vec<Frame> = (0..40)
+            .map(|k| annotation_of(&pair, View::new(-3.0 + 0.15 * k as f64, 1.3), k))
+            .collect();
+        for f in &mut frames {
+            for (p, j) in [(0, 3), (1, 6), (1, 13)] {
+                f.seen[p][j] = false;
+                f.persons[p][j] = DVec2::splat(-7.0);
+            }
+        }
+        let kb = KnowledgeBase::new(&[Sequence {
+            name: "hidden ring".into(),
+            frames,
+        }])
+        .unwrap();
+        assert_eq!(kb.masks().len(), 1);
+        let lik = Likelihood::new(&kb, Candidates::Exact).with_index(0.3, 8);
+        assert!(lik.groups().unwrap().list.iter().any(|g| g.shape.is_some()));
+        let f = LocalFrame::of(&pair).unwrap();
+        let views: Vec<View> = (0..11)
+            .map(|k| View::new(-2.9 + 0.5 * k as f64, 1.4))
+            .collect();
+        let qs: Vec<interaction::Query> = views
+            .iter()
+            .map(|v| {
+                interaction::Query::new(Likelihood::<InteractionCoordinates>::project(
+                    &pair, &f, *v,
+                ))
+            })
+            .collect();
+        let mut grouped = 0;
+        for hints in [vec![], vec![39, 0, 7, 100, 12, 5, 1, 2, 3, 4, 20]] {
+            let mut all = Vec::new();
+            lik.best_matches_from(&qs, &views, &hints, &mut all);
+            for (i, (q, v)) in qs.iter().zip(&views).enumerate() {
+                let one = lik.best_match_from(q, *v, hints.get(i).copied());
+                let brute = lik.best_match_brute_force(&q.ic, *v);
+                assert_eq!(same(&all[i]), same(&one), "view {i}");
+                assert_eq!((one.best, one.d.to_bits()), (brute.best, brute.d.to_bits()));
+                grouped += all[i].grouped + one.grouped;
+            }
+        }
+        assert!(
+            grouped > 0,
+            "the masked groups' bounds set candidates aside"
+        );
     }
 
     #[test]
