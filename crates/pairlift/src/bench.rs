@@ -1,7 +1,7 @@
 //! `pairlift bench`: end-to-end figures at the reference configuration (docs/performance.md).
 
 use anyhow::{Context, Result, bail};
-use pairlift::reference::{Fixture, all_takes, fixture, salsa_dir};
+use pairlift::reference::{Fixture, all_takes, fixture_at, salsa_dir};
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::interaction::{self, Query, Weights};
 use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood, ViewMatch};
@@ -44,6 +44,14 @@ pub struct Args {
     /// Also measure knowledge bases this many times larger (comma-separated, e.g. 10,100).
     #[arg(long, value_delimiter = ',', value_parser = crate::cli::args::count::<usize>)]
     scale: Vec<usize>,
+    /// Mocap frames between a clip's annotations (4, the default of `prepare salsa`: 30 fps
+    /// video; 1: 120 fps, a denser knowledge base).
+    #[arg(long, default_value_t = 4, value_parser = crate::cli::args::count::<usize>)]
+    stride: usize,
+    /// Only the search figures (d_I, best candidate, the index, one likelihood): no MH steps
+    /// or runs.
+    #[arg(long)]
+    search_only: bool,
     /// Write the figures as JSON here too.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -230,6 +238,42 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
         }) / m as f64
     });
 
+    // The exact index: cold searches (no hint) with and without it, and the share of
+    // candidates whose points a search reads.
+    let plain = Likelihood::new(kb, Candidates::Exact).without_index();
+    let mut index = Vec::new();
+    let radii: Vec<f64> = std::env::var("PAIRLIFT_BENCH_RADII")
+        .ok()
+        .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
+        .unwrap_or_else(|| vec![pairlift_core::likelihood::groups::GROUP_RADIUS]);
+    let cold_plain = time_per_call(rep, few(3), || {
+        for (q, v) in queries.iter().zip(&views) {
+            std::hint::black_box(plain.best_match_from(q, *v, None));
+        }
+    }) / m as f64;
+    for r in radii {
+        let li = Likelihood::new(kb, Candidates::Exact)
+            .with_index(r, pairlift_core::likelihood::groups::GROUP_SIZE);
+        let ng = li.groups().map_or(0, |g| g.len());
+        let (mut touched, mut evald) = (0usize, 0usize);
+        for (q, (v, b)) in queries.iter().zip(views.iter().zip(&brute)) {
+            let got = li.best_match_from(q, *v, None);
+            if got.best != b.best || got.d.to_bits() != b.d.to_bits() {
+                bail!("indexed search differs from brute force: {got:?} vs {b:?}");
+            }
+            checked += 1;
+            touched += got.scored - got.grouped;
+            evald += got.evaluated;
+        }
+        let cold = time_per_call(rep, few(3), || {
+            for (q, v) in queries.iter().zip(&views) {
+                std::hint::black_box(li.best_match_from(q, *v, None));
+            }
+        }) / m as f64;
+        index.push(json!({"radius": r, "groups": ng, "cold_s": cold, "cold_s_without_index": cold_plain,
+            "touched_share": touched as f64 / (m * n) as f64, "evaluated_per_view": evald as f64 / m as f64}));
+    }
+
     // One full likelihood (16 views), cold and warm.
     let mut matches = Vec::new();
     let hints: Vec<usize> = brute.iter().map(|b| b.best).collect();
@@ -242,7 +286,30 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
                 .ok(),
         );
     });
+    let lik_plain = [&[][..], &hints[..]].map(|h| {
+        time_per_call(rep, few(5), || {
+            std::hint::black_box(
+                plain
+                    .log_likelihood_from(&fx.seed, &views, h, &mut matches)
+                    .ok(),
+            );
+        })
+    });
 
+    let search = json!({
+        "annotations": n, "views": m, "stride": a.stride,
+        "d_i_s": {"reference": d_ref, "bounded_unpruned": d_fast},
+        "best_candidate_s": {"brute_force": search_brute, "pruned_cold": search[0], "pruned_warm": search[1],
+            "evaluated_cold": evaluated[0], "evaluated_warm": evaluated[1]},
+        "likelihood_s": {"cold": lik_cold, "warm": lik_warm,
+            "cold_without_index": lik_plain[0], "warm_without_index": lik_plain[1]},
+        "index": index,
+    });
+    if a.search_only {
+        let mut r = search;
+        r["checked_against_brute_force"] = json!(checked);
+        return Ok(r);
+    }
     // One MH step, each proposal.
     let steps = if a.quick {
         3
@@ -304,16 +371,12 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
             );
         }
     }
-    Ok(json!({
-        "annotations": n, "views": m, "checked_against_brute_force": checked,
-        "d_i_s": {"reference": d_ref, "bounded_unpruned": d_fast},
-        "best_candidate_s": {"brute_force": search_brute, "pruned_cold": search[0], "pruned_warm": search[1],
-            "evaluated_cold": evaluated[0], "evaluated_warm": evaluated[1]},
-        "likelihood_s": {"cold": lik_cold, "warm": lik_warm},
-        "step_s": {"velocity": step_vel, "gaussian": step_gau},
-        "acceptance": {"velocity": acc_vel, "gaussian": acc_gau},
-        "runs": runs,
-    }))
+    let mut r = search;
+    r["checked_against_brute_force"] = json!(checked);
+    r["step_s"] = json!({"velocity": step_vel, "gaussian": step_gau});
+    r["acceptance"] = json!({"velocity": acc_vel, "gaussian": acc_gau});
+    r["runs"] = json!(runs);
+    Ok(r)
 }
 
 fn us(x: &Value) -> String {
@@ -337,11 +400,28 @@ fn print_table(r: &Value) {
         us(&b["pruned_warm"]),
         b["evaluated_warm"]
     );
+    let l = &r["likelihood_s"];
     println!(
-        "  likelihood, 16 views:   {} us cold, {} us warm",
-        us(&r["likelihood_s"]["cold"]),
-        us(&r["likelihood_s"]["warm"])
+        "  likelihood, 16 views:   {} us cold, {} us warm ({} and {} us without the index)",
+        us(&l["cold"]),
+        us(&l["warm"]),
+        us(&l["cold_without_index"]),
+        us(&l["warm_without_index"])
     );
+    for x in r["index"].as_array().into_iter().flatten() {
+        println!(
+            "  exact index, radius {}: {} groups; cold search, 1 view: {} us ({} us without the index); {:.2} % of candidates touched, {:.1} evaluated",
+            x["radius"],
+            x["groups"],
+            us(&x["cold_s"]),
+            us(&x["cold_s_without_index"]),
+            100.0 * x["touched_share"].as_f64().unwrap_or(f64::NAN),
+            x["evaluated_per_view"].as_f64().unwrap_or(f64::NAN)
+        );
+    }
+    if r.get("step_s").is_none() {
+        return;
+    }
     println!(
         "  MH step (one chain):    {} us velocity (acceptance {:.3}), {} us gaussian (acceptance {:.3})",
         us(&r["step_s"]["velocity"]),
@@ -383,7 +463,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
     for s in scales {
         let clips = if a.quick { 10 } else { 300 * s };
         let t0 = Instant::now();
-        let fx = fixture(&takes, clips)?;
+        let fx = fixture_at(&takes, clips, a.stride)?;
         let build = t0.elapsed().as_secs_f64();
         let mem = memory();
         let mut r = measure(&fx, &a, s > 1)?;
