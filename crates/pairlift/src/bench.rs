@@ -48,6 +48,9 @@ pub struct Args {
     /// video; 1: 120 fps, a denser knowledge base).
     #[arg(long, default_value_t = 4, value_parser = crate::cli::args::count::<usize>)]
     stride: usize,
+    /// Group radii of the exact index to measure (comma-separated; default the library's, 0.08).
+    #[arg(long, value_delimiter = ',', value_parser = positive_radius)]
+    index_radius: Vec<f64>,
     /// Only the search figures (d_I, best candidate, the index, one likelihood): no MH steps
     /// or runs.
     #[arg(long)]
@@ -55,6 +58,16 @@ pub struct Args {
     /// Write the figures as JSON here too.
     #[arg(long)]
     json: Option<PathBuf>,
+}
+
+/// A group radius: a finite number above 0.
+fn positive_radius(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(r) if r.is_finite() && r > 0.0 => Ok(r),
+        _ => Err(format!(
+            "{s:?} is not a radius above 0 (normalised units, e.g. 0.08)"
+        )),
+    }
 }
 
 fn median(mut v: Vec<f64>) -> f64 {
@@ -242,10 +255,11 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     // candidates whose points a search reads.
     let plain = Likelihood::new(kb, Candidates::Exact).without_index();
     let mut index = Vec::new();
-    let radii: Vec<f64> = std::env::var("PAIRLIFT_BENCH_RADII")
-        .ok()
-        .map(|v| v.split(',').filter_map(|x| x.parse().ok()).collect())
-        .unwrap_or_else(|| vec![pairlift_core::likelihood::groups::GROUP_RADIUS]);
+    let radii = if a.index_radius.is_empty() {
+        vec![pairlift_core::likelihood::groups::GROUP_RADIUS]
+    } else {
+        a.index_radius.clone()
+    };
     let cold_plain = time_per_call(rep, few(3), || {
         for (q, v) in queries.iter().zip(&views) {
             std::hint::black_box(plain.best_match_from(q, *v, None));

@@ -74,16 +74,12 @@ fn exact_searches(takes: &[pairlift_io::salsa::Take], kb: &KnowledgeBase, indexe
     use pairlift_core::frame::LocalFrame;
     use pairlift_core::interaction::Query;
     use pairlift_core::likelihood::InteractionCoordinates;
-    struct Fx<'a> {
-        kb: &'a KnowledgeBase,
-    }
-    let fx = Fx { kb };
-    let kde = ViewKde::new(fx.kb.views(), SIGMA_V).unwrap();
+    let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
-    let n = fx.kb.len();
+    let n = kb.len();
     let (mut checked, mut evaluated, mut grouped) = (0usize, 0usize, 0usize);
     for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
-        let lik = Likelihood::new(fx.kb, cands);
+        let lik = Likelihood::new(kb, cands);
         assert_eq!(lik.groups().is_some(), indexed, "{} annotations", n);
         for t in takes {
             for pair in t.pairs.iter().step_by(401) {

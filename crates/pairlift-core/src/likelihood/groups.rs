@@ -52,10 +52,11 @@ fn rms(a: &[glam::DVec2; NJ2], b: &[glam::DVec2; NJ2]) -> f64 {
 
 impl Groups {
     /// Cuts `kb` into groups of at most `size` consecutive annotations within `radius` of
-    /// their group's first.
-    pub fn build(kb: &KnowledgeBase, radius: f64, size: usize) -> Self {
+    /// their group's first; `None` where bounded groups (of [`MIN_BOUNDED`] or more) would hold
+    /// less than `min_share` of the annotations. Shapes are built only for an index that is kept.
+    pub fn build(kb: &KnowledgeBase, radius: f64, size: usize, min_share: f64) -> Option<Self> {
         let e = kb.entries();
-        let mut list = Vec::new();
+        let mut ranges = Vec::new();
         let mut start = 0;
         while start < e.len() {
             let lead = &e[start];
@@ -68,31 +69,30 @@ impl Groups {
             {
                 end += 1;
             }
-            let shape = (end - start >= MIN_BOUNDED).then(|| {
-                let members: Vec<_> = e[start..end].iter().map(|x| (&x.ic, &x.weights)).collect();
-                GroupShape::of(&members)
-            });
-            list.push(Group {
-                start,
-                end,
-                mask: lead.mask,
-                shape,
-            });
+            ranges.push(start..end);
             start = end;
         }
-        Groups { list }
-    }
-
-    /// The share of annotations in groups that carry a bound.
-    pub fn bounded_share(&self) -> f64 {
-        let (mut b, mut n) = (0usize, 0usize);
-        for g in &self.list {
-            n += g.end - g.start;
-            if g.shape.is_some() {
-                b += g.end - g.start;
-            }
+        let bounded: usize = ranges
+            .iter()
+            .filter(|r| r.len() >= MIN_BOUNDED)
+            .map(|r| r.len())
+            .sum();
+        if e.is_empty() || (bounded as f64) < min_share * e.len() as f64 {
+            return None;
         }
-        if n == 0 { 0.0 } else { b as f64 / n as f64 }
+        let list = ranges
+            .into_iter()
+            .map(|r| Group {
+                start: r.start,
+                end: r.end,
+                mask: e[r.start].mask,
+                shape: (r.len() >= MIN_BOUNDED).then(|| {
+                    let members: Vec<_> = e[r].iter().map(|x| (&x.ic, &x.weights)).collect();
+                    GroupShape::of(&members)
+                }),
+            })
+            .collect();
+        Some(Groups { list })
     }
 
     /// The number of groups.
@@ -136,7 +136,11 @@ mod tests {
             });
         }
         let kb = KnowledgeBase::new(&seqs).unwrap();
-        let g = Groups::build(&kb, 0.08, 8);
+        let g = Groups::build(&kb, 0.08, 8, 0.0).unwrap();
+        assert!(
+            Groups::build(&kb, 0.08, 8, 1.01).is_none(),
+            "no index is kept below its share"
+        );
         let mut next = 0;
         for grp in &g.list {
             assert_eq!(grp.start, next);

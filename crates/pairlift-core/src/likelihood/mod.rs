@@ -390,11 +390,6 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             .iter()
             .map(|m| interaction::hidden_scale(m.iter().filter(|s| !**s).count()))
             .collect();
-        // The index where it pays: most annotations in bounded groups (a dense knowledge base).
-        let groups = dissim
-            .bounds_groups()
-            .then(|| groups::Groups::build(kb, groups::GROUP_RADIUS, groups::GROUP_SIZE))
-            .filter(|g| g.bounded_share() >= groups::MIN_BOUNDED_SHARE);
         Likelihood {
             kb,
             dissim,
@@ -402,8 +397,25 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             mask_scale,
             sigma_l,
             candidates,
-            groups,
+            groups: None,
         }
+        // The index where it pays: most annotations in bounded groups (a dense knowledge base).
+        .indexed(
+            groups::GROUP_RADIUS,
+            groups::GROUP_SIZE,
+            groups::MIN_BOUNDED_SHARE,
+        )
+    }
+
+    /// The likelihood with its index built at `radius` and `size`, kept where bounded groups
+    /// hold `min_share` of the annotations (none for a dissimilarity that bounds no group).
+    fn indexed(mut self, radius: f64, size: usize, min_share: f64) -> Self {
+        self.groups = if self.dissim.bounds_groups() {
+            groups::Groups::build(self.kb, radius, size.max(1), min_share)
+        } else {
+            None
+        };
+        self
     }
 
     /// The same likelihood without its exact index: every candidate is tried (with the
@@ -416,12 +428,8 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     /// The same likelihood with its index rebuilt at another group radius and size, kept
     /// however few groups carry a bound (for tests and benchmarks); a dissimilarity that bounds
     /// no group keeps none.
-    pub fn with_index(mut self, radius: f64, size: usize) -> Self {
-        self.groups = self
-            .dissim
-            .bounds_groups()
-            .then(|| groups::Groups::build(self.kb, radius, size.max(1)));
-        self
+    pub fn with_index(self, radius: f64, size: usize) -> Self {
+        self.indexed(radius, size, 0.0)
     }
 
     /// The exact index's groups, where built.
