@@ -310,18 +310,16 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
         })
     });
 
-    let search = json!({
+    let mut r = json!({
         "annotations": n, "views": m, "stride": a.stride,
         "d_i_s": {"reference": d_ref, "bounded_unpruned": d_fast},
         "best_candidate_s": {"brute_force": search_brute, "pruned_cold": search[0], "pruned_warm": search[1],
             "evaluated_cold": evaluated[0], "evaluated_warm": evaluated[1]},
         "likelihood_s": {"cold": lik_cold, "warm": lik_warm,
             "cold_without_index": lik_plain[0], "warm_without_index": lik_plain[1]},
-        "index": index,
+        "index": index, "checked_against_brute_force": checked,
     });
     if a.search_only {
-        let mut r = search;
-        r["checked_against_brute_force"] = json!(checked);
         return Ok(r);
     }
     // One MH step, each proposal.
@@ -385,8 +383,6 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
             );
         }
     }
-    let mut r = search;
-    r["checked_against_brute_force"] = json!(checked);
     r["step_s"] = json!({"velocity": step_vel, "gaussian": step_gau});
     r["acceptance"] = json!({"velocity": acc_vel, "gaussian": acc_gau});
     r["runs"] = json!(runs);

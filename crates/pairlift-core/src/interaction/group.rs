@@ -12,7 +12,7 @@
 //! bounded through the range of the scale |m_p|. Both terms of d_I are non-negative sums, so
 //! each clamped residual bounds its edge from below.
 
-use super::{BETA, Edges, Ic, MAX_EDGES, NJ2, Weights};
+use super::{BETA, Edges, Ic, NJ2, Weights};
 use glam::DVec2;
 
 /// What a group of annotations shares for [`d_i_group_lower`]: a centre, the edges common to
@@ -71,21 +71,16 @@ impl GroupShape {
         let mut rho = vec![0.0f64; edges.len()];
         let mut radius = [0.0f64; NJ2];
         let mut spread = 0.0f64;
+        // Each common edge's position in `edges`, by its endpoints.
+        let mut pos = [[u8::MAX; NJ2]; NJ2];
+        for (k, [a, b]) in edges.iter().enumerate() {
+            pos[*a as usize][*b as usize] = k as u8;
+        }
         for (p, w) in members {
-            let mut slot = [usize::MAX; MAX_EDGES];
-            let mut pos = [[u8::MAX; NJ2]; NJ2];
-            for (k, [a, b]) in edges.iter().enumerate() {
-                pos[*a as usize][*b as usize] = k as u8;
-            }
-            for (e, [a, b]) in p.edges.as_slice().iter().enumerate() {
+            for ([a, b], we) in p.edges.as_slice().iter().zip(&w.w) {
                 let k = pos[*a as usize][*b as usize];
                 if k != u8::MAX {
-                    slot[e] = k as usize;
-                }
-            }
-            for (e, s) in slot[..p.edges.len()].iter().enumerate() {
-                if *s != usize::MAX {
-                    omega[*s] = omega[*s].min(w.w[e] / w.den);
+                    omega[k as usize] = omega[k as usize].min(we / w.den);
                 }
             }
             let mut ss = 0.0;
