@@ -153,7 +153,9 @@ impl Default for SampleSettings {
             steps: 1000,
             block: 100,
             thin: 1,
-            views: 16,
+            // m = 4: per second of sampling it closed as much of the gap as m = 1 and twice as
+            // much as m = 16, on two seeds (docs/performance.md).
+            views: 4,
             seed: 1,
             c: C,
             proposal: ProposalKind::Velocity,
