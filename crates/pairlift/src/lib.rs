@@ -43,6 +43,7 @@
 //! [`eval`] reports and pictures. The `pairlift` command line is a thin layer over them.
 
 pub mod arviz;
+pub mod commands;
 pub mod completion2d;
 pub mod completion3d;
 pub mod explain;

@@ -1,22 +1,10 @@
-//! The `pairlift` command line: a thin layer over pairlift-core and pairlift-io.
-
-//!
-//! One module a command (`viewer` is `pairlift view`, the web viewer); `cli` holds what they share.
-
-mod bench;
-mod cli;
-mod complete;
-mod convert;
-mod demo;
-mod eval;
-mod lift;
-mod prepare;
-mod sample;
-mod score;
-mod seed;
-mod viewer;
+//! The `pairlift` command line: parses and dispatches to the library's commands
+//! (`pairlift::commands`, one module a command; `viewer` is `pairlift view`, the web viewer).
 
 use clap::{Parser, Subcommand};
+use pairlift::commands::{
+    bench, complete, convert, demo, eval, lift, prepare, sample, score, seed, viewer,
+};
 use std::process::ExitCode;
 
 /// Lifting by sampling: plausible closely interacting 3D pose-pairs from 2D annotations.

@@ -54,8 +54,8 @@ pub struct Args {
     to: Option<OutFormat>,
     /// BVH input joints: `pairlift` (the names this program writes), `salsa` (SPEC 9), or a
     /// mapping file (.toml or .json: scale, and the BVH joint(s) of each of the 17 joints).
-    #[arg(long, default_value = "pairlift", value_parser = crate::cli::mapping::parse)]
-    mapping: crate::cli::mapping::Mapping,
+    #[arg(long, default_value = "pairlift", value_parser = crate::commands::cli::mapping::parse)]
+    mapping: crate::commands::cli::mapping::Mapping,
     /// ASF/AMC bones: a mapping file (bone ends, `root` for the root); default SPEC 9's CMU one.
     #[arg(long)]
     asf_mapping: Option<PathBuf>,
@@ -63,10 +63,10 @@ pub struct Args {
     #[arg(long, default_value = "cm")]
     bvh_unit: String,
     /// Frames a second of a BVH output (default: the input BVH's, else 30).
-    #[arg(long, value_parser = crate::cli::args::fps)]
+    #[arg(long, value_parser = crate::commands::cli::args::fps)]
     fps: Option<f64>,
     /// Keypoints: least confidence (COCO visibility, detector score) of a usable keypoint.
-    #[arg(long, default_value_t = 0.3, value_parser = crate::cli::args::non_negative)]
+    #[arg(long, default_value_t = 0.3, value_parser = crate::commands::cli::args::non_negative)]
     min_confidence: f64,
     /// Keypoints: the track ids of persons A and B (PoseTrack track_id, OpenPose person_id).
     #[arg(long, value_delimiter = ',', num_args = 1)]
@@ -171,7 +171,7 @@ fn sniff_json(path: &Path) -> Result<InFormat> {
 /// (run.json and samples.npy: its samples are read), an OpenPose folder (`*_keypoints.json`
 /// files), or neither, refused.
 fn folder_kind(p: &Path) -> Result<InFormat> {
-    if crate::cli::output::is_run_folder(p) {
+    if crate::commands::cli::output::is_run_folder(p) {
         return Ok(InFormat::Run);
     }
     let entries = std::fs::read_dir(p).with_context(|| format!("cannot read {}", p.display()))?;
@@ -263,7 +263,7 @@ fn load(a: &Args) -> Result<Data> {
             InFormat::Run => add_pairs(npy::read_pairs_npy(&p.join("samples.npy"))?)?,
             InFormat::Npz => add_pairs(npy::read_pairs_npz(p)?)?,
             InFormat::Bvh => {
-                let (ps, ft) = crate::cli::mapping::bvh_persons(
+                let (ps, ft) = crate::commands::cli::mapping::bvh_persons(
                     p,
                     Some(&a.mapping),
                     units_per_metre(&a.bvh_unit)?,
@@ -356,7 +356,7 @@ pub fn run(a: Args) -> Result<()> {
         return zarr(&a, &inputs);
     }
     for o in a.out.iter().chain(&a.report) {
-        crate::cli::output::check("-o", o, &inputs, a.force)?;
+        crate::commands::cli::output::check("-o", o, &inputs, a.force)?;
     }
     if let [oa, ob] = a.out.as_slice()
         && oa == ob
@@ -368,7 +368,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     match load(&a)? {
         Data::Pairs { pairs, frame_time } => {
-            crate::cli::pair_check::check("the input pose-pairs", &pairs)?;
+            crate::commands::cli::pair_check::check("the input pose-pairs", &pairs)?;
             let out = &a.out[0];
             match kind {
                 OutFormat::Json => write_atomic(out, posepairs_json(&pairs).as_bytes())?,
@@ -430,8 +430,8 @@ fn zarr(a: &Args, inputs: &[(&str, &Path)]) -> Result<()> {
             run.display()
         );
     }
-    crate::cli::output::check_store("-o", out, inputs, a.force)?;
-    let e = pairlift::arviz::write_store(run, out)?;
+    crate::commands::cli::output::check_store("-o", out, inputs, a.force)?;
+    let e = crate::arviz::write_store(run, out)?;
     eprintln!("{e}");
     Ok(())
 }

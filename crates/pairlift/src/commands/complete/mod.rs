@@ -5,9 +5,9 @@
 mod eval;
 pub mod pairs;
 
+use crate::completion2d::{CompleteScratch, CompleteSettings, complete_annotation};
+use crate::explain::{Opened, open};
 use anyhow::{Context, Result, bail};
-use pairlift::completion2d::{CompleteScratch, CompleteSettings, complete_annotation};
-use pairlift::explain::{Opened, open};
 use pairlift_core::knowledge::{Frame, Sequence, pixels_to_camera};
 use pairlift_core::skeleton::NJ;
 use pairlift_io::json::{annotations_json, posepairs_json, read_annotations, write_atomic};
@@ -65,10 +65,10 @@ struct JobArgs {
     #[arg(long, requires = "annotations")]
     points_out: Option<PathBuf>,
     /// Nearest samples the median is taken over (the paper's 100).
-    #[arg(long, default_value_t = pairlift_core::completion::NEAREST, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = pairlift_core::completion::NEAREST, value_parser = crate::commands::cli::args::count::<usize>)]
     nearest: usize,
     /// Width of the blending Gaussian, metres.
-    #[arg(long, default_value_t = pairlift_core::completion::BLEND_SIGMA, value_parser = crate::cli::args::positive)]
+    #[arg(long, default_value_t = pairlift_core::completion::BLEND_SIGMA, value_parser = crate::commands::cli::args::positive)]
     blend_sigma: f64,
     /// Replace existing output files.
     #[arg(long)]
@@ -92,7 +92,7 @@ fn run_job(a: JobArgs) -> Result<()> {
         .as_ref()
         .or(a.pairs.as_ref())
         .expect("clap requires one");
-    crate::cli::output::check(
+    crate::commands::cli::output::check(
         "--out",
         &out,
         &[("the input", input.as_path()), ("--run", &run)],
@@ -102,13 +102,14 @@ fn run_job(a: JobArgs) -> Result<()> {
         bail!("--points-out writes 2D points: it needs --annotations, not --pairs");
     }
     if let Some(p) = &a.points_out {
-        crate::cli::output::check(
+        crate::commands::cli::output::check(
             "--points-out",
             p,
             &[("the input", input.as_path())],
             a.force,
         )?;
-        if crate::cli::output::resolved(p) == crate::cli::output::resolved(&out) {
+        if crate::commands::cli::output::resolved(p) == crate::commands::cli::output::resolved(&out)
+        {
             bail!("--points-out and --out are the same file: give them different names");
         }
     }

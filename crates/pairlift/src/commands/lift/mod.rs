@@ -3,8 +3,8 @@
 
 mod eval;
 
+use crate::explain::{ExplainScratch, ExplainSettings, Opened, build_index, explain, open};
 use anyhow::{Context, Result, bail};
-use pairlift::explain::{ExplainScratch, ExplainSettings, Opened, build_index, explain, open};
 use pairlift_core::interaction::{ALL_SEEN, Ic, Seen};
 use pairlift_core::knowledge::pixels_to_camera;
 use pairlift_core::retrieval::{BuildSettings, SearchSettings, ViewSetSpec};
@@ -52,13 +52,13 @@ enum Action {
 #[derive(clap::Args, Clone, Copy)]
 pub struct ViewArgs {
     /// Views a sample is projected under.
-    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     views: Option<usize>,
     /// Their smallest phi, radians (0 is straight above the pair).
-    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::args::phi)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::commands::cli::args::phi)]
     phi_min: Option<f64>,
     /// Their largest phi, radians.
-    #[arg(long, allow_hyphen_values = true, value_parser = crate::cli::args::phi)]
+    #[arg(long, allow_hyphen_values = true, value_parser = crate::commands::cli::args::phi)]
     phi_max: Option<f64>,
 }
 
@@ -97,19 +97,19 @@ struct LiftArgs {
     #[arg(long, required = true)]
     out: Option<PathBuf>,
     /// Explanations a frame, each differing from every better one by at least --distinct.
-    #[arg(long, default_value_t = 1, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 1, value_parser = crate::commands::cli::args::count::<usize>)]
     top: usize,
     /// How far apart in 3D two explanations must be: D_C (SPEC 8), metres.
-    #[arg(long, default_value_t = 0.10, value_parser = crate::cli::args::non_negative)]
+    #[arg(long, default_value_t = 0.10, value_parser = crate::commands::cli::args::non_negative)]
     distinct: f64,
     /// Also write each sequence's best explanations as DIR/<sequence>.bvh (both persons).
     #[arg(long)]
     bvh_out: Option<PathBuf>,
     /// Candidates re-ranked by exact d_I.
-    #[arg(long, default_value_t = SearchSettings::default().shortlist, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = SearchSettings::default().shortlist, value_parser = crate::commands::cli::args::count::<usize>)]
     shortlist: usize,
     /// Coarse lists scanned.
-    #[arg(long, default_value_t = SearchSettings::default().probe, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = SearchSettings::default().probe, value_parser = crate::commands::cli::args::count::<usize>)]
     probe: usize,
     /// Best hits whose view is refined off the grid (a compass search on d_I) before choosing.
     #[arg(long, default_value_t = 4)]
@@ -134,7 +134,7 @@ struct IndexArgs {
     #[command(flatten)]
     views: ViewArgs,
     /// Coarse lists (default: sqrt(entries / 100), 1 to 1024).
-    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     lists: Option<usize>,
 }
 
@@ -193,14 +193,14 @@ fn run_lift(a: LiftArgs) -> Result<()> {
         shortlist: a.shortlist,
         exact: 1,
     };
-    crate::cli::output::check(
+    crate::commands::cli::output::check(
         "--out",
         &out,
         &[("--annotations", &ann), ("--run", &run)],
         a.force,
     )?;
     if let Some(dir) = &a.bvh_out {
-        crate::cli::output::check_dir("--bvh-out", dir, &[], a.force)?;
+        crate::commands::cli::output::check_dir("--bvh-out", dir, &[], a.force)?;
     }
     let seqs = read_annotations(&ann)?;
     let frames: Vec<Query> =
@@ -228,10 +228,9 @@ fn run_lift(a: LiftArgs) -> Result<()> {
         bail!("{}: no annotated frames", ann.display());
     }
     // Every frame keeps room for --top explanations until all are written.
-    crate::cli::memory::check(
+    crate::commands::cli::memory::check(
         &format!("--top {} over {} frames", a.top, frames.len()),
-        (frames.len() * std::mem::size_of::<pairlift::explain::Explanation>()) as f64
-            * a.top as f64,
+        (frames.len() * std::mem::size_of::<crate::explain::Explanation>()) as f64 * a.top as f64,
     )?;
     let (db, opened) = open(&run, a.views.spec()?)?;
     if let Opened::Built(s) = opened {
@@ -299,7 +298,7 @@ fn run_lift(a: LiftArgs) -> Result<()> {
 fn write_bvh(
     dir: &Path,
     frames: &[Query],
-    explained: &[Vec<pairlift::explain::Explanation>],
+    explained: &[Vec<crate::explain::Explanation>],
 ) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut k = 0;

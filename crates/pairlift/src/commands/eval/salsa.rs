@@ -7,11 +7,11 @@
 
 use super::coverage::read_samples;
 use super::report::{self, Density, ProtocolResult, Results, RunResult};
-use crate::prepare;
-use crate::sample::{Report, run_job_until};
+use crate::commands::prepare;
+use crate::commands::sample::{Report, run_job_until};
+use crate::reference::close;
+use crate::run::{Job, Start, continuation, new_meta};
 use anyhow::{Context, Result, bail};
-use pairlift::reference::close;
-use pairlift::run::{Job, Start, continuation, new_meta};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{Candidates, DissimilarityKind, Likelihood};
@@ -59,25 +59,25 @@ pub struct SalsaArgs {
     #[arg(long)]
     report: Option<PathBuf>,
     /// Knowledge-base clips a protocol.
-    #[arg(long, default_value_t = 300, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 300, value_parser = crate::commands::cli::args::count::<usize>)]
     clips: usize,
     /// Frames a clip.
-    #[arg(long, default_value_t = 20, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 20, value_parser = crate::commands::cli::args::count::<usize>)]
     clip_len: usize,
     /// Ground-truth pose-pairs a protocol (coverage is measured over all of them).
-    #[arg(long, default_value_t = 600, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 600, value_parser = crate::commands::cli::args::count::<usize>)]
     gt: usize,
     /// Samples a density (all chains together).
-    #[arg(long, default_value_t = 100_000, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 100_000, value_parser = crate::commands::cli::args::count::<usize>)]
     samples: usize,
     /// Sample counts the tables report (the curves have more points).
-    #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000", value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000", value_parser = crate::commands::cli::args::count::<usize>)]
     at: Vec<usize>,
     /// Chains a density.
-    #[arg(long, default_value_t = 2, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 2, value_parser = crate::commands::cli::args::count::<usize>)]
     chains: usize,
     /// View samples m of the likelihood.
-    #[arg(long, default_value_t = 16, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 16, value_parser = crate::commands::cli::args::count::<usize>)]
     views: usize,
     /// Random seed of data preparation and sampling.
     #[arg(long, default_value_t = 1)]
@@ -95,25 +95,25 @@ pub struct SalsaArgs {
     #[arg(long, value_delimiter = ',', default_value = "09,10,11,12,13,14,15")]
     held_out_gt: Vec<String>,
     /// Ground-truth pairs in the MDS picture.
-    #[arg(long, default_value_t = 300, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 300, value_parser = crate::commands::cli::args::count::<usize>)]
     mds_gt: usize,
     /// Samples of each density and sample count in the MDS picture.
-    #[arg(long, default_value_t = 150, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 150, value_parser = crate::commands::cli::args::count::<usize>)]
     mds_samples: usize,
     /// Samples a run whose plausibility (best d_I to the annotations) is measured.
-    #[arg(long, default_value_t = 300, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 300, value_parser = crate::commands::cli::args::count::<usize>)]
     plausibility_samples: usize,
     /// Views over which plausibility takes the best d_I.
-    #[arg(long, default_value_t = 32, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 32, value_parser = crate::commands::cli::args::count::<usize>)]
     plausibility_views: usize,
     /// A small version for CI: 10 clips of 10 frames, 60 ground-truth pairs, 1,000 samples.
     #[arg(long)]
     quick: bool,
     /// Bootstrap replicates of the gap closed's interval (resampling the ground truth).
-    #[arg(long, default_value_t = pairlift_eval::gap::REPLICATES, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = pairlift_eval::gap::REPLICATES, value_parser = crate::commands::cli::args::count::<usize>)]
     bootstrap: usize,
     /// Threads (default: all cores); results do not depend on it.
-    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     threads: Option<usize>,
 }
 
@@ -247,7 +247,7 @@ struct CoverageCache {
 
 pub fn run(a: SalsaArgs) -> Result<()> {
     if let Some(p) = &a.report {
-        crate::cli::output::check_report("--report", p)?;
+        crate::commands::cli::output::check_report("--report", p)?;
     }
     let t0 = Instant::now();
     let revision = report::revision();
@@ -285,7 +285,7 @@ pub fn run(a: SalsaArgs) -> Result<()> {
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let report_path = a.report.clone().unwrap_or_else(|| a.out.join("salsa.md"));
-    let stop = crate::sample::stop_on_ctrl_c(
+    let stop = crate::commands::sample::stop_on_ctrl_c(
         "stopping after this block; run the same command again to continue",
     )?;
 

@@ -1,8 +1,8 @@
 //! `pairlift sample`: MCMC from seeds to a run folder; `--resume` continues an interrupted run.
 
+use crate::run::{Job, Outcome, Start, continuation, new_meta, run_job_with};
 use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
-use pairlift::run::{Job, Outcome, Start, continuation, new_meta, run_job_with};
 use pairlift_core::PosePair;
 use pairlift_core::likelihood::DissimilarityKind;
 use pairlift_core::pose::{fk, gauge_params};
@@ -55,28 +55,28 @@ pub struct Args {
     /// Joint mapping for --bvh: `pairlift` (the names `pairlift convert` writes, centimetres),
     /// `salsa` (SPEC 9), or a mapping file (.toml or .json). Default: `pairlift` for files
     /// with pairlift's joint names, else `salsa`.
-    #[arg(long, requires = "bvh", value_parser = crate::cli::mapping::parse)]
-    mapping: Option<crate::cli::mapping::Mapping>,
+    #[arg(long, requires = "bvh", value_parser = crate::commands::cli::mapping::parse)]
+    mapping: Option<crate::commands::cli::mapping::Mapping>,
     /// The run folder to create.
     #[arg(long, required_unless_present = "resume")]
     out: Option<PathBuf>,
     /// Chains, run in parallel.
-    #[arg(long, default_value_t = DEFAULTS.chains, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = DEFAULTS.chains, value_parser = crate::commands::cli::args::count::<usize>)]
     chains: usize,
     /// Steps a chain [default: 1000]; with --resume, extends the run to this many.
-    #[arg(long, value_parser = crate::cli::args::count::<u64>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<u64>)]
     steps: Option<u64>,
     /// Steps between writes and checkpoints.
-    #[arg(long, default_value_t = DEFAULTS.block, value_parser = crate::cli::args::count::<u64>)]
+    #[arg(long, default_value_t = DEFAULTS.block, value_parser = crate::commands::cli::args::count::<u64>)]
     block: u64,
     /// Warm-up steps a chain before sampling: the proposal scale adapts, nothing is recorded.
     #[arg(long, default_value_t = DEFAULTS.warmup)]
     warmup: u64,
     /// Keep every N-th step.
-    #[arg(long, default_value_t = DEFAULTS.thin, value_parser = crate::cli::args::count::<u64>)]
+    #[arg(long, default_value_t = DEFAULTS.thin, value_parser = crate::commands::cli::args::count::<u64>)]
     thin: u64,
     /// View samples m a likelihood (auxiliary variables of each chain).
-    #[arg(long, default_value_t = DEFAULTS.views, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = DEFAULTS.views, value_parser = crate::commands::cli::args::count::<usize>)]
     views: usize,
     /// How each chain's view samples move.
     #[arg(long, value_enum, default_value_t = DEFAULTS.views_mode)]
@@ -87,7 +87,7 @@ pub struct Args {
     /// With --reference best-view: how much worse than the seed's best view (in d_I) a
     /// sample's best view may match at the reference level log f0.
     #[arg(long, default_value_t = pairlift_core::sampler::run::REFERENCE_MARGIN,
-        value_parser = crate::cli::args::non_negative)]
+        value_parser = crate::commands::cli::args::non_negative)]
     reference_margin: f64,
     /// A clip-following move every N steps (0: none, the default): from the annotation the
     /// state matches best, towards its clip's next or previous frame.
@@ -95,7 +95,7 @@ pub struct Args {
     clip_every: u64,
     /// The clip move's Gaussian widths as a fraction of the Gaussian proposal's.
     #[arg(long, default_value_t = pairlift_core::sampler::clip::CLIP_WIDTH_SCALE,
-        value_parser = crate::cli::args::positive)]
+        value_parser = crate::commands::cli::args::positive)]
     clip_width_scale: f64,
     /// A data-driven jump every N steps (0: none, the default): to a pose lifted from one of
     /// --jump-pool annotations, refit to the run's skeleton, with the view it was annotated
@@ -103,7 +103,7 @@ pub struct Args {
     #[arg(long, default_value_t = DEFAULTS.jump.every)]
     jump_every: u64,
     /// Annotations lifted for the jump pool (spread evenly over the knowledge base).
-    #[arg(long, default_value_t = DEFAULTS.jump.pool, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = DEFAULTS.jump.pool, value_parser = crate::commands::cli::args::count::<usize>)]
     jump_pool: usize,
     /// A sweep of view moves every N steps.
     #[arg(long, default_value_t = DEFAULTS.view_moves.every, value_parser = clap::value_parser!(u64).range(1..))]
@@ -114,26 +114,26 @@ pub struct Args {
     skeleton: Option<PathBuf>,
     /// Let bone lengths move (the paper's translation along the bone) within this many
     /// metres of the skeleton's. Default: fixed.
-    #[arg(long, value_name = "METRES", value_parser = crate::cli::args::positive)]
+    #[arg(long, value_name = "METRES", value_parser = crate::commands::cli::args::positive)]
     bone_tolerance: Option<f64>,
     /// Random seed; with the chain index it fixes every random stream.
     #[arg(long, default_value_t = DEFAULTS.seed)]
     seed: u64,
     /// Truncation constant c of eq. 11 (above 1; inf: no truncation).
-    #[arg(long, default_value_t = DEFAULTS.c, value_parser = crate::cli::args::above_one)]
+    #[arg(long, default_value_t = DEFAULTS.c, value_parser = crate::commands::cli::args::above_one)]
     c: f64,
     /// The theta proposal.
     #[arg(long, value_enum, default_value_t = DEFAULTS.proposal)]
     proposal: ProposalKind,
     /// Scale the proposal widths sigma_0.
-    #[arg(long, default_value_t = 1.0, value_parser = crate::cli::args::positive)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::commands::cli::args::positive)]
     width_scale: f64,
     /// The likelihood bandwidth sigma_l (the paper's and SPEC 6's is 0.01).
-    #[arg(long, default_value_t = DEFAULTS.sigma_l, value_parser = crate::cli::args::positive)]
+    #[arg(long, default_value_t = DEFAULTS.sigma_l, value_parser = crate::commands::cli::args::positive)]
     sigma_l: f64,
     /// Scale of the lifted annotated motion in the velocity-biased proposal (1 = eq. 12 as
     /// written, which stalls: see docs/sampler.md).
-    #[arg(long, default_value_t = DEFAULTS.velocity.scale, value_parser = crate::cli::args::non_negative)]
+    #[arg(long, default_value_t = DEFAULTS.velocity.scale, value_parser = crate::commands::cli::args::non_negative)]
     velocity_scale: f64,
     /// Use Akhter & Black's joint-angle limits from this jointAngleModel_v2.mat (your copy).
     #[arg(long, value_name = "MAT")]
@@ -152,7 +152,7 @@ pub struct Args {
     #[arg(long, default_value_t = 30.0, value_name = "SECONDS")]
     progress_every: f64,
     /// Threads (default: all cores); the output does not depend on it.
-    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     threads: Option<usize>,
     /// When this session ends (complete or interrupted), write RUN_DIR/run.zarr, a Zarr store
     /// for ArviZ / xarray, from the committed samples (docs/formats.md); also with --resume.
@@ -222,11 +222,11 @@ impl std::error::Error for Interrupted {}
 fn bvh_seed_pairs(
     a: &std::path::Path,
     b: &std::path::Path,
-    mapping: Option<&crate::cli::mapping::Mapping>,
+    mapping: Option<&crate::commands::cli::mapping::Mapping>,
 ) -> Result<Vec<PosePair>> {
     // pairlift writes BVH in centimetres unless told otherwise (convert --bvh-unit).
     let one = |p: &std::path::Path| -> Result<Vec<pairlift_core::skeleton::Person>> {
-        let (mut persons, _) = crate::cli::mapping::bvh_persons(p, mapping, 100.0)?;
+        let (mut persons, _) = crate::commands::cli::mapping::bvh_persons(p, mapping, 100.0)?;
         if persons.len() != 1 {
             bail!(
                 "{}: holds {} persons; --bvh takes one file a person (convert -o A.bvh -o B.bvh \
@@ -248,11 +248,11 @@ fn bvh_seed_pairs(
 }
 
 /// How run.json names a mapping.
-fn mapping_name(m: &crate::cli::mapping::Mapping) -> Value {
+fn mapping_name(m: &crate::commands::cli::mapping::Mapping) -> Value {
     match m {
-        crate::cli::mapping::Mapping::Pairlift => json!("pairlift"),
-        crate::cli::mapping::Mapping::Salsa => json!("salsa"),
-        crate::cli::mapping::Mapping::File(p) => json!(p),
+        crate::commands::cli::mapping::Mapping::Pairlift => json!("pairlift"),
+        crate::commands::cli::mapping::Mapping::Salsa => json!("salsa"),
+        crate::commands::cli::mapping::Mapping::File(p) => json!(p),
     }
 }
 
@@ -262,7 +262,7 @@ pub fn load_seeds(a: &Args) -> Result<(Vec<PosePair>, Value)> {
         if pairs.is_empty() {
             bail!("{}: no pose-pairs to seed from", p.display());
         }
-        crate::cli::pair_check::check(&p.display().to_string(), &pairs)?;
+        crate::commands::cli::pair_check::check(&p.display().to_string(), &pairs)?;
         return Ok((pairs, json!({"seeds": p})));
     }
     if a.bvh.len() == 2 {
@@ -275,7 +275,10 @@ pub fn load_seeds(a: &Args) -> Result<(Vec<PosePair>, Value)> {
                 pairs.len()
             )
         })?;
-        crate::cli::pair_check::check(&format!("{} frame {frame}", a.bvh[0].display()), &[pair])?;
+        crate::commands::cli::pair_check::check(
+            &format!("{} frame {frame}", a.bvh[0].display()),
+            &[pair],
+        )?;
         return Ok((
             vec![pair],
             json!({"bvh": a.bvh, "frame": frame, "mapping": a.mapping.as_ref().map(mapping_name)}),
@@ -314,7 +317,7 @@ fn check_new_run(a: &Args, steps: u64, out: &std::path::Path, ann: &std::path::P
             a.thin,
         );
     }
-    crate::cli::memory::check(
+    crate::commands::cli::memory::check(
         &format!("--chains {} with --views {}", a.chains, a.views),
         run_bytes(a, steps),
     )?;
@@ -322,10 +325,10 @@ fn check_new_run(a: &Args, steps: u64, out: &std::path::Path, ann: &std::path::P
         bail!("--annotations {}: no such file", ann.display());
     }
     // An existing run folder is the run code's to judge (it points to --resume).
-    if crate::cli::output::is_run_folder(out) {
+    if crate::commands::cli::output::is_run_folder(out) {
         return Ok(());
     }
-    crate::cli::output::check_dir("--out", out, &[], false)
+    crate::commands::cli::output::check_dir("--out", out, &[], false)
 }
 
 pub fn run_cmd(a: Args) -> Result<()> {
@@ -402,7 +405,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
             let ann = a.annotations.clone().expect("clap requires --annotations");
             let steps = a.steps.unwrap_or(DEFAULT_STEPS);
             check_new_run(&a, steps, &out, &ann)?;
-            pairlift::run::check_new_dir(&out)?;
+            crate::run::check_new_dir(&out)?;
             let (mut seeds, seed_src) = load_seeds(&a)?;
             if let Some(p) = &a.skeleton {
                 let sk = pairlift_io::json::read_skeleton(p)?;
@@ -488,12 +491,12 @@ fn export_zarr(o: &Outcome) -> Result<()> {
         eprintln!(
             "{}: no samples committed yet (the run stopped in its warm-up), so no {} was written",
             o.dir.display(),
-            pairlift::arviz::RUN_ZARR
+            crate::arviz::RUN_ZARR
         );
         return Ok(());
     }
-    let dest = o.dir.join(pairlift::arviz::RUN_ZARR);
-    let e = pairlift::arviz::write_store(&o.dir, &dest).with_context(|| {
+    let dest = o.dir.join(crate::arviz::RUN_ZARR);
+    let e = crate::arviz::write_store(&o.dir, &dest).with_context(|| {
         format!(
             "the run folder {} is consistent, its ArviZ store was not written; write it with \
              `pairlift convert {} -o run.zarr`",

@@ -1,7 +1,7 @@
 //! `pairlift prepare salsa`: the salsa experiment's data (paper sec. 6, SPEC 9).
 
+use crate::reference::{ClipSettings, close, salsa_clips};
 use anyhow::{Context, Result, bail};
-use pairlift::reference::{ClipSettings, close, salsa_clips};
 use pairlift_core::skeleton::PosePair;
 use pairlift_io::json::{annotations_json, posepairs_json, write_atomic};
 use pairlift_io::salsa::{TAKES, Take, load_takes};
@@ -37,19 +37,19 @@ pub struct Args {
     #[arg(long)]
     pub(crate) out: PathBuf,
     /// Ground-truth pose-pairs, uniformly subsampled.
-    #[arg(long, default_value_t = 6000, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 6000, value_parser = crate::commands::cli::args::count::<usize>)]
     pub(crate) gt: usize,
     /// Knowledge-base clips.
-    #[arg(long, default_value_t = 300, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 300, value_parser = crate::commands::cli::args::count::<usize>)]
     pub(crate) clips: usize,
     /// Frames a clip.
-    #[arg(long, default_value_t = 20, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 20, value_parser = crate::commands::cli::args::count::<usize>)]
     pub(crate) clip_len: usize,
     /// Mocap frames between video frames (120 fps / 4 = 30 fps).
-    #[arg(long, default_value_t = 4, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 4, value_parser = crate::commands::cli::args::count::<usize>)]
     pub(crate) stride: usize,
     /// Close interaction: pelvises closer than this, metres.
-    #[arg(long, default_value_t = 1.0, value_parser = crate::cli::args::positive)]
+    #[arg(long, default_value_t = 1.0, value_parser = crate::commands::cli::args::positive)]
     pub(crate) max_pelvis: f64,
     /// Takes for the knowledge base (comma-separated; default all).
     #[arg(long, value_delimiter = ',')]
@@ -109,8 +109,8 @@ pub fn run(a: Args) -> Result<()> {
             a.data.display()
         );
     }
-    crate::cli::output::check_dir("--out", &a.out, &OUTPUTS, a.force)?;
-    crate::cli::memory::check(
+    crate::commands::cli::output::check_dir("--out", &a.out, &OUTPUTS, a.force)?;
+    crate::commands::cli::memory::check(
         &format!("--clips {} x --clip-len {}", a.clips, a.clip_len),
         TAKES_BYTES + a.clips as f64 * a.clip_len as f64 * FRAME_BYTES,
     )?;

@@ -7,9 +7,9 @@ use pairlift_core::skeleton::bones;
 use serde_json::{Value, json};
 use std::collections::HashMap;
 
-const INDEX_HTML: &str = include_str!("../../assets/index.html");
-const VIEWER_JS: &str = include_str!("../../assets/viewer.js");
-const VIEWER_CSS: &str = include_str!("../../assets/viewer.css");
+const INDEX_HTML: &str = include_str!("../../../assets/index.html");
+const VIEWER_JS: &str = include_str!("../../../assets/viewer.js");
+const VIEWER_CSS: &str = include_str!("../../../assets/viewer.css");
 
 /// Most samples one /api/samples answer holds.
 pub const MAX_PAGE: usize = 2000;

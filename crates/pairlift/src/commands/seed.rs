@@ -26,13 +26,13 @@ pub struct Args {
     #[arg(long, requires = "sequence")]
     frame: Option<i64>,
     /// Lift this many annotations spread over the file and keep the best fit that is valid.
-    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     best: Option<usize>,
     /// Where to write the seed (pairlift.posepairs3d).
     #[arg(long)]
     out: PathBuf,
     /// The largest interpenetration a seed may keep, metres.
-    #[arg(long, default_value_t = 0.05, value_parser = crate::cli::args::non_negative)]
+    #[arg(long, default_value_t = 0.05, value_parser = crate::commands::cli::args::non_negative)]
     max_penetration: f64,
     /// Replace an existing output file.
     #[arg(long)]
@@ -40,7 +40,7 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
-    crate::cli::output::check(
+    crate::commands::cli::output::check(
         "--out",
         &a.out,
         &[("--annotations", &a.annotations)],
@@ -81,7 +81,7 @@ pub fn run(a: Args) -> Result<()> {
             .collect(),
         _ => bail!("choose the annotation with --sequence S --frame F, or ask for --best N"),
     };
-    let prior = pairlift::default_prior();
+    let prior = crate::default_prior();
     let settings = LiftSettings {
         max_penetration: a.max_penetration,
         ..LiftSettings::default()

@@ -46,7 +46,10 @@ fn parse_view(s: &str) -> std::result::Result<View, String> {
             .filter(|x| x.is_finite())
             .ok_or_else(|| format!("{t:?} is not a finite number"))
     };
-    Ok(View::new(num(a)?, crate::cli::args::check_phi(num(b)?)?))
+    Ok(View::new(
+        num(a)?,
+        crate::commands::cli::args::check_phi(num(b)?)?,
+    ))
 }
 
 fn finite_or_null(x: f64) -> Value {
@@ -60,14 +63,14 @@ pub fn run(a: Args) -> Result<()> {
     if pairs.is_empty() {
         bail!("{}: no pose-pairs to score", a.pairs.display());
     }
-    crate::cli::pair_check::check(&a.pairs.display().to_string(), &pairs)?;
+    crate::commands::cli::pair_check::check(&a.pairs.display().to_string(), &pairs)?;
     let cands = if a.exact {
         Candidates::Exact
     } else {
         Candidates::DEFAULT_RESTRICTED
     };
     let lik = Likelihood::new(&kb, cands);
-    let prior = pairlift::prior_with(a.akhter_black.as_deref())?;
+    let prior = crate::prior_with(a.akhter_black.as_deref())?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut matches: Vec<ViewMatch> = Vec::with_capacity(a.views.len());

@@ -26,13 +26,13 @@ pub struct CoverageArgs {
     run: PathBuf,
     /// Prefix lengths N (comma-separated; default 1000,10000,100000, those the run has, and
     /// the whole run where it is shorter); a length above the run's sample count is refused.
-    #[arg(long, value_delimiter = ',', value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_delimiter = ',', value_parser = crate::commands::cli::args::count::<usize>)]
     at: Vec<usize>,
     /// Metrics: C (Cartesian), I3 (interaction coordinates), S (shape context).
     #[arg(long, value_delimiter = ',', default_value = "C,I3,S")]
     metrics: Vec<String>,
     /// Use only every k-th ground-truth pair.
-    #[arg(long, default_value_t = 1, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 1, value_parser = crate::commands::cli::args::count::<usize>)]
     gt_stride: usize,
     /// Also write the figures here as JSON.
     #[arg(long)]
@@ -71,10 +71,15 @@ fn prefixes(asked: &[usize], n: usize, run: &std::path::Path) -> Result<Vec<usiz
 
 pub fn run(a: CoverageArgs) -> Result<()> {
     if let Some(p) = &a.json {
-        crate::cli::output::check("--json", p, &[("--ground-truth", &a.ground_truth)], a.force)?;
+        crate::commands::cli::output::check(
+            "--json",
+            p,
+            &[("--ground-truth", &a.ground_truth)],
+            a.force,
+        )?;
     }
     let all_gt = pairlift_io::json::read_posepairs(&a.ground_truth)?;
-    crate::cli::pair_check::check(&a.ground_truth.display().to_string(), &all_gt)?;
+    crate::commands::cli::pair_check::check(&a.ground_truth.display().to_string(), &all_gt)?;
     let gt: Vec<PosePair> = all_gt.into_iter().step_by(a.gt_stride).collect();
     if gt.is_empty() {
         bail!("{}: no ground-truth pairs", a.ground_truth.display());

@@ -36,7 +36,7 @@ pub struct GapArgs {
     #[arg(long, value_enum, value_delimiter = ',', default_value = "dc,di3")]
     metric: Vec<MetricArg>,
     /// Sample counts N (comma-separated; clamped to the run's samples).
-    #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000", value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000", value_parser = crate::commands::cli::args::count::<usize>)]
     at: Vec<usize>,
     /// Bootstrap replicates (0: no interval).
     #[arg(long, default_value_t = REPLICATES)]
@@ -88,7 +88,7 @@ fn run_seeds(dir: &Path) -> Result<Vec<PosePair>> {
 /// Runs `pairlift eval gap`.
 pub fn run(a: GapArgs) -> Result<()> {
     if let Some(p) = &a.json {
-        crate::cli::output::check(
+        crate::commands::cli::output::check(
             "--json",
             p,
             &[("--ground-truth", &a.ground_truth), ("--oracle", &a.oracle)],

@@ -2,8 +2,8 @@
 //! one background thread at a time and saved as `restarts/NNN/`, whose run.json names its parent.
 
 use super::data::{Source, restart_dir};
+use crate::run::{Job, Start, new_meta, run_job_with};
 use anyhow::{Context, Result, anyhow, bail};
-use pairlift::run::{Job, Start, new_meta, run_job_with};
 use pairlift_core::sampler::run::SampleSettings;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;

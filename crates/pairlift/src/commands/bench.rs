@@ -1,7 +1,7 @@
 //! `pairlift bench`: end-to-end figures at the reference configuration (docs/performance.md).
 
+use crate::reference::{Fixture, all_takes, fixture_at, salsa_dir};
 use anyhow::{Context, Result, bail};
-use pairlift::reference::{Fixture, all_takes, fixture_at, salsa_dir};
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::interaction::{self, Query, Weights};
 use pairlift_core::likelihood::{Candidates, InteractionCoordinates, Likelihood, ViewMatch};
@@ -36,17 +36,17 @@ pub struct Args {
     #[arg(long)]
     quick: bool,
     /// Steps a chain in the step and run figures.
-    #[arg(long, default_value_t = 100, value_parser = crate::cli::args::count::<u64>)]
+    #[arg(long, default_value_t = 100, value_parser = crate::commands::cli::args::count::<u64>)]
     steps: u64,
     /// Repeats of each timing (the median is reported).
-    #[arg(long, default_value_t = 3, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 3, value_parser = crate::commands::cli::args::count::<usize>)]
     repeat: usize,
     /// Also measure knowledge bases this many times larger (comma-separated, e.g. 10,100).
-    #[arg(long, value_delimiter = ',', value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_delimiter = ',', value_parser = crate::commands::cli::args::count::<usize>)]
     scale: Vec<usize>,
     /// Mocap frames between a clip's annotations (4, the default of `prepare salsa`: 30 fps
     /// video; 1: 120 fps, a denser knowledge base).
-    #[arg(long, default_value_t = 4, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 4, value_parser = crate::commands::cli::args::count::<usize>)]
     stride: usize,
     /// Group radii of the exact index to measure (comma-separated; default the library's, 0.08).
     #[arg(long, value_delimiter = ',', value_parser = positive_radius)]
@@ -182,7 +182,7 @@ where
 fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     let kb = &fx.kb;
     let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
-    let prior = pairlift::default_prior();
+    let prior = crate::default_prior();
     let lik = Likelihood::new(kb, Candidates::Exact);
     let seed = gauge_params(&fx.seed);
     let m = 16;
@@ -458,7 +458,7 @@ fn print_table(r: &Value) {
 
 pub fn run_cmd(a: Args) -> Result<()> {
     if let Some(p) = &a.json {
-        crate::cli::output::check_report("--json", p)?;
+        crate::commands::cli::output::check_report("--json", p)?;
     }
     let data = match &a.data {
         Some(d) => d.clone(),

@@ -2,11 +2,11 @@
 //! synthetically (an arm, the contact region, k random), completed by each method, and the
 //! error on the hidden joints reported (docs/results/completion.md).
 
+use crate::completion2d::{CompleteScratch, CompleteSettings, nearest_placed, placed};
+use crate::completion3d::{Candidates, complete, nearest_seen};
+use crate::explain::{Database, open};
 use anyhow::{Result, bail};
 use glam::{DVec2, DVec3};
-use pairlift::completion2d::{CompleteScratch, CompleteSettings, nearest_placed, placed};
-use pairlift::completion3d::{Candidates, complete, nearest_seen};
-use pairlift::explain::{Database, open};
 use pairlift_core::completion::{Similarity2, complete_2d, median_pair};
 use pairlift_core::interaction::{ALL_SEEN, Seen, normalize_seen_scaled};
 use pairlift_core::knowledge::{TORSO, pixels_to_camera};
@@ -41,16 +41,16 @@ pub struct Args {
     #[arg(long)]
     truth: PathBuf,
     /// Pose-pairs taken from TRUTH, evenly spread.
-    #[arg(long, default_value_t = 200, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 200, value_parser = crate::commands::cli::args::count::<usize>)]
     frames: usize,
     /// Seed of the views and the random occlusions.
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Nearest samples of the paper's recipe.
-    #[arg(long, default_value_t = pairlift_core::completion::NEAREST, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = pairlift_core::completion::NEAREST, value_parser = crate::commands::cli::args::count::<usize>)]
     nearest: usize,
     /// Width of the blending Gaussian, metres.
-    #[arg(long, default_value_t = pairlift_core::completion::BLEND_SIGMA, value_parser = crate::cli::args::positive)]
+    #[arg(long, default_value_t = pairlift_core::completion::BLEND_SIGMA, value_parser = crate::commands::cli::args::positive)]
     blend_sigma: f64,
     /// Write the table as Markdown here.
     #[arg(long)]
@@ -217,7 +217,7 @@ pub fn run(a: Args) -> Result<()> {
         sigma: a.blend_sigma,
         ..CompleteSettings::default()
     };
-    let prior = pairlift::default_prior();
+    let prior = crate::default_prior();
     let lift = LiftSettings::default();
     let t = std::time::Instant::now();
     let answers: Vec<[Answer; 5]> = cases

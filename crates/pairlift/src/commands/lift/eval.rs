@@ -1,9 +1,9 @@
 //! `pairlift lift eval`: the held-out salsa evaluation of lifting (issue 6 item 4), and
 //! `pairlift lift bench`: retrieval speed and recall@1 against brute force.
 
+use crate::explain::{Database, ExplainScratch, ExplainSettings, build_index, explain};
+use crate::reference::{ClipSettings, close, salsa_clips};
 use anyhow::{Context, Result, bail};
-use pairlift::explain::{Database, ExplainScratch, ExplainSettings, build_index, explain};
-use pairlift::reference::{ClipSettings, close, salsa_clips};
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::interaction::{ALL_SEEN, Ic};
 use pairlift_core::knowledge::{Frame, KnowledgeBase, pixels_to_camera};
@@ -61,19 +61,19 @@ pub struct Args {
     #[arg(long)]
     quick: bool,
     /// Knowledge-base clips of 20 frames (default 75; 15 with --quick).
-    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     clips: Option<usize>,
     /// Steps a chain (default 750; 150 with --quick).
-    #[arg(long, value_parser = crate::cli::args::count::<u64>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<u64>)]
     steps: Option<u64>,
     /// Chains, each from its own seed (default 8; 4 with --quick).
-    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     chains: Option<usize>,
     /// Test frames (default 200; 20 with --quick).
-    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     test: Option<usize>,
     /// Views of the retrieval databases (default 64; 16 with --quick).
-    #[arg(long, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     views: Option<usize>,
 }
 
@@ -212,8 +212,8 @@ fn provenance() -> String {
     format!(
         "Command: `pairlift {}`\n\nMachine: {}; git revision {}.\n",
         args.join(" "),
-        crate::eval::report::machine(),
-        crate::eval::report::revision()
+        crate::commands::eval::report::machine(),
+        crate::commands::eval::report::revision()
     )
 }
 
@@ -312,7 +312,7 @@ fn top1(g: &PosePair, db: &Database, q: &Ic, buf: &mut ExplainScratch) -> ((f64,
 /// test set, each method's results per frame, then the report, results.json and stdout.
 pub fn run(a: Args) -> Result<()> {
     if let Some(p) = &a.report {
-        crate::cli::output::check_report("--report", p)?;
+        crate::commands::cli::output::check_report("--report", p)?;
     }
     let t0 = Instant::now();
     let sizes = Sizes::of(&a)?;
@@ -414,7 +414,7 @@ fn prepare(a: &Args, sizes: &Sizes, takes: &[Take], t0: Instant) -> Result<Prepa
         annotations_json(&seqs).as_bytes(),
     )?;
     let kb = KnowledgeBase::new(&seqs)?;
-    let prior = pairlift::default_prior();
+    let prior = crate::default_prior();
     let frames: Vec<_> = seqs.iter().flat_map(|s| &s.frames).collect();
     let (seeds, tried) = seeds(&frames, &prior, sizes.chains);
     if seeds.is_empty() {
@@ -858,19 +858,19 @@ pub struct BenchArgs {
     split: Split,
     /// Samples in the database: close frames of the knowledge-base takes, then Gaussian
     /// perturbations of them (as `lift eval`'s (b)) while more are asked for.
-    #[arg(long, default_value_t = 100_000, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 100_000, value_parser = crate::commands::cli::args::count::<usize>)]
     samples: usize,
     /// Views a sample.
-    #[arg(long, default_value_t = 64, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 64, value_parser = crate::commands::cli::args::count::<usize>)]
     views: usize,
     /// Queries: close frames of the test takes under random realistic views.
-    #[arg(long, default_value_t = 40, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 40, value_parser = crate::commands::cli::args::count::<usize>)]
     queries: usize,
     /// Probes (coarse lists scanned) to try.
-    #[arg(long, value_delimiter = ',', default_value = "4,8,16", value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_delimiter = ',', default_value = "4,8,16", value_parser = crate::commands::cli::args::count::<usize>)]
     probes: Vec<usize>,
     /// Shortlists to try.
-    #[arg(long, value_delimiter = ',', default_value = "64,256,1024", value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, value_delimiter = ',', default_value = "64,256,1024", value_parser = crate::commands::cli::args::count::<usize>)]
     shortlists: Vec<usize>,
     /// Write the markdown table here.
     #[arg(long)]
@@ -879,7 +879,7 @@ pub struct BenchArgs {
 
 pub fn run_bench(a: BenchArgs) -> Result<()> {
     if let Some(p) = &a.report {
-        crate::cli::output::check_report("--report", p)?;
+        crate::commands::cli::output::check_report("--report", p)?;
     }
     let takes = takes(&a.split.data, &a.split.kb_takes, &a.split.test_takes)?;
     let base = close_frames(&takes, &a.split.kb_takes, a.samples);

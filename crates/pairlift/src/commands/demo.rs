@@ -1,9 +1,9 @@
 //! `pairlift demo`: the built-in interaction rendered to 2D clips, one seed from it, a short
 //! sampling run, and a picture of samples beside the annotations that support them (Fig. 11).
 
-use crate::sample::{Report, run_job};
+use crate::commands::sample::{Report, run_job};
+use crate::run::{Job, Start, new_meta};
 use anyhow::{Context, Result, bail};
-use pairlift::run::{Job, Start, new_meta};
 use pairlift_core::PosePair;
 use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::sampler::run::SampleSettings;
@@ -25,10 +25,10 @@ pub struct Args {
     #[arg(long, default_value = "pairlift-demo")]
     out: PathBuf,
     /// Chains.
-    #[arg(long, default_value_t = 2, value_parser = crate::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = 2, value_parser = crate::commands::cli::args::count::<usize>)]
     chains: usize,
     /// Steps a chain.
-    #[arg(long, default_value_t = 2000, value_parser = crate::cli::args::count::<u64>)]
+    #[arg(long, default_value_t = 2000, value_parser = crate::commands::cli::args::count::<u64>)]
     steps: u64,
     /// Random seed.
     #[arg(long, default_value_t = 1)]
@@ -44,7 +44,7 @@ const CLIP_LEN: usize = 30;
 pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
     // A sample run folder is never a demo's place, not even with --force.
-    crate::cli::output::check_dir("--out", &a.out, &[], true)?;
+    crate::commands::cli::output::check_dir("--out", &a.out, &[], true)?;
     if a.out.join("run").exists() {
         if !a.force {
             bail!(
@@ -62,7 +62,7 @@ pub fn run(a: Args) -> Result<()> {
     }
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let frames = pairlift_core::demo::animation(8.0);
-    let seqs = pairlift::demo_annotations(a.seed);
+    let seqs = crate::demo_annotations(a.seed);
     let seed_pair = frames[frames.len() / 2];
     let ann_path = a.out.join("annotations.json");
     write_atomic(&ann_path, annotations_json(&seqs).as_bytes())?;
@@ -117,7 +117,7 @@ pub fn run(a: Args) -> Result<()> {
         Report::default(),
     )?;
     if !outcome.complete {
-        return Err(crate::sample::Interrupted(dir).into());
+        return Err(crate::commands::sample::Interrupted(dir).into());
     }
 
     // The picture: per chain, samples at a third, two thirds and the end, each beside its three

@@ -1,8 +1,8 @@
 //! `pairlift complete --pairs`: 3D pose-pairs with missing joints (a depth sensor's), completed
 //! from the run's samples nearest in D_I3 over the observed joints (paper Fig. 12).
 
+use crate::completion3d::{Candidates, complete};
 use anyhow::{Context, Result, bail};
-use pairlift::completion3d::{Candidates, complete};
 use pairlift_io::json::{posepairs_json, read_posepairs_seen, write_atomic};
 use rayon::prelude::*;
 use serde_json::{Value, json};
