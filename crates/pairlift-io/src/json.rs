@@ -135,7 +135,13 @@ fn point<const D: usize>(v: &Value) -> Result<[f64; D], String> {
 /// 80 MB file of 60,000 annotations).
 pub fn read_annotations(path: &Path) -> Result<Vec<Sequence>, FormatError> {
     let text = read_text(path, "pairlift.annotations2d JSON")?;
-    let mut de = serde_json::Deserializer::from_str(&text);
+    parse_annotations(&text, path)
+}
+
+/// [`read_annotations`] of a file's text already in memory (a worker given the file's bytes);
+/// errors name `path`, where the text came from.
+pub fn parse_annotations(text: &str, path: &Path) -> Result<Vec<Sequence>, FormatError> {
+    let mut de = serde_json::Deserializer::from_str(text);
     let mut top = Top {
         path,
         header: serde_json::Map::new(),

@@ -713,6 +713,10 @@ pub struct RunMeta {
     /// The run and sample a viewer restart began from.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub parent: Option<serde_json::Value>,
+    /// In a shard folder, the chains \[start, end) of the run it holds (a run spread over
+    /// processes; merged into the whole run's folder); absent in a whole run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub shard: Option<[usize; 2]>,
 }
 
 fn format_one() -> u64 {

@@ -49,6 +49,7 @@ pub mod completion3d;
 pub mod explain;
 pub mod reference;
 pub mod run;
+pub mod shard;
 
 pub use pairlift_core as core;
 pub use pairlift_eval as eval;

@@ -13,7 +13,7 @@ use pairlift_core::pose::{Params, Skeleton, fk, gauge_params};
 use pairlift_core::sampler::diagnostics::{bulk_ess, rank_rhat, split_rhat, tail_ess};
 use pairlift_core::sampler::pair::{Checkpoint, Record};
 use pairlift_core::sampler::run::{
-    ChainSummary, Density, Progress, SampleSettings, Session, Sink, SinkError, run,
+    ChainSummary, Density, Progress, SampleSettings, Session, Sink, SinkError, run_chains,
 };
 use pairlift_core::skeleton::{NJ, joint};
 use pairlift_core::view::{SIGMA_V, ViewKde};
@@ -268,6 +268,7 @@ pub fn new_meta(
         jump_pool: Vec::new(),
         warnings: Vec::new(),
         parent: None,
+        shard: None,
     }
 }
 
@@ -338,27 +339,43 @@ pub fn check_new_dir(dir: &Path) -> Result<()> {
     Ok(())
 }
 
-/// Checks a commit against the run's settings: every chain there, all at one step, and the
-/// sample count they imply.
-fn check_commit(dir: &Path, c: &Commit, settings: &SampleSettings) -> Result<()> {
+/// The chains a run folder's run.json says it holds: all of them, or a shard's.
+pub fn chain_range(meta: &RunMeta) -> std::ops::Range<usize> {
+    meta.shard
+        .map_or(0..meta.settings.chains, |[start, end]| start..end)
+}
+
+/// Checks a commit against the run's settings: every chain of `chains` there, all at one step,
+/// and the sample count they imply.
+fn check_commit(
+    dir: &Path,
+    c: &Commit,
+    settings: &SampleSettings,
+    chains: &std::ops::Range<usize>,
+) -> Result<()> {
     let at = || dir.join("checkpoint").join(pairlift_io::run::COMMIT_FILE);
-    if c.chains.len() != settings.chains || c.chains.iter().enumerate().any(|(k, cp)| cp.chain != k)
+    if c.chains.len() != chains.len()
+        || c.chains
+            .iter()
+            .zip(chains.clone())
+            .any(|(cp, k)| cp.chain != k)
     {
         anyhow::bail!(
-            "{}: holds {} chains' checkpoints, run.json asks for chains 0..{}",
+            "{}: holds {} chains' checkpoints, run.json asks for chains {}..{}",
             at().display(),
             c.chains.len(),
-            settings.chains
+            chains.start,
+            chains.end
         );
     }
     let steps = c.chains[0].steps;
-    let rows = settings.chains as u64 * (steps / settings.thin);
+    let rows = chains.len() as u64 * (steps / settings.thin);
     if c.rows != rows {
         anyhow::bail!(
             "{}: counts {} samples, but {} chains at step {steps} with --thin {} make {rows}",
             at().display(),
             c.rows,
-            settings.chains,
+            chains.len(),
             settings.thin
         );
     }
@@ -366,6 +383,7 @@ fn check_commit(dir: &Path, c: &Commit, settings: &SampleSettings) -> Result<()>
 }
 
 /// What a finished (or interrupted) run did.
+#[derive(Debug)]
 pub struct Outcome {
     /// The run folder.
     pub dir: PathBuf,
@@ -391,6 +409,17 @@ pub fn run_job_with(
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<Outcome> {
     let seqs = pairlift_io::json::read_annotations(&job.annotations)?;
+    run_job_on(job, seqs, stop, progress)
+}
+
+/// [`run_job_with`] on annotations already read (a worker handed the file's contents; the job's
+/// `annotations` path names them in run.json and in errors).
+pub fn run_job_on(
+    job: Job,
+    seqs: Vec<pairlift_core::knowledge::Sequence>,
+    stop: &AtomicBool,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<Outcome> {
     let kb = KnowledgeBase::new(&seqs).with_context(|| job.annotations.display().to_string())?;
     drop(seqs);
     let kde = ViewKde::new(kb.views(), SIGMA_V).context("no views")?;
@@ -454,9 +483,10 @@ fn run_loaded<D: Dissimilarity>(
     };
     let akhter = meta.prior.akhter_black.clone();
     let prior = crate::prior_with(akhter.as_deref())?;
+    let range = chain_range(&meta);
     let resume: Option<Vec<Checkpoint>> = match &start {
         Start::Resume(c) => {
-            check_commit(&dir, c, &settings)?;
+            check_commit(&dir, c, &settings, &range)?;
             Some(c.chains.clone())
         }
         _ => None,
@@ -481,7 +511,7 @@ fn run_loaded<D: Dissimilarity>(
     let thetas: Vec<Params> = seeds.iter().map(gauge_params).collect();
     let interrupt_after = interrupt_after_blocks;
     let mut blocks_done = 0u64;
-    let result = run(
+    let result = run_chains(
         &Density {
             prior: &prior,
             likelihood: lik,
@@ -489,6 +519,7 @@ fn run_loaded<D: Dissimilarity>(
         },
         &thetas,
         &settings,
+        range.clone(),
         Session {
             resume: resume.as_deref(),
             sink: &mut sink,
@@ -522,12 +553,18 @@ fn run_loaded<D: Dissimilarity>(
         Status::Interrupted
     };
     let accepted: u64 = summaries.iter().map(|s| s.accepted).sum();
-    let diagnostics = diagnostics(&dir, settings.chains, &seeds, elapsed)?;
-    let warnings = warnings(&summaries, &diagnostics);
+    // A shard's diagnostics and warnings are the merged run's to compute, over every chain.
+    let (diagnostics, warnings) = if sink.meta.shard.is_some() {
+        (None, Vec::new())
+    } else {
+        let d = diagnostics(&dir, settings.chains, &seeds, elapsed)?;
+        let w = warnings(&summaries, &d);
+        (Some(d), w)
+    };
     let m = RunMeta {
         steps_per_s: Some(steps_done as f64 / elapsed.max(1e-9)),
         accepted_per_s: Some(accepted as f64 / elapsed.max(1e-9)),
-        diagnostics: Some(diagnostics),
+        diagnostics,
         jump_pool: summaries.iter().map(|s| s.jump_pool).collect(),
         warnings: warnings.clone(),
         ..sink.meta_with(status, &cps)
@@ -548,6 +585,7 @@ fn run_loaded<D: Dissimilarity>(
 mod tests {
     use super::*;
     use pairlift_core::likelihood::Candidates;
+    use pairlift_core::sampler::run::run;
     use pairlift_core::view::ViewKde;
 
     /// A sink whose disk is full.

@@ -245,6 +245,16 @@ pub enum RunError {
         /// (chain, steps, warm-up steps) of a chain at another moment.
         odd: (usize, u64, u64),
     },
+    /// A shard's chains are not chains of the run.
+    #[error("chains {start}..{end} asked for, the run has chains 0..{chains}")]
+    ChainRange {
+        /// The first chain asked for.
+        start: usize,
+        /// One past the last.
+        end: usize,
+        /// The run's chains.
+        chains: usize,
+    },
     /// (The sink's error is the source: `{:#}` shows it after this.)
     #[error("writing the run")]
     Sink(#[source] SinkError),
@@ -371,6 +381,27 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
     settings: &SampleSettings,
     session: Session<'_>,
 ) -> Result<Vec<ChainSummary>, RunError> {
+    run_chains(density, seeds, settings, 0..settings.chains, session)
+}
+
+/// Runs only chains `chains` of the run `settings` describes (a shard, for runs spread over
+/// processes or machines): each chain's random stream, states and records are exactly those it
+/// has in the whole run, so shards merged step by step, chain by chain, are the whole run.
+pub fn run_chains<L: JointLimits, D: Dissimilarity>(
+    density: &Density<'_, L, D>,
+    seeds: &[Params],
+    settings: &SampleSettings,
+    chains: std::ops::Range<usize>,
+    session: Session<'_>,
+) -> Result<Vec<ChainSummary>, RunError> {
+    if chains.is_empty() || chains.end > settings.chains {
+        return Err(RunError::ChainRange {
+            start: chains.start,
+            end: chains.end,
+            chains: settings.chains,
+        });
+    }
+    let range = chains;
     let &Density {
         prior,
         likelihood,
@@ -407,8 +438,13 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
     // The best-view reference of each seed, once (it does not depend on the chain).
     let jumps = settings.jump.every > 0 && !settings.prior_only;
     let mut references: Vec<Option<(f64, Option<View>)>> = vec![None; seeds.len()];
+    // The seeds this range's chains start from (chain k starts from seed k mod their number).
+    let used = |k: usize| range.clone().any(|c| c % seeds.len() == k);
     if (resume.is_none() && settings.reference == Reference::BestView) || jumps {
         for (k, s) in seeds.iter().enumerate().take(settings.chains) {
+            if !used(k) {
+                continue;
+            }
             references[k] = Some(
                 reference_level(prior, lik, s, m, settings.reference_margin).ok_or_else(|| {
                     RunError::SeedDensityZero {
@@ -425,7 +461,7 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
     let kernels: Vec<Cycle<'_, PairPosterior<'_, L, D>>> = (0..seeds.len())
         .map(|k| {
             let pool = match references[k] {
-                Some((f0, Some(v))) if jumps => lifted_pool(
+                Some((f0, Some(v))) if jumps && used(k) => lifted_pool(
                     prior,
                     likelihood,
                     &PoolSeed {
@@ -457,8 +493,8 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
             odd: (odd.chain, odd.steps, odd.warmup),
         });
     }
-    let mut chains: Vec<Chain<'_, L, D>> = Vec::with_capacity(settings.chains);
-    for index in 0..settings.chains {
+    let mut chains: Vec<Chain<'_, L, D>> = Vec::with_capacity(range.len());
+    for index in range.clone() {
         let seed_index = index % seeds.len();
         let start = &starts[seed_index];
         let (target, state, counts, (steps, warm), rng, log_f0) = match resume {
@@ -544,8 +580,7 @@ pub fn run<L: JointLimits, D: Dissimilarity>(
             log_f0,
         });
     }
-    let total =
-        (settings.warmup.saturating_add(settings.steps)).saturating_mul(settings.chains as u64);
+    let total = (settings.warmup.saturating_add(settings.steps)).saturating_mul(range.len() as u64);
     let seed_of = |i: usize| i % seeds.len();
     loop {
         let (warm, done) = (chains[0].walker.warm, chains[0].walker.steps);

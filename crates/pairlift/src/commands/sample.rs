@@ -344,6 +344,34 @@ pub fn run_cmd(a: Args) -> Result<()> {
             .build_global()
             .context("setting up threads")?;
     }
+    let job = job_of(&a)?;
+    run_job(
+        job,
+        Report {
+            summary: true,
+            progress_every_s: a.progress_every,
+        },
+    )
+    .and_then(|o| {
+        if a.zarr {
+            export_zarr(&o)?;
+        }
+        if o.complete {
+            Ok(())
+        } else {
+            Err(Interrupted(o.dir).into())
+        }
+    })
+}
+
+/// Whether the arguments ask for run.zarr at the end of the session (`--zarr`).
+pub fn wants_zarr(a: &Args) -> bool {
+    a.zarr
+}
+
+/// The job `pairlift sample` runs for these arguments, after every check it makes before any
+/// work (a new run's seeds read and its run.json drafted; a resumed run's read back).
+pub fn job_of(a: &Args) -> Result<Job> {
     let (dir, meta, settings, start, seeds, ann_path) = match &a.resume {
         Some(dir) => {
             let start = continuation(dir)?;
@@ -457,36 +485,20 @@ pub fn run_cmd(a: Args) -> Result<()> {
             (out, meta, settings, Start::New, seeds, ann_abs)
         }
     };
-    run_job(
-        Job {
-            dir,
-            meta,
-            settings,
-            start,
-            seeds,
-            annotations: ann_path,
-            interrupt_after_blocks: a.interrupt_after_blocks,
-        },
-        Report {
-            summary: true,
-            progress_every_s: a.progress_every,
-        },
-    )
-    .and_then(|o| {
-        if a.zarr {
-            export_zarr(&o)?;
-        }
-        if o.complete {
-            Ok(())
-        } else {
-            Err(Interrupted(o.dir).into())
-        }
+    Ok(Job {
+        dir,
+        meta,
+        settings,
+        start,
+        seeds,
+        annotations: ann_path,
+        interrupt_after_blocks: a.interrupt_after_blocks,
     })
 }
 
 /// `--zarr`: the session's run folder as RUN_DIR/run.zarr, from its committed samples (built
 /// beside it and renamed into place; the next session removes it before its first commit).
-fn export_zarr(o: &Outcome) -> Result<()> {
+pub fn export_zarr(o: &Outcome) -> Result<()> {
     if o.samples == 0 {
         eprintln!(
             "{}: no samples committed yet (the run stopped in its warm-up), so no {} was written",
