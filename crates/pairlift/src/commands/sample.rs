@@ -432,9 +432,9 @@ pub fn job_of(a: &Args) -> Result<Job> {
             let out = a.out.clone().expect("clap requires --out");
             let ann = a.annotations.clone().expect("clap requires --annotations");
             let steps = a.steps.unwrap_or(DEFAULT_STEPS);
-            check_new_run(&a, steps, &out, &ann)?;
+            check_new_run(a, steps, &out, &ann)?;
             crate::run::check_new_dir(&out)?;
-            let (mut seeds, seed_src) = load_seeds(&a)?;
+            let (mut seeds, seed_src) = load_seeds(a)?;
             if let Some(p) = &a.skeleton {
                 let sk = pairlift_io::json::read_skeleton(p)?;
                 seeds = seeds
