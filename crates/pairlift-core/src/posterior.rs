@@ -60,8 +60,14 @@ pub struct PairEval {
     pub log_likelihood: f64,
     /// log prior + log L-hat_V, untruncated.
     pub log_posterior: f64,
-    /// sum_i log p(v_i), the view density of the state's views (eq. 5).
+    /// sum_i log p(v_i), the view density of the state's views (eq. 5), summed in view order
+    /// from [`PairEval::view_log_density`].
     pub log_views: f64,
+    /// Each view's log p(v_i), in view order: a view move replaces one term and sums them
+    /// again, so that the state's log target is bit for bit what a fresh evaluation (a resumed
+    /// chain's) gives; an update by difference drifts in the last bits, which the warm-up's
+    /// adaptation then carries into every later step.
+    pub view_log_density: Vec<f64>,
     /// The reference measure's log density: Haar on B's root rotation, and the bone box.
     pub log_reference: f64,
     /// The log density the chain targets (see [`PairPosterior`]).
@@ -135,12 +141,19 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         let same_views = near.is_some_and(|e| {
             e.matches.len() == views.len() && e.matches.iter().zip(views).all(|(m, v)| m.view == *v)
         });
-        let log_views = match near {
-            Some(e) if same_views => e.log_views,
-            _ if self.use_likelihood => views.iter().map(|v| self.kde.log_density(*v)).sum(),
-            _ => 0.0,
+        let view_log_density = match near {
+            Some(e) if same_views => e.view_log_density.clone(),
+            _ if self.use_likelihood => views.iter().map(|v| self.kde.log_density(*v)).collect(),
+            _ => Vec::new(),
         };
-        self.finish(theta, pair, prior, log_likelihood, log_views, matches)
+        self.finish(
+            theta,
+            pair,
+            prior,
+            log_likelihood,
+            view_log_density,
+            matches,
+        )
     }
 
     /// The evaluation after view `i` of the state evaluated as `e` is replaced by `v`: only
@@ -148,7 +161,10 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
     pub fn evaluate_view(&self, theta: &Params, e: &PairEval, i: usize, v: View) -> PairEval {
         let mut matches = e.matches.clone();
         let old = matches[i];
-        let log_views = e.log_views - self.kde.log_density(old.view) + self.kde.log_density(v);
+        let mut view_log_density = e.view_log_density.clone();
+        if let Some(d) = view_log_density.get_mut(i) {
+            *d = self.kde.log_density(v);
+        }
         let log_likelihood = match LocalFrame::of(&e.pair) {
             Ok(frame) if e.prior.log_prior > f64::NEG_INFINITY => {
                 let q = interaction::Query::new(Likelihood::<D>::project(&e.pair, &frame, v));
@@ -157,7 +173,14 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
             }
             _ => f64::NEG_INFINITY,
         };
-        self.finish(theta, e.pair, e.prior, log_likelihood, log_views, matches)
+        self.finish(
+            theta,
+            e.pair,
+            e.prior,
+            log_likelihood,
+            view_log_density,
+            matches,
+        )
     }
 
     fn finish(
@@ -166,9 +189,10 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         pair: PosePair,
         prior: PriorEval,
         log_likelihood: f64,
-        log_views: f64,
+        view_log_density: Vec<f64>,
         matches: Vec<ViewMatch>,
     ) -> PairEval {
+        let log_views: f64 = view_log_density.iter().sum();
         let log_posterior = log_posterior(prior.log_prior, log_likelihood);
         let mut log_reference = log_haar(glam::DVec3::from_slice(
             &theta.0[crate::pose::NP..crate::pose::NP + 3],
@@ -193,6 +217,7 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
             log_likelihood,
             log_posterior,
             log_views,
+            view_log_density,
             log_reference,
             log_target,
             matches,

@@ -635,6 +635,67 @@ mod tests {
         }
     }
 
+    /// The warm-up adapts step sizes from every acceptance probability, so a resumed state
+    /// whose log target differs from the carried one in the last bit changes every later
+    /// sample: this caught the view density updated by difference (now summed afresh).
+    #[test]
+    fn a_run_resumed_in_its_warm_up_is_the_run_in_one_go() {
+        let settings = SampleSettings {
+            chains: 2,
+            steps: 50,
+            warmup: 300,
+            block: 100,
+            views: 2,
+            ..SampleSettings::default()
+        };
+        let mut whole = pairlift_core::sampler::run::VecSink::default();
+        demo_run(&settings, None, &mut whole).unwrap();
+        for cut in [1usize, 2] {
+            // The first `cut` blocks, then a resume from their checkpoints.
+            let mut first = pairlift_core::sampler::run::VecSink::default();
+            let kb = KnowledgeBase::new(&crate::demo_annotations(1)).unwrap();
+            let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
+            let lik = Likelihood::new(&kb, Candidates::Exact);
+            let seed = gauge_params(&pairlift_core::demo::couple(4.0));
+            let stop = AtomicBool::new(false);
+            let mut blocks = 0;
+            run(
+                &Density {
+                    prior: &crate::default_prior(),
+                    likelihood: &lik,
+                    kde: &kde,
+                },
+                &[seed],
+                &settings,
+                Session {
+                    resume: None,
+                    sink: &mut first,
+                    stop: &stop,
+                    progress: &mut |_| {
+                        blocks += 1;
+                        if blocks == cut {
+                            stop.store(true, Ordering::SeqCst);
+                        }
+                    },
+                },
+            )
+            .unwrap();
+            assert_eq!(first.checkpoints[0].warmup, 100 * cut as u64);
+            let mut rest = pairlift_core::sampler::run::VecSink::default();
+            demo_run(&settings, Some(&first.checkpoints), &mut rest).unwrap();
+            for (a, b) in whole.records.iter().zip(&rest.records) {
+                assert_eq!(
+                    (a.log_posterior, a.joints),
+                    (b.log_posterior, b.joints),
+                    "cut after warm-up block {cut}: step {} of chain {} differs",
+                    a.step,
+                    a.chain
+                );
+            }
+            assert_eq!(whole.records.len(), rest.records.len());
+        }
+    }
+
     #[test]
     fn resume_refuses_checkpoints_that_cannot_be_continued_saying_why() {
         let mut sink = pairlift_core::sampler::run::VecSink::default();
