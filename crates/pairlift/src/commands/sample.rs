@@ -219,7 +219,7 @@ impl std::fmt::Display for Interrupted {
 impl std::error::Error for Interrupted {}
 
 /// The pose-pairs of a BVH pair of takes, person A's file then person B's, each one person.
-fn bvh_seed_pairs(
+pub fn bvh_seed_pairs(
     a: &std::path::Path,
     b: &std::path::Path,
     mapping: Option<&crate::commands::cli::mapping::Mapping>,
@@ -362,6 +362,11 @@ pub fn run_cmd(a: Args) -> Result<()> {
             Err(Interrupted(o.dir).into())
         }
     })
+}
+
+/// The threads asked for (`--threads`; `None`: all cores).
+pub fn threads(a: &Args) -> Option<usize> {
+    a.threads
 }
 
 /// Whether the arguments ask for run.zarr at the end of the session (`--zarr`).

@@ -21,7 +21,7 @@ pub struct Args {
     /// The 2D annotations (pairlift.annotations2d).
     #[arg(long)]
     annotations: PathBuf,
-    /// The 3D pose-pairs (pairlift.posepairs3d).
+    /// The 3D pose-pairs (pairlift.posepairs3d, or .npy float [N, 34, 3] as `convert` writes).
     #[arg(long)]
     pairs: PathBuf,
     /// A view PSI,PHI in radians; repeat for several view samples.
@@ -57,9 +57,33 @@ fn finite_or_null(x: f64) -> Value {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    let (lines, zero) = score(&a)?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    for obj in &lines {
+        writeln!(out, "{obj}")?;
+    }
+    out.flush()?;
+    if let Some(e) = zero {
+        bail!("{e}");
+    }
+    Ok(())
+}
+
+/// Every pair's line, in input order, and what to say where some have density zero (their
+/// lines carry "error"; the command fails after printing them all).
+pub fn score(a: &Args) -> Result<(Vec<Value>, Option<String>)> {
     let seqs = pairlift_io::json::read_annotations(&a.annotations)?;
     let kb = KnowledgeBase::new(&seqs).with_context(|| format!("{}", a.annotations.display()))?;
-    let pairs = pairlift_io::json::read_posepairs(&a.pairs)?;
+    let npy = a
+        .pairs
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("npy"));
+    let pairs = if npy {
+        pairlift_io::npy::read_pairs_npy(&a.pairs)?
+    } else {
+        pairlift_io::json::read_posepairs(&a.pairs)?
+    };
     if pairs.is_empty() {
         bail!("{}: no pose-pairs to score", a.pairs.display());
     }
@@ -71,8 +95,7 @@ pub fn run(a: Args) -> Result<()> {
     };
     let lik = Likelihood::new(&kb, cands);
     let prior = crate::prior_with(a.akhter_black.as_deref())?;
-    let stdout = std::io::stdout();
-    let mut out = std::io::BufWriter::new(stdout.lock());
+    let mut lines = Vec::with_capacity(pairs.len());
     let mut matches: Vec<ViewMatch> = Vec::with_capacity(a.views.len());
     let mut zero = Vec::new();
     for (k, pair) in pairs.iter().enumerate() {
@@ -102,15 +125,14 @@ pub fn run(a: Args) -> Result<()> {
                 obj["error"] = json!(format!("density zero: {e}"));
             }
         }
-        writeln!(out, "{obj}")?;
+        lines.push(obj);
     }
-    out.flush()?;
-    if let Some(first) = zero.first() {
-        bail!(
+    let zero = zero.first().map(|first| {
+        format!(
             "{} of {} pairs have density zero (their lines say \"error\"); the first: {first}",
             zero.len(),
             pairs.len()
-        );
-    }
-    Ok(())
+        )
+    });
+    Ok((lines, zero))
 }

@@ -40,6 +40,14 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> Result<()> {
+    let report = lift_to_file(&a)?;
+    println!("{report}");
+    Ok(())
+}
+
+/// Lifts the seed the arguments ask for and writes it to `--out`; returns the report the
+/// command prints (sequence, frame, fit, how many annotations were tried).
+pub fn lift_to_file(a: &Args) -> Result<serde_json::Value> {
     crate::commands::cli::output::check(
         "--out",
         &a.out,
@@ -107,7 +115,6 @@ pub fn run(a: Args) -> Result<()> {
     let report = json!({"sequence": all[k].0, "frame": all[k].1, "reprojection_rms_px": l.reprojection_rms,
         "log_prior": l.prior.log_prior, "n_invalid_joints": l.prior.n_invalid, "penetration": l.prior.penetration,
         "iterations": l.iterations, "tried": picks.len()});
-    println!("{report}");
     eprintln!(
         "{}: seed from sequence {:?} frame {} (reprojection {:.1} px, {} invalid joints, penetration {:.3} m)",
         a.out.display(),
@@ -117,5 +124,5 @@ pub fn run(a: Args) -> Result<()> {
         l.prior.n_invalid,
         l.prior.penetration
     );
-    Ok(())
+    Ok(report)
 }

@@ -1,0 +1,176 @@
+"""The Python package against the command line's own outputs and messages (pytest)."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import pairlift
+from conftest import same_run
+
+DATA = Path(os.environ.get("PAIRLIFT_DATA", Path(__file__).resolve().parents[2] / ".." / "shared" / "data"))
+
+
+def test_annotations_read_as_numpy(demo):
+    ann, seed = demo
+    a = pairlift.load_annotations(ann)
+    assert len(a) == 240 and len(a.sequences) == 8
+    s = a.sequences[0]
+    assert s.points.shape == (30, 2, 17, 2) and s.points.dtype == np.float64
+    assert s.seen.shape == (30, 2, 17) and s.seen.all()
+    assert seed.shape == (34, 3)
+
+
+def test_posetrack_fixture_converts_as_the_cli_does(tmp_path):
+    src = DATA / "posetrack18-mmpose-testdata"
+    files = sorted(src.rglob("*.json")) if src.is_dir() else []
+    if not files:
+        if os.environ.get("PAIRLIFT_REQUIRE_DATA"):
+            pytest.fail(f"{src}: the PoseTrack fixture is required here")
+        pytest.skip(f"skipped: {src} is absent (set PAIRLIFT_DATA)")
+    f = next(p for p in files if "012834" in p.name)
+    a = pairlift.load_annotations(f, tracks=(1, 3))
+    assert len(a) >= 1
+    hidden = ~a.sequences[0].seen
+    assert hidden.any(), "the fixture's hidden ankle reads as hidden"
+    assert np.isnan(a.sequences[0].points[hidden]).all()
+
+
+def test_sample_then_resume_is_bit_identical_to_one_go(demo, tmp_path):
+    ann, seed = demo
+    opts = dict(seeds=seed, chains=2, steps=600, seed=3, views=2, block=100)
+    whole = pairlift.sample(ann, out=tmp_path / "whole", **opts)
+    assert whole.samples.shape == (1200, 34, 3) and whole.samples.dtype == np.float32
+    for view in (whole.samples, whole.chain(1)):
+        assert isinstance(view, np.memmap) and not view.flags.owndata, "a memory map, not a copy"
+    assert np.array_equal(whole.chain(1)[5], whole.samples[11])
+    seen = []
+
+    def stop_after_two(p):
+        seen.append(p)
+        if len(seen) == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt, match="resume="):
+        pairlift.sample(ann, out=tmp_path / "part", progress=stop_after_two, **opts)
+    assert seen[0]["total"] == 2 * (600 + pairlift.open_run(tmp_path / "part").meta["settings"]["warmup"])
+    assert pairlift.open_run(tmp_path / "part").meta["status"] == "interrupted"
+    again = pairlift.sample(resume=tmp_path / "part")
+    same_run(whole.path, again.path)
+    # Extending with resume and steps.
+    longer = pairlift.sample(resume=tmp_path / "part", steps=700)
+    assert len(longer.samples) == 1400
+    t = longer.table
+    assert t["step"][-1] == 700 and set(t) >= {"chain", "accepted", "log_posterior"}
+
+
+def test_ctrl_c_stops_after_the_block_and_leaves_a_resumable_run(demo, tmp_path):
+    """SIGINT from outside (as a terminal's Ctrl-C) reaches Python's own handler."""
+    ann, seed = demo
+    script = f"""
+import pairlift, numpy as np, sys
+seed = pairlift.load_pairs({str(tmp_path / 'seed.json')!r})[0]
+try:
+    pairlift.sample({str(ann)!r}, out={str(tmp_path / 'run')!r}, seeds=seed, chains=1,
+                    steps=2_000_000, views=2, warmup=0,
+                    progress=lambda p: print('block', flush=True))
+except KeyboardInterrupt as e:
+    print('interrupted:', e, flush=True)
+    sys.exit(130)
+"""
+    pairlift.save_pairs(tmp_path / "seed.json", seed)
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "block"
+    p.send_signal(signal.SIGINT)
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode == 130, out
+    assert "is consistent" in out
+    run = pairlift.open_run(tmp_path / "run")
+    assert run.meta["status"] == "interrupted" and len(run.samples) > 0
+
+
+def test_the_gil_is_released_while_sampling(demo, tmp_path):
+    ann, seed = demo
+    ticks = []
+    stop = threading.Event()
+
+    def tick():
+        while not stop.is_set():
+            ticks.append(time.perf_counter())
+            time.sleep(0.01)
+
+    t = threading.Thread(target=tick)
+    t.start()
+    start = time.perf_counter()
+    pairlift.sample(ann, out=tmp_path / "r", seeds=seed, chains=1, steps=3000, views=2)
+    took = time.perf_counter() - start
+    stop.set()
+    t.join()
+    assert took > 0.3, "long enough to tell"
+    assert len(ticks) > 0.5 * took / 0.01, "the Python thread ran while the run sampled"
+
+
+def test_errors_carry_the_command_lines_messages(demo, tmp_path):
+    ann, seed = demo
+    with pytest.raises(pairlift.PairliftError, match=r"invalid value '0' for '--chains"):
+        pairlift.sample(ann, out=tmp_path / "a", seeds=seed, chains=0)
+    with pytest.raises(pairlift.PairliftError, match=r"no such file"):
+        pairlift.sample(tmp_path / "missing.json", out=tmp_path / "a", seeds=seed)
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"format": "pairlift.annotations2d", "version": 1, "sequences": [{"name": "x", "frames": [{"frame": 0, "persons": [[[0, "12"]]]}]}]}')
+    with pytest.raises(pairlift.PairliftError, match=r"bad.json"):
+        pairlift.load_annotations(bad)
+    nan = seed.copy()
+    nan[3, 1] = np.nan
+    with pytest.raises(pairlift.PairliftError, match=r"joint 3: a coordinate that is not a finite number"):
+        pairlift.save_pairs(tmp_path / "nan.json", nan)
+    assert not (tmp_path / "nan.json").exists(), "nothing half-written"
+    with pytest.raises(pairlift.PairliftError, match=r"unexpected argument '--no-such-option'"):
+        pairlift.sample(ann, out=tmp_path / "a", seeds=seed, no_such_option=1)
+
+
+def test_score_equals_the_cli(demo, tmp_path):
+    ann, seed = demo
+    pairs = np.stack([seed, seed + [0.0, 0.01, 0.0]])
+    got = pairlift.score(ann, pairs, [(0.1, 1.5), (-2.0, 1.4)], exact=True)
+    pairlift.save_pairs(tmp_path / "p.json", pairs)
+    cli = shutil.which("pairlift") or str(Path(__file__).resolve().parents[2] / "target" / "release" / "pairlift")
+    if not Path(cli).exists():
+        pytest.skip(f"skipped: no pairlift binary at {cli} to compare with")
+    out = subprocess.run([cli, "score", "--annotations", str(ann), "--pairs", str(tmp_path / "p.json"),
+                          "--view", "0.1,1.5", "--view=-2.0,1.4", "--exact"],
+                         capture_output=True, text=True, check=True).stdout
+    assert got == [json.loads(line) for line in out.splitlines()]
+
+
+def test_seed_lift_and_convert(demo, tmp_path):
+    ann, _ = demo
+    seed, report = pairlift.lift_seed(ann, best=4)
+    assert seed.shape == (34, 3) and report["tried"] == 4
+    pairlift.save_pairs(tmp_path / "s.json", seed)
+    pairlift.convert(tmp_path / "s.json", tmp_path / "s.npy")
+    assert np.allclose(np.load(tmp_path / "s.npy")[0], seed, atol=1e-6)
+    with pytest.raises(pairlift.PairliftError, match="exists"):
+        pairlift.convert(tmp_path / "s.json", tmp_path / "s.npy")
+
+
+def test_arviz_reads_a_run(demo, tmp_path):
+    az = pytest.importorskip("arviz")
+    ann, seed = demo
+    run = pairlift.sample(ann, out=tmp_path / "r", seeds=seed, chains=2, steps=300, views=2)
+    idata = run.to_arviz()
+    j = idata.posterior["joints"]
+    assert j.shape == (2, 300, 34, 3)
+    assert np.array_equal(j.values[1], run.chain(1))
+    s = az.summary(idata, var_names=["root_distance"])
+    assert np.isfinite(s["r_hat"]).all()
