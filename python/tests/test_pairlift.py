@@ -139,15 +139,37 @@ def test_errors_carry_the_command_lines_messages(demo, tmp_path):
         pairlift.sample(ann, out=tmp_path / "a", seeds=seed, no_such_option=1)
 
 
+def cli_binary() -> str:
+    """The pairlift command line to compare with (on PATH, or this checkout's release build)."""
+    cli = shutil.which("pairlift") or str(Path(__file__).resolve().parents[2] / "target" / "release" / "pairlift")
+    if not Path(cli).exists():
+        if os.environ.get("PAIRLIFT_REQUIRE_DATA"):
+            pytest.fail(f"no pairlift binary at {cli} (cargo build --release)")
+        pytest.skip(f"skipped: no pairlift binary at {cli} to compare with")
+    return cli
+
+
+def test_a_refusal_is_word_for_word_the_cli(demo, tmp_path):
+    ann, seed = demo
+    pairlift.save_pairs(tmp_path / "seed.json", seed)
+    pairlift.sample(ann, out=tmp_path / "run", seeds=tmp_path / "seed.json", chains=1, steps=5, warmup=0)
+    for words in (["--chains", "2"], ["--thin", "9"]):
+        r = subprocess.run([cli_binary(), "sample", "--annotations", str(ann), "--seeds", str(tmp_path / "seed.json"),
+                            "--out", str(tmp_path / "run"), "--steps", "5", *words], capture_output=True, text=True)
+        assert r.returncode == 2
+        said = r.stderr.strip().removeprefix("error: ")
+        kw = {words[0][2:]: int(words[1])}
+        with pytest.raises(pairlift.PairliftError) as e:
+            pairlift.sample(ann, out=tmp_path / "run", seeds=tmp_path / "seed.json", steps=5, **kw)
+        assert str(e.value) == said
+
+
 def test_score_equals_the_cli(demo, tmp_path):
     ann, seed = demo
     pairs = np.stack([seed, seed + [0.0, 0.01, 0.0]])
     got = pairlift.score(ann, pairs, [(0.1, 1.5), (-2.0, 1.4)], exact=True)
     pairlift.save_pairs(tmp_path / "p.json", pairs)
-    cli = shutil.which("pairlift") or str(Path(__file__).resolve().parents[2] / "target" / "release" / "pairlift")
-    if not Path(cli).exists():
-        pytest.skip(f"skipped: no pairlift binary at {cli} to compare with")
-    out = subprocess.run([cli, "score", "--annotations", str(ann), "--pairs", str(tmp_path / "p.json"),
+    out = subprocess.run([cli_binary(), "score", "--annotations", str(ann), "--pairs", str(tmp_path / "p.json"),
                           "--view", "0.1,1.5", "--view=-2.0,1.4", "--exact"],
                          capture_output=True, text=True, check=True).stdout
     assert got == [json.loads(line) for line in out.splitlines()]
@@ -165,7 +187,7 @@ def test_seed_lift_and_convert(demo, tmp_path):
 
 
 def test_arviz_reads_a_run(demo, tmp_path):
-    az = pytest.importorskip("arviz")
+    az = pytest.importorskip("arviz", reason="skipped: ArviZ is not installed (pip install 'pairlift[arviz]')")
     ann, seed = demo
     run = pairlift.sample(ann, out=tmp_path / "r", seeds=seed, chains=2, steps=300, views=2)
     idata = run.to_arviz()
@@ -174,3 +196,15 @@ def test_arviz_reads_a_run(demo, tmp_path):
     assert np.array_equal(j.values[1], run.chain(1))
     s = az.summary(idata, var_names=["root_distance"])
     assert np.isfinite(s["r_hat"]).all()
+
+
+def test_the_readme_script_runs(tmp_path):
+    """The README's Python script, as a user copies it: samples, ArviZ, a trace plot."""
+    pytest.importorskip("arviz", reason="skipped: ArviZ is not installed (pip install 'pairlift[arviz]')")
+    pytest.importorskip("matplotlib", reason="skipped: matplotlib is not installed")
+    readme = (Path(__file__).resolve().parents[2] / "README.md").read_text()
+    script = readme.split("## Python", 1)[1].split("```python\n", 1)[1].split("```", 1)[0]
+    (tmp_path / "trace.py").write_text(script)
+    r = subprocess.run([sys.executable, "trace.py"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert "root_distance" in r.stdout and (tmp_path / "demo" / "trace.png").stat().st_size > 10_000

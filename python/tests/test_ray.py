@@ -22,7 +22,10 @@ import pairlift
 # Ray picks the machine's routable address even when asked for 127.0.0.1; in its single-node
 # mode (what it uses on macOS and Windows) every part of the cluster is on loopback.
 os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
-ray = pytest.importorskip("ray")
+if os.environ.get("PAIRLIFT_REQUIRE_RAY"):
+    import ray  # CI: Ray must be there
+else:
+    ray = pytest.importorskip("ray", reason="skipped: Ray is not installed (pip install 'pairlift[ray]')")
 import pairlift.ray as pray  # noqa: E402
 from conftest import same_run  # noqa: E402
 
