@@ -213,15 +213,10 @@ def load_seed(
         return pairs[index]
     if bvh is None or frame is None:
         raise PairliftError("give bvh=(A.bvh, B.bvh) with frame=F, or posepairs=FILE")
-    with tempfile.TemporaryDirectory(prefix="pairlift-") as tmp:
-        out = Path(tmp) / "pairs.npy"
-        convert(list(bvh), out, mapping=mapping)
-        pairs = np.load(out)
-    if not 0 <= frame < len(pairs):
-        raise PairliftError(
-            f"{bvh[0]}: frame {frame} asked for, the takes have {len(pairs)} frames"
-        )
-    return pairs[frame].astype(np.float64)
+    data, n = _native.read_bvh_pairs(os.fspath(bvh[0]), os.fspath(bvh[1]), mapping)
+    if not 0 <= frame < n:
+        raise PairliftError(f"{bvh[0]}: frame {frame} asked for, the takes have {n} frames")
+    return _pairs_array(data, n)[frame].copy()
 
 
 def lift_seed(
@@ -286,9 +281,12 @@ class Run:
     def table(self) -> dict[str, np.ndarray]:
         """samples.csv as columns: chain, step, accepted, log_prior, log_likelihood,
         log_posterior (one row a sample, in samples.npy's order)."""
-        t = np.genfromtxt(self.path / "samples.csv", delimiter=",", names=True, dtype=None, encoding="ascii")
-        t = np.atleast_1d(t)
-        return {name: np.asarray(t[name]) for name in t.dtype.names}
+        path = self.path / "samples.csv"
+        with open(path) as f:
+            names = f.readline().strip().split(",")
+        t = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2).reshape(-1, len(names))
+        ints = {"chain", "step", "accepted"}
+        return {n: t[:, k].astype(np.int64) if n in ints else t[:, k] for k, n in enumerate(names)}
 
     def write_zarr(self) -> Path:
         """Writes RUN/run.zarr from the committed samples (as ``sample --zarr``): the store
@@ -345,9 +343,9 @@ def sample(
     continues an interrupted run (with ``steps`` it extends a finished one).
 
     The GIL is released while it samples; ``progress(dict(steps=, total=, accepted=))`` is
-    called after each block. Ctrl-C (or an exception from ``progress``) stops the run after
-    its block and raises KeyboardInterrupt: the folder is consistent and ``resume`` continues
-    it, bit-identically.
+    called after each block. Ctrl-C stops the run after its block and raises
+    KeyboardInterrupt (an exception raised by ``progress`` stops it the same way and is
+    raised): the folder is consistent and ``resume`` continues it, bit-identically.
     """
     with tempfile.TemporaryDirectory(prefix="pairlift-") as tmp:
         words = _sample_words(annotations, out, seeds, bvh, frame, chains, steps, seed,

@@ -128,6 +128,27 @@ fn read_pairs<'py>(py: Python<'py>, path: PathBuf) -> PyResult<(Bound<'py, PyByt
     Ok((pairs_bytes(py, &pairs), pairs.len()))
 }
 
+/// The pose-pairs of a BVH pair of takes (person A's file, person B's), read as `pairlift
+/// sample --bvh` reads them (`mapping` as its `--mapping`; default: by the files' joint names):
+/// [N, 34, 3] f64 bytes, metres.
+#[pyfunction]
+#[pyo3(signature = (a, b, mapping=None))]
+fn read_bvh_pairs<'py>(
+    py: Python<'py>,
+    a: PathBuf,
+    b: PathBuf,
+    mapping: Option<&str>,
+) -> PyResult<(Bound<'py, PyBytes>, usize)> {
+    let m = mapping
+        .map(pairlift::commands::cli::mapping::parse)
+        .transpose()
+        .map_err(|e| PairliftError::new_err(format!("mapping: {e}")))?;
+    let pairs = py
+        .detach(|| sample_cmd::bvh_seed_pairs(&a, &b, m.as_ref()))
+        .map_err(err)?;
+    Ok((pairs_bytes(py, &pairs), pairs.len()))
+}
+
 /// Pose-pairs from [N, 34, 3] f64 little-endian bytes; refuses what is not finite.
 fn pairs_of(data: &[u8]) -> anyhow::Result<Vec<PosePair>> {
     let row = NJ2 * 3 * 8;
@@ -477,6 +498,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(version, m)?)?;
     m.add_function(wrap_pyfunction!(read_annotations, m)?)?;
     m.add_function(wrap_pyfunction!(read_pairs, m)?)?;
+    m.add_function(wrap_pyfunction!(read_bvh_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(write_pairs, m)?)?;
     m.add_function(wrap_pyfunction!(command, m)?)?;
     m.add_function(wrap_pyfunction!(sample, m)?)?;

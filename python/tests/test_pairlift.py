@@ -208,3 +208,17 @@ def test_the_readme_script_runs(tmp_path):
     r = subprocess.run([sys.executable, "trace.py"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert "root_distance" in r.stdout and (tmp_path / "demo" / "trace.png").stat().st_size > 10_000
+
+
+def test_a_seed_from_the_salsa_takes_as_sample_reads_them(tmp_path):
+    takes = DATA / "cmu-salsa"
+    a, b = takes / "60" / "60_01_scaled.bvh", takes / "61" / "61_01_scaled.bvh"
+    if not a.exists():
+        if os.environ.get("PAIRLIFT_REQUIRE_DATA"):
+            pytest.fail(f"{a}: the salsa takes are required here")
+        pytest.skip(f"skipped: {a} is absent (set PAIRLIFT_DATA)")
+    seed = pairlift.load_seed(bvh=(a, b), frame=1200)  # the mapping found from the joint names
+    pairlift.convert([a, b], tmp_path / "take.npy", mapping="salsa")
+    assert np.allclose(seed, np.load(tmp_path / "take.npy")[1200], atol=1e-6)
+    with pytest.raises(pairlift.PairliftError, match="frame 99999 asked for"):
+        pairlift.load_seed(bvh=(a, b), frame=99999)

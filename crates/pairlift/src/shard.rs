@@ -85,6 +85,15 @@ pub fn run_shard(
                     chains[1]
                 );
             }
+            let at = c.chains.first().map_or(0, |cp| cp.steps);
+            if at > meta.settings.steps {
+                bail!(
+                    "{}: the shard is at step {at} a chain, beyond the {} asked for (a shard is \
+                     extended, never cut back: ask for {at} steps or more)",
+                    dir.display(),
+                    meta.settings.steps
+                );
+            }
             Start::Resume(c)
         }
         Found::Nothing | Found::Uncommitted => Start::New,
@@ -497,6 +506,26 @@ mod tests {
         );
         assert!(format!("{:#}", e.unwrap_err()).contains("in another shard too"));
         assert!(merge(&parts, &merged, vec![], None).is_err());
+        // A shard is extended, never cut back.
+        let shorter = RunMeta {
+            settings: SampleSettings {
+                steps: 6,
+                ..meta.settings.clone()
+            },
+            ..meta.clone()
+        };
+        let e = run_shard(
+            shard_meta(&shorter, 0..1).unwrap(),
+            &parts[0],
+            None,
+            &stop,
+            &mut |_| {},
+        );
+        assert!(
+            e.unwrap_err()
+                .to_string()
+                .contains("beyond the 6 asked for")
+        );
         // A shard folder of another run is not continued.
         let other = shard_meta(
             &RunMeta {
