@@ -222,3 +222,14 @@ def test_a_seed_from_the_salsa_takes_as_sample_reads_them(tmp_path):
     assert np.allclose(seed, np.load(tmp_path / "take.npy")[1200], atol=1e-6)
     with pytest.raises(pairlift.PairliftError, match="frame 99999 asked for"):
         pairlift.load_seed(bvh=(a, b), frame=99999)
+
+
+def test_lift_by_retrieval_equals_the_cli(demo, tmp_path):
+    ann, seed = demo
+    run = pairlift.sample(ann, out=tmp_path / "run", seeds=seed, chains=2, steps=200, views=2, warmup=0)
+    got = pairlift.lift(run.path, ann, tmp_path / "py.json", views=16)
+    assert got.shape == (240, 34, 3)
+    r = subprocess.run([cli_binary(), "lift", "--run", str(run.path), "--annotations", str(ann),
+                        "--out", str(tmp_path / "cli.json"), "--views", "16"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "py.json").read_bytes() == (tmp_path / "cli.json").read_bytes()
