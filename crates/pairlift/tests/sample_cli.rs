@@ -601,3 +601,65 @@ fn a_run_says_when_its_samples_are_not_to_be_trusted() {
     );
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// A run cut in its warm-up and resumed is the run made in one go, byte for byte (the demo's
+/// annotations; the warm-up's adaptation carries any last-bit difference of the resumed state
+/// into every later sample: before the view density was summed afresh, this failed).
+#[test]
+fn a_run_resumed_in_its_warm_up_equals_the_run_in_one_go() {
+    let dir = tmp("warm-resume");
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let ann = dir.join("annotations.json");
+    std::fs::write(
+        &ann,
+        pairlift::io::json::annotations_json(&pairlift::demo_annotations(1)),
+    )
+    .unwrap();
+    let seeds = dir.join("seed.json");
+    std::fs::write(
+        &seeds,
+        pairlift::io::json::posepairs_json(&[pairlift::core::demo::couple(4.0)]),
+    )
+    .unwrap();
+    let run = |out: &Path, extra: &[&str]| {
+        bin()
+            .args(["sample", "--annotations", ann.to_str().unwrap()])
+            .args([
+                "--seeds",
+                seeds.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ])
+            .args([
+                "--chains", "2", "--steps", "300", "--seed", "3", "--views", "2",
+            ])
+            .args(["--warmup", "500", "--block", "100"])
+            .args(extra)
+            .output()
+            .unwrap()
+    };
+    let (whole, cut) = (dir.join("whole"), dir.join("cut"));
+    assert!(run(&whole, &[]).status.success());
+    for blocks in ["2", "4"] {
+        let _ = std::fs::remove_dir_all(&cut);
+        let o = run(&cut, &["--interrupt-after-blocks", blocks]);
+        assert_eq!(
+            o.status.code(),
+            INTERRUPTED,
+            "{}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let o = bin()
+            .args(["sample", "--resume", cut.to_str().unwrap()])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert_eq!(
+            files(&whole),
+            files(&cut),
+            "cut after warm-up block {blocks}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
