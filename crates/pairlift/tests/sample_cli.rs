@@ -655,10 +655,10 @@ fn a_run_resumed_in_its_warm_up_equals_the_run_in_one_go() {
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        assert_eq!(
-            files(&whole),
-            files(&cut),
-            "cut after warm-up block {blocks}"
+        // Not assert_eq: a failure would print both folders' bytes.
+        assert!(
+            files(&whole) == files(&cut),
+            "cut after warm-up block {blocks}: the resumed run differs from the one made in one go"
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
