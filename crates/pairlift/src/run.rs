@@ -603,11 +603,22 @@ mod tests {
         resume: Option<&[Checkpoint]>,
         sink: &mut dyn Sink,
     ) -> std::result::Result<Vec<ChainSummary>, pairlift_core::sampler::run::RunError> {
+        demo_run_until(settings, resume, sink, None)
+    }
+
+    /// [`demo_run`], stopped as Ctrl-C would stop it after `blocks` blocks where given.
+    fn demo_run_until(
+        settings: &SampleSettings,
+        resume: Option<&[Checkpoint]>,
+        sink: &mut dyn Sink,
+        blocks: Option<usize>,
+    ) -> std::result::Result<Vec<ChainSummary>, pairlift_core::sampler::run::RunError> {
         let kb = KnowledgeBase::new(&crate::demo_annotations(1)).unwrap();
         let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
         let lik = Likelihood::new(&kb, Candidates::Exact);
         let seed = gauge_params(&pairlift_core::demo::couple(4.0));
         let stop = AtomicBool::new(false);
+        let mut done = 0;
         run(
             &Density {
                 prior: &crate::default_prior(),
@@ -620,7 +631,12 @@ mod tests {
                 resume,
                 sink,
                 stop: &stop,
-                progress: &mut |_| {},
+                progress: &mut |_| {
+                    done += 1;
+                    if Some(done) == blocks {
+                        stop.store(true, Ordering::SeqCst);
+                    }
+                },
             },
         )
     }
@@ -653,33 +669,7 @@ mod tests {
         for cut in [1usize, 2] {
             // The first `cut` blocks, then a resume from their checkpoints.
             let mut first = pairlift_core::sampler::run::VecSink::default();
-            let kb = KnowledgeBase::new(&crate::demo_annotations(1)).unwrap();
-            let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
-            let lik = Likelihood::new(&kb, Candidates::Exact);
-            let seed = gauge_params(&pairlift_core::demo::couple(4.0));
-            let stop = AtomicBool::new(false);
-            let mut blocks = 0;
-            run(
-                &Density {
-                    prior: &crate::default_prior(),
-                    likelihood: &lik,
-                    kde: &kde,
-                },
-                &[seed],
-                &settings,
-                Session {
-                    resume: None,
-                    sink: &mut first,
-                    stop: &stop,
-                    progress: &mut |_| {
-                        blocks += 1;
-                        if blocks == cut {
-                            stop.store(true, Ordering::SeqCst);
-                        }
-                    },
-                },
-            )
-            .unwrap();
+            demo_run_until(&settings, None, &mut first, Some(cut)).unwrap();
             assert_eq!(first.checkpoints[0].warmup, 100 * cut as u64);
             let mut rest = pairlift_core::sampler::run::VecSink::default();
             demo_run(&settings, Some(&first.checkpoints), &mut rest).unwrap();
