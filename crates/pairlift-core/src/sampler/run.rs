@@ -461,7 +461,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
     let kernels: Vec<Cycle<'_, PairPosterior<'_, L, D>>> = (0..seeds.len())
         .map(|k| {
             let pool = match references[k] {
-                Some((f0, Some(v))) if jumps && used(k) => lifted_pool(
+                Some((f0, Some(v))) if jumps => lifted_pool(
                     prior,
                     likelihood,
                     &PoolSeed {
