@@ -42,6 +42,17 @@ def _run_shard(meta: str, start: int, end: int, folder: str, annotations: bytes,
     return _native.run_shard(meta, start, end, folder, annotations, threads)
 
 
+def _committed(dirs: list[Path]) -> int:
+    """Samples the shards have committed so far (their run.json, read as they run)."""
+    total = 0
+    for d in dirs:
+        try:
+            total += int(json.loads((d / "run.json").read_text())["samples"])
+        except (OSError, ValueError, KeyError):
+            pass  # not started yet, or run.json being replaced this instant
+    return total
+
+
 def shard_dirs(out: PathLike, shards: list[tuple[int, int]]) -> list[Path]:
     """Where the shards of the run ``out`` are written: ``OUT.shards/chains-A-B``."""
     base = Path(os.fspath(out) + ".shards")
@@ -64,6 +75,7 @@ def sample(
     max_retries: int = 3,
     keep_shards: bool = False,
     progress: Callable[[dict[str, Any]], Any] | None = None,
+    progress_every: float = 5.0,
     zarr: bool = False,
     **options: Any,
 ) -> Run:
@@ -71,9 +83,10 @@ def sample(
 
     ``shards`` tasks (default one a chain) of ``threads_per_shard`` rayon threads each (one
     CPU a task in Ray's accounting, so workers do not fight over cores). The annotation file is
-    put in Ray's object store once and shared by every task. ``progress(dict(shards=,
-    done=, elapsed_s=))`` is called as shards finish. The shards are removed after the merge
-    unless ``keep_shards``.
+    put in Ray's object store once and shared by every task. ``progress(dict(shards=, done=,
+    samples=, samples_total=, elapsed_s=))`` is called as shards finish and every
+    ``progress_every`` seconds (``samples``: what the shards have committed). The shards are
+    removed after the merge unless ``keep_shards``.
     """
     import ray
 
@@ -99,14 +112,15 @@ def sample(
     done = 0
     try:
         while pending:
-            ready, _ = ray.wait(list(pending), num_returns=1)
+            ready, _ = ray.wait(list(pending), num_returns=1, timeout=progress_every)
             for r in ready:
                 ray.get(r)  # raises the shard's PairliftError, or Ray's task error
                 pending.pop(r)
                 done += 1
-                if progress is not None:
-                    progress({"shards": len(dirs), "done": done,
-                              "elapsed_s": time.perf_counter() - started})
+            if progress is not None:
+                progress({"shards": len(dirs), "done": done, "samples": _committed(dirs),
+                          "samples_total": n * (int(m["settings"]["steps"]) // int(m["settings"]["thin"])),
+                          "elapsed_s": time.perf_counter() - started})
     except BaseException:
         for r in pending:
             ray.cancel(r)

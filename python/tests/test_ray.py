@@ -72,7 +72,8 @@ def test_ray_run_is_the_single_process_run(cluster, demo, tmp_path):
     finally:
         ray.put = real_put
     assert puts == [os.path.getsize(ann)], f"the annotations go to the object store once: {puts}"
-    assert [d["done"] for d in done] == [1, 2, 3]
+    assert [d["done"] for d in done][-1] == 3 and done[-1]["samples"] == done[-1]["samples_total"] == 900
+    assert all(a["samples"] <= b["samples"] for a, b in zip(done, done[1:])), "progress only grows"
     same_run(one.path, run.path)
     assert not (tmp_path / "ray.shards").exists(), "the shards are removed after the merge"
     assert run.meta["command"][0].endswith("python") or "python" in run.meta["command"][0]
@@ -101,7 +102,10 @@ def test_a_killed_worker_is_retried_from_its_checkpoint(cluster, demo, tmp_path)
 
     t = threading.Thread(target=killer)
     t.start()
-    run = pray.sample(ann, out=tmp_path / "ray", keep_shards=True, **opts)
+    seen = []
+    run = pray.sample(ann, out=tmp_path / "ray", keep_shards=True, progress=seen.append,
+                      progress_every=0.5, **opts)
+    assert any(0 < d["samples"] < seen[-1]["samples"] for d in seen), "reports as shards go"
     t.join()
     assert killed, "the worker was killed mid-run"
     attempts = (shards / "chains-0001-0002.attempts").read_text().split()
