@@ -650,11 +650,8 @@ fn a_run_resumed_in_its_warm_up_equals_the_run_in_one_go() {
             "{}",
             String::from_utf8_lossy(&o.stderr)
         );
-        let o = bin()
-            .args(["sample", "--resume", cut.to_str().unwrap()])
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let (code, err) = resume_with(&cut, &[]);
+        assert_eq!(code, Some(0), "{err}");
         // Not assert_eq: a failure would print both folders' bytes.
         assert!(
             files(&whole) == files(&cut),
