@@ -686,6 +686,137 @@ mod tests {
         }
     }
 
+    /// The demo's jump pool as the run builds it for `settings` (the seed is entry 0), as pairs.
+    fn demo_pool(settings: &SampleSettings) -> Vec<PosePair> {
+        use pairlift_core::sampler::jump::{PoolSeed, PoolSize, lifted_pool};
+        let kb = KnowledgeBase::new(&crate::demo_annotations(1)).unwrap();
+        let lik = Likelihood::new(&kb, Candidates::Exact);
+        let seed = gauge_params(&pairlift_core::demo::couple(4.0));
+        let prior = crate::default_prior();
+        let (f0, v) = pairlift_core::posterior::reference_level(
+            &prior,
+            Some(&lik),
+            &seed,
+            settings.views,
+            settings.reference_margin,
+        )
+        .unwrap();
+        let (chart, start) = pairlift_core::pose::Chart::start(&seed);
+        let pool = lifted_pool(
+            &prior,
+            &lik,
+            &PoolSeed {
+                skeleton: &Skeleton::of(&seed),
+                chart: &chart,
+                theta: start,
+                view: v.unwrap(),
+            },
+            &PoolSize {
+                lifts: settings.jump.pool,
+                views: settings.views,
+                floor: f0 - settings.c.ln(),
+            },
+        );
+        pool.iter()
+            .map(|e| fk(&chart.to_params(&e.theta)))
+            .collect()
+    }
+
+    fn distance(a: &[[f32; 3]], b: &PosePair) -> f64 {
+        a.iter()
+            .zip(&b.0)
+            .map(|(p, q)| (glam::DVec3::new(p[0].into(), p[1].into(), p[2].into()) - *q).length())
+            .sum::<f64>()
+            / a.len() as f64
+    }
+
+    #[test]
+    fn lifted_starts_put_chain_c_at_pool_entry_c_and_resume_bit_identically() {
+        let mut settings = SampleSettings {
+            chains: 4,
+            steps: 20,
+            warmup: 0,
+            block: 10,
+            views: 2,
+            ..SampleSettings::default()
+        };
+        settings.jump.lifted_starts = true;
+        settings.jump.pool = 12;
+        let pool = demo_pool(&settings);
+        assert!(pool.len() >= settings.chains, "{} pool entries", pool.len());
+        let mut whole = pairlift_core::sampler::run::VecSink::default();
+        let summaries = demo_run(&settings, None, &mut whole).unwrap();
+        assert_eq!(summaries[1].jump_pool, pool.len());
+        // After one step each chain is still nearest the entry it started at (entry 0: the seed).
+        for c in 0..settings.chains {
+            let first = whole.records.iter().find(|r| r.chain == c).unwrap();
+            let d: Vec<f64> = pool.iter().map(|p| distance(&first.joints, p)).collect();
+            let nearest = (0..d.len()).min_by(|&a, &b| d[a].total_cmp(&d[b])).unwrap();
+            assert_eq!(nearest, c, "chain {c}: distances to the pool {d:?}");
+        }
+        // Stopped after one block and resumed: the same records.
+        let mut first = pairlift_core::sampler::run::VecSink::default();
+        demo_run_until(&settings, None, &mut first, Some(1)).unwrap();
+        let mut rest = pairlift_core::sampler::run::VecSink::default();
+        demo_run(&settings, Some(&first.checkpoints), &mut rest).unwrap();
+        let tail = &whole.records[first.records.len()..];
+        assert_eq!(tail.len(), rest.records.len());
+        for (a, b) in tail.iter().zip(&rest.records) {
+            assert_eq!((a.log_posterior, a.joints), (b.log_posterior, b.joints));
+        }
+    }
+
+    #[test]
+    fn a_refined_seed_raises_the_reference_level_and_keeps_the_skeleton() {
+        let plain = SampleSettings {
+            chains: 2,
+            steps: 10,
+            warmup: 0,
+            views: 2,
+            ..SampleSettings::default()
+        };
+        let refined = SampleSettings {
+            refine_seed: 3000,
+            ..plain.clone()
+        };
+        let (mut a, mut b) = (
+            pairlift_core::sampler::run::VecSink::default(),
+            pairlift_core::sampler::run::VecSink::default(),
+        );
+        let sa = demo_run(&plain, None, &mut a).unwrap();
+        let sb = demo_run(&refined, None, &mut b).unwrap();
+        assert!(
+            sb[0].log_f0 > sa[0].log_f0,
+            "log f0 {} refined, {} not",
+            sb[0].log_f0,
+            sa[0].log_f0
+        );
+        let seed = pairlift_core::demo::couple(4.0);
+        let bones = |j: &[[f32; 3]]| -> Vec<f64> {
+            (0..2)
+                .flat_map(|p| {
+                    (1..NJ).map(move |c| {
+                        let (x, y) = (
+                            j[p * NJ + c],
+                            j[p * NJ + pairlift_core::skeleton::parent(c)],
+                        );
+                        ((x[0] - y[0]).powi(2) + (x[1] - y[1]).powi(2) + (x[2] - y[2]).powi(2))
+                            .sqrt() as f64
+                    })
+                })
+                .collect()
+        };
+        let want: Vec<f64> = {
+            let j: Vec<[f32; 3]> = seed.0.iter().map(|p| p.as_vec3().to_array()).collect();
+            bones(&j)
+        };
+        for r in &b.records {
+            for (x, y) in bones(&r.joints).iter().zip(&want) {
+                assert!((x - y).abs() < 1e-5, "bone {x} against the seed's {y}");
+            }
+        }
+    }
+
     #[test]
     fn resume_refuses_checkpoints_that_cannot_be_continued_saying_why() {
         let mut sink = pairlift_core::sampler::run::VecSink::default();

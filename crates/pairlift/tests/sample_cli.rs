@@ -422,6 +422,9 @@ fn every_move_type_runs_reports_and_is_deterministic_across_threads() {
         "7",
         "--jump-pool",
         "8",
+        "--lifted-starts",
+        "--refine-seed",
+        "300",
         "--threads",
     ];
     let (one, two) = (tmp("moves1"), tmp("moves2"));
@@ -451,6 +454,8 @@ fn every_move_type_runs_reports_and_is_deterministic_across_threads() {
         "{}",
         run["jump_pool"]
     );
+    assert_eq!(run["settings"]["jump"]["lifted_starts"], true);
+    assert_eq!(run["settings"]["refine_seed"], 300);
     for d in [&one, &two] {
         let _ = std::fs::remove_dir_all(d);
     }

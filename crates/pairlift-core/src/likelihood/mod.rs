@@ -643,16 +643,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         let mut scored = 0;
         let full = interaction::Query::new(q.clone());
         let mut score = |k: usize| {
-            let d = match entries[k].mask {
-                Some(mi) => {
-                    self.mask_scale[mi]
-                        * self.dissim.dissimilarity(
-                            &entries[k].ic,
-                            &Self::masked_query(&full, &self.kb.masks()[mi]).ic,
-                        )
-                }
-                None => self.dissim.dissimilarity(&entries[k].ic, q),
-            };
+            let d = self.dissimilarity_to(k, &full);
             scored += 1;
             if d < best.0 {
                 best = (d, k);
@@ -676,6 +667,22 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             }
         }
         self.view_match(view, best, [scored, scored, 0])
+    }
+
+    /// The dissimilarity of projection `q` to annotation `k` alone, scored in full (calibrated
+    /// over the seen points where `k` has hidden joints): the term of eq. 7 that a view's best
+    /// match minimises, so its l bounds that view's l from below.
+    pub fn dissimilarity_to(&self, k: usize, q: &interaction::Query) -> f64 {
+        let e = &self.kb.entries()[k];
+        match e.mask {
+            Some(mi) => {
+                self.mask_scale[mi]
+                    * self
+                        .dissim
+                        .dissimilarity(&e.ic, &Self::masked_query(q, &self.kb.masks()[mi]).ic)
+            }
+            None => self.dissim.dissimilarity(&e.ic, &q.ic),
+        }
     }
 
     /// log L(theta) over the view samples, filling `matches` (one per view); the pair's frame

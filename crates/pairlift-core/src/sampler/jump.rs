@@ -32,6 +32,10 @@ pub struct JumpSettings {
     pub width_scale: f64,
     /// The view Gaussian's width s_v, radians.
     pub view_width: f64,
+    /// Start chain c at the pool's entry c / seeds (entry 0 is the seed; chain 0 starts at
+    /// the seed as before), with the view that entry was seen under.
+    #[serde(default)]
+    pub lifted_starts: bool,
 }
 
 impl JumpSettings {
@@ -51,6 +55,7 @@ impl Default for JumpSettings {
             pool: 200,
             width_scale: 0.5,
             view_width: 0.01,
+            lifted_starts: false,
         }
     }
 }
@@ -200,6 +205,122 @@ pub struct PoolSize {
     pub views: usize,
     /// The least log prior + l - log m a pooled state may have (log f0 - log c).
     pub floor: f64,
+}
+
+/// log prior + l of chain coordinates `theta` seen under `view`, l against annotation `k`
+/// alone (-infinity outside the prior's support or without a local frame).
+fn annotation_level<L: crate::prior::JointLimits, D: crate::likelihood::Dissimilarity>(
+    prior: &crate::prior::PhysicalPrior<L>,
+    likelihood: &crate::likelihood::Likelihood<'_, D>,
+    k: usize,
+    chart: &crate::pose::Chart,
+    theta: &Params,
+    view: View,
+) -> f64 {
+    let plain = chart.to_params(theta);
+    let pair = crate::pose::fk(&plain);
+    let lp = prior.evaluate(&pair, &plain).log_prior;
+    if !lp.is_finite()
+        || !crate::pose::log_haar(glam::DVec3::from_slice(
+            &theta.0[crate::pose::NP..crate::pose::NP + 3],
+        ))
+        .is_finite()
+    {
+        return f64::NEG_INFINITY;
+    }
+    let Ok(frame) = crate::frame::LocalFrame::of(&pair) else {
+        return f64::NEG_INFINITY;
+    };
+    let q = crate::interaction::Query::new(crate::likelihood::Likelihood::<D>::project(
+        &pair, &frame, view,
+    ));
+    let s2 = 2.0 * likelihood.sigma_l() * likelihood.sigma_l();
+    lp - likelihood.dissimilarity_to(k, &q) / s2
+}
+
+/// Refines a lift of annotation `k` (chain coordinates and view) on the density itself: compass
+/// search on log prior + l_k (l against annotation `k` alone, which bounds the view's l from
+/// below) over the chain's free parameters and the view, steps halved from 0.05 (radians, or
+/// metres for B's root) while a sweep finds no gain, at most `evals` evaluations.
+/// Deterministic. Returns the coordinates, the view, the level reached and the evaluations.
+pub fn refine_on_annotation<L: crate::prior::JointLimits, D: crate::likelihood::Dissimilarity>(
+    prior: &crate::prior::PhysicalPrior<L>,
+    likelihood: &crate::likelihood::Likelihood<'_, D>,
+    k: usize,
+    chart: &crate::pose::Chart,
+    (theta, view): (Params, View),
+    evals: usize,
+) -> (Params, View, f64, usize) {
+    let free = crate::pose::free_mask(false);
+    let level = |t: &Params, v: View| annotation_level(prior, likelihood, k, chart, t, v);
+    let (mut t, mut v) = (theta, view);
+    let mut best = level(&t, v);
+    let mut used = 1;
+    if !best.is_finite() {
+        return (t, v, best, used);
+    }
+    // Coordinates: the free parameters, then the view's psi and phi (NP2, NP2 + 1).
+    let coords: Vec<usize> = (0..NP2)
+        .filter(|&i| free[i])
+        .chain([NP2, NP2 + 1])
+        .collect();
+    let mut step = 0.05;
+    while step >= 1e-4 && used < evals {
+        let mut gained = false;
+        for &i in &coords {
+            for sgn in [1.0, -1.0] {
+                let (mut tt, mut vv) = (t, v);
+                if i < NP2 {
+                    tt.0[i] += sgn * step;
+                } else if i == NP2 {
+                    vv = View::new(wrap(v.psi + sgn * step), v.phi);
+                } else {
+                    vv = View::new(v.psi, v.phi + sgn * step);
+                }
+                let f = level(&tt, vv);
+                used += 1;
+                if f > best {
+                    (t, v, best, gained) = (tt, vv, f, true);
+                    break;
+                }
+            }
+            if used >= evals {
+                break;
+            }
+        }
+        if !gained {
+            step *= 0.5;
+        }
+    }
+    (t, v, best, used)
+}
+
+/// A seed refined on the density: its best view over all directions and the annotation that
+/// view matches best, then [`refine_on_annotation`] for `evals` evaluations from `start` (the
+/// seed in `chart`'s coordinates). Returns the refined coordinates and the level log prior + l
+/// reached; `None` where the seed has no local frame or no finite level. Bone lengths are kept
+/// (only free parameters move). Deterministic.
+pub fn refined_seed<L: crate::prior::JointLimits, D: crate::likelihood::Dissimilarity>(
+    prior: &crate::prior::PhysicalPrior<L>,
+    likelihood: &crate::likelihood::Likelihood<'_, D>,
+    chart: &crate::pose::Chart,
+    start: &Params,
+    evals: usize,
+) -> Option<(Params, f64)> {
+    let pair = crate::pose::fk(&chart.to_params(start));
+    let (v, _) = crate::posterior::best_view(
+        likelihood,
+        &pair,
+        crate::posterior::BEST_VIEW_GRID,
+        crate::posterior::BEST_VIEW_TOLERANCE,
+    )?;
+    let frame = crate::frame::LocalFrame::of(&pair).ok()?;
+    let q = crate::interaction::Query::new(crate::likelihood::Likelihood::<D>::project(
+        &pair, &frame, v,
+    ));
+    let k = likelihood.best_match_from(&q, v, None).best;
+    let (x, _, level, _) = refine_on_annotation(prior, likelihood, k, chart, (*start, v), evals);
+    level.is_finite().then_some((x, level))
 }
 
 /// The jump pool of a seed: `size.lifts` annotations spread evenly over the knowledge base,

@@ -4,7 +4,9 @@
 
 use super::clip::{ClipSettings, clip_move};
 use super::gaussian::{Gaussian, Widths};
-use super::jump::{JumpMove, JumpSettings, PoolEntry, PoolSeed, PoolSize, lifted_pool};
+use super::jump::{
+    JumpMove, JumpSettings, PoolEntry, PoolSeed, PoolSize, lifted_pool, refined_seed,
+};
 use super::kernel::{Cycle, DiagonalMove, MoveCount, State, ViewMoves};
 use super::pair::{Checkpoint, Record, Walker, chain_rng};
 use super::velocity::{VelocityBiased, VelocitySettings};
@@ -67,6 +69,12 @@ pub struct SampleSettings {
     /// default) than the seed's best view a state's best view may match at the reference level.
     #[serde(default)]
     pub reference_margin: f64,
+    /// Evaluations with which each seed is first refined on the density (0: none): a compass
+    /// search on log prior + l against the seed's best-matching annotation
+    /// ([`super::jump::refine_on_annotation`]), so that the reference level is that of a seed
+    /// that explains an annotation as well as it can.
+    #[serde(default)]
+    pub refine_seed: usize,
     /// The view moves (with auxiliary views).
     #[serde(default)]
     pub view_moves: ViewMoveSettings,
@@ -167,6 +175,7 @@ impl Default for SampleSettings {
             views_mode: ViewsMode::Auxiliary,
             reference: Reference::BestView,
             reference_margin: REFERENCE_MARGIN,
+            refine_seed: 0,
             view_moves: ViewMoveSettings::default(),
             bone_tolerance: None,
             warmup: 500,
@@ -423,7 +432,27 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
     };
     let lik = (!settings.prior_only).then_some(likelihood);
     // Each seed's chart centres B's root rotation on the seed; chains start at its origin.
-    let (charts, starts): (Vec<Chart>, Vec<Params>) = seeds.iter().map(Chart::start).unzip();
+    let (charts, mut starts): (Vec<Chart>, Vec<Params>) = seeds.iter().map(Chart::start).unzip();
+    let refined: Vec<Params>;
+    let seeds = if settings.refine_seed > 0 && !settings.prior_only {
+        refined = seeds
+            .iter()
+            .zip(&charts)
+            .zip(starts.iter_mut())
+            .map(|((seed, chart), start)| {
+                match refined_seed(prior, likelihood, chart, start, settings.refine_seed) {
+                    Some((x, _)) => {
+                        *start = x;
+                        chart.to_params(&x)
+                    }
+                    None => *seed,
+                }
+            })
+            .collect();
+        &refined[..]
+    } else {
+        seeds
+    };
     let make_target = |k: usize, log_f0: Option<f64>| PairPosterior {
         prior,
         likelihood,
@@ -436,7 +465,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
         chart: charts[k],
     };
     // The best-view reference of each seed, once (it does not depend on the chain).
-    let jumps = settings.jump.every > 0 && !settings.prior_only;
+    let jumps = (settings.jump.every > 0 || settings.jump.lifted_starts) && !settings.prior_only;
     let mut references: Vec<Option<(f64, Option<View>)>> = vec![None; seeds.len()];
     // The seeds this range's chains start from (chain k starts from seed k mod their number).
     let used = |k: usize| range.clone().any(|c| c % seeds.len() == k);
@@ -458,6 +487,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
     }
     // One kernel a seed (the jump pool is the seed's: its skeleton, chart and window).
     let mut pool_sizes = vec![0; seeds.len()];
+    let mut lifted_starts: Vec<Vec<PoolEntry>> = vec![Vec::new(); seeds.len()];
     let kernels: Vec<Cycle<'_, PairPosterior<'_, L, D>>> = (0..seeds.len())
         .map(|k| {
             let pool = match references[k] {
@@ -479,6 +509,9 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
                 _ => Vec::new(),
             };
             pool_sizes[k] = pool.len();
+            if settings.jump.lifted_starts {
+                lifted_starts[k] = pool.clone();
+            }
             kernel_for::<L, D>(settings, pool)
         })
         .collect();
@@ -496,7 +529,9 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
     let mut chains: Vec<Chain<'_, L, D>> = Vec::with_capacity(range.len());
     for index in range.clone() {
         let seed_index = index % seeds.len();
-        let start = &starts[seed_index];
+        let lifted = &lifted_starts[seed_index];
+        let lifted = (!lifted.is_empty()).then(|| lifted[(index / seeds.len()) % lifted.len()]);
+        let start = lifted.as_ref().map_or(&starts[seed_index], |e| &e.theta);
         let (target, state, counts, (steps, warm), rng, log_f0) = match resume {
             None => {
                 let mut rng = chain_rng(settings.seed, index);
@@ -505,7 +540,9 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
                     .filter(|_| settings.reference == Reference::BestView)
                 {
                     Some((f0, best)) => {
-                        if let (Some(v), Some(first)) = (best, views.first_mut()) {
+                        if let (Some(v), Some(first)) =
+                            (lifted.map(|e| e.view).or(best), views.first_mut())
+                        {
                             *first = v;
                         }
                         f0

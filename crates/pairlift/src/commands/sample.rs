@@ -89,6 +89,10 @@ pub struct Args {
     #[arg(long, default_value_t = pairlift_core::sampler::run::REFERENCE_MARGIN,
         value_parser = crate::commands::cli::args::non_negative)]
     reference_margin: f64,
+    /// Evaluations with which each seed is first refined on the density (0: none, the
+    /// default): a compass search on log prior + l against the annotation it matches best.
+    #[arg(long, default_value_t = DEFAULTS.refine_seed)]
+    refine_seed: usize,
     /// A clip-following move every N steps (0: none, the default): from the annotation the
     /// state matches best, towards its clip's next or previous frame.
     #[arg(long, default_value_t = DEFAULTS.clip.every)]
@@ -105,6 +109,10 @@ pub struct Args {
     /// Annotations lifted for the jump pool (spread evenly over the knowledge base).
     #[arg(long, default_value_t = DEFAULTS.jump.pool, value_parser = crate::commands::cli::args::count::<usize>)]
     jump_pool: usize,
+    /// Start chain c at the c-th entry of the jump pool (lifted annotations; chain 0 at the
+    /// seed), all chains on the seed's one density.
+    #[arg(long)]
+    lifted_starts: bool,
     /// A sweep of view moves every N steps.
     #[arg(long, default_value_t = DEFAULTS.view_moves.every, value_parser = clap::value_parser!(u64).range(1..))]
     view_every: u64,
@@ -161,7 +169,7 @@ pub struct Args {
 }
 
 /// Options a resumed run takes from its run.json, so they cannot be given with --resume.
-const RESUME_CONFLICTS: [&str; 30] = [
+const RESUME_CONFLICTS: [&str; 32] = [
     "annotations",
     "out",
     "seeds",
@@ -176,10 +184,12 @@ const RESUME_CONFLICTS: [&str; 30] = [
     "views_mode",
     "reference",
     "reference_margin",
+    "refine_seed",
     "clip_every",
     "clip_width_scale",
     "jump_every",
     "jump_pool",
+    "lifted_starts",
     "view_every",
     "skeleton",
     "bone_tolerance",
@@ -468,6 +478,7 @@ pub fn job_of(a: &Args) -> Result<Job> {
                 reference: a.reference,
                 bone_tolerance: a.bone_tolerance,
                 reference_margin: a.reference_margin,
+                refine_seed: a.refine_seed,
                 warmup: a.warmup,
                 ..SampleSettings::default()
             };
@@ -475,6 +486,7 @@ pub fn job_of(a: &Args) -> Result<Job> {
             settings.clip.every = a.clip_every;
             settings.jump.every = a.jump_every;
             settings.jump.pool = a.jump_pool;
+            settings.jump.lifted_starts = a.lifted_starts;
             settings.clip.sigma = Widths::DEFAULT.scaled(a.clip_width_scale);
             settings.widths = settings.widths.scaled(a.width_scale);
             settings.velocity.sigma0 = settings.velocity.sigma0.scaled(a.width_scale);
