@@ -747,12 +747,14 @@ mod tests {
         let mut whole = pairlift_core::sampler::run::VecSink::default();
         let summaries = demo_run(&settings, None, &mut whole).unwrap();
         assert_eq!(summaries[1].jump_pool, pool.len());
-        // After one step each chain is still nearest the entry it started at (entry 0: the seed).
+        // After one step each chain is still nearest the entry it started at (entry 0: the
+        // seed), the four spread over the pool.
+        let k = pool.len();
         for c in 0..settings.chains {
             let first = whole.records.iter().find(|r| r.chain == c).unwrap();
             let d: Vec<f64> = pool.iter().map(|p| distance(&first.joints, p)).collect();
             let nearest = (0..d.len()).min_by(|&a, &b| d[a].total_cmp(&d[b])).unwrap();
-            assert_eq!(nearest, c, "chain {c}: distances to the pool {d:?}");
+            assert_eq!(nearest, c * k / 4, "chain {c}: distances to the pool {d:?}");
         }
         // Stopped after one block and resumed: the same records.
         let mut first = pairlift_core::sampler::run::VecSink::default();
@@ -764,6 +766,23 @@ mod tests {
         for (a, b) in tail.iter().zip(&rest.records) {
             assert_eq!((a.log_posterior, a.joints), (b.log_posterior, b.joints));
         }
+    }
+
+    #[test]
+    fn lifted_starts_spread_over_the_pool_and_wrap_round_it() {
+        use pairlift_core::sampler::run::lifted_entry;
+        // One seed, 4 chains, 12 entries: 0, 3, 6, 9.
+        let e: Vec<usize> = (0..4).map(|c| lifted_entry(c, 1, 4, 12)).collect();
+        assert_eq!(e, [0, 3, 6, 9]);
+        // More chains than entries: round the pool.
+        let e: Vec<usize> = (0..5).map(|c| lifted_entry(c, 1, 5, 3)).collect();
+        assert_eq!(e, [0, 1, 2, 0, 1]);
+        // Two seeds, 5 chains: seed 0 has chains 0, 2, 4 (3 of them), seed 1 chains 1, 3.
+        let e: Vec<usize> = (0..5).map(|c| lifted_entry(c, 2, 5, 10)).collect();
+        assert_eq!(e, [0, 0, 3, 5, 6]);
+        // As many chains as entries: each once.
+        let e: Vec<usize> = (0..6).map(|c| lifted_entry(c, 1, 6, 6)).collect();
+        assert_eq!(e, [0, 1, 2, 3, 4, 5]);
     }
 
     #[test]

@@ -32,8 +32,9 @@ pub struct JumpSettings {
     pub width_scale: f64,
     /// The view Gaussian's width s_v, radians.
     pub view_width: f64,
-    /// Start chain c at the pool's entry c / seeds (entry 0 is the seed; chain 0 starts at
-    /// the seed as before), with the view that entry was seen under.
+    /// Start each seed's chains at entries spread evenly over its pool
+    /// ([`super::run::lifted_entry`]; entry 0 is the seed, where chain 0 starts as before), with
+    /// the view that entry was seen under.
     #[serde(default)]
     pub lifted_starts: bool,
 }

@@ -530,7 +530,8 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
     for index in range.clone() {
         let seed_index = index % seeds.len();
         let lifted = &lifted_starts[seed_index];
-        let lifted = (!lifted.is_empty()).then(|| lifted[(index / seeds.len()) % lifted.len()]);
+        let lifted = (!lifted.is_empty())
+            .then(|| lifted[lifted_entry(index, seeds.len(), settings.chains, lifted.len())]);
         let start = lifted.as_ref().map_or(&starts[seed_index], |e| &e.theta);
         let (target, state, counts, (steps, warm), rng, log_f0) = match resume {
             None => {
@@ -675,6 +676,20 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
             jump_pool: pool_sizes[c.seed_index],
         })
         .collect())
+}
+
+/// The pool entry chain `index` starts at with lifted starts (`seeds` seeds, `chains` chains in
+/// the whole run, `pool` entries): its seed's chains j = 0, 1, .. spread evenly over the pool
+/// (entry j K / J of K for J chains), or round it when there are more chains than entries. Entry
+/// 0, the seed itself, is chain j = 0's.
+pub fn lifted_entry(index: usize, seeds: usize, chains: usize, pool: usize) -> usize {
+    let j = index / seeds;
+    let per_seed = (chains.saturating_sub(index % seeds)).div_ceil(seeds);
+    if per_seed <= pool {
+        j * pool / per_seed.max(1)
+    } else {
+        j % pool
+    }
 }
 
 fn checkpoint_of<L: JointLimits, D: Dissimilarity>(c: &Chain<'_, L, D>) -> Checkpoint {

@@ -75,6 +75,11 @@ pub struct Args {
     /// Views of the retrieval databases (default 64; 16 with --quick).
     #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
     views: Option<usize>,
+    /// Sample from the best seed alone, its chains started over a pool of this many lifted
+    /// annotations (`pairlift sample --lifted-starts --jump-pool N`; 0, the default: a seed
+    /// a chain, as before).
+    #[arg(long, default_value_t = 0)]
+    lifted_starts: usize,
 }
 
 /// The salsa data and its held-out split, shared by `lift eval` and `lift bench`.
@@ -456,6 +461,15 @@ fn seeds(
     (seeds, tried)
 }
 
+/// How many of the prepared seeds the run uses: the best alone with lifted starts, else all.
+fn run_seeds(a: &Args, prep: &Prepared) -> usize {
+    if a.lifted_starts > 0 {
+        1
+    } else {
+        prep.seeds.len()
+    }
+}
+
 /// The sampling run, written as a run folder, and its retrieval index.
 struct Sampled {
     db: Database,
@@ -463,6 +477,8 @@ struct Sampled {
     build_secs: f64,
     /// The run's distinct samples (the index's entries over its views).
     n_unique: usize,
+    /// Entries of the jump pool (the seed and the lifts inside its window).
+    pool: usize,
 }
 
 /// Samples the chains from the seeds, writes them as the run folder `out/run` and builds its
@@ -471,12 +487,16 @@ fn sample(a: &Args, sizes: &Sizes, prep: &Prepared) -> Result<Sampled> {
     // The sampling run, written as a run folder, and its index.
     let kde = ViewKde::new(prep.kb.views(), SIGMA_V).context("no views")?;
     let likelihood = Likelihood::new(&prep.kb, Candidates::Exact);
-    let settings = SampleSettings {
+    let mut settings = SampleSettings {
         chains: sizes.chains,
         steps: sizes.steps,
         seed: a.split.seed,
         ..SampleSettings::default()
     };
+    if a.lifted_starts > 0 {
+        settings.jump.lifted_starts = true;
+        settings.jump.pool = a.lifted_starts;
+    }
     let mut sink = VecSink::default();
     let stop = std::sync::atomic::AtomicBool::new(false);
     let t_sample = Instant::now();
@@ -486,7 +506,7 @@ fn sample(a: &Args, sizes: &Sizes, prep: &Prepared) -> Result<Sampled> {
             likelihood: &likelihood,
             kde: &kde,
         },
-        &prep.seeds,
+        &prep.seeds[..run_seeds(a, prep)],
         &settings,
         Session {
             resume: None,
@@ -496,6 +516,7 @@ fn sample(a: &Args, sizes: &Sizes, prep: &Prepared) -> Result<Sampled> {
         },
     )?;
     let sample_secs = t_sample.elapsed().as_secs_f64();
+    let pool = chains.first().map_or(0, |c| c.jump_pool);
     let run_dir = a.out.join("run");
     let run_json = json!({"pairlift": env!("CARGO_PKG_VERSION"), "made_by": "pairlift lift eval",
         "settings": {"chains": sizes.chains, "steps": sizes.steps, "seed": a.split.seed}, "chains": chains});
@@ -519,6 +540,7 @@ fn sample(a: &Args, sizes: &Sizes, prep: &Prepared) -> Result<Sampled> {
         sample_secs,
         build_secs,
         n_unique,
+        pool,
     })
 }
 
@@ -757,7 +779,7 @@ impl Report<'_> {
             md,
             "Knowledge base and sampler: takes {} ({} clips of 20 frames = {} annotations, \
              `pairlift prepare salsa`'s clips and views); the seeds are lifting + IK of the {} \
-             lowest-energy valid lifts of {} annotations spread over them, one a chain. Sampling: \
+             lowest-energy valid lifts of {} annotations spread over them, {}. Sampling: \
              {} chains x {} steps, exact candidates, default proposal: {} samples, \
              {} distinct. Test: {} close frames (pelvises under 1 m) spread evenly over the \
              held-out takes {}, each projected under a random realistic view of its own local frame \
@@ -766,8 +788,17 @@ impl Report<'_> {
             a.split.kb_takes.join(","),
             s.clips,
             self.prep.kb.len(),
-            self.prep.seeds.len(),
+            run_seeds(a, self.prep),
             self.prep.tried,
+            if a.lifted_starts > 0 {
+                format!(
+                    "one for the whole run, its chains started over {} lifted annotations \
+                     (`--lifted-starts`)",
+                    self.sampled.pool
+                )
+            } else {
+                "one a chain".into()
+            },
             s.chains,
             s.steps,
             db.samples.len(),
