@@ -109,7 +109,7 @@ pub struct Args {
     /// Annotations lifted for the jump pool (spread evenly over the knowledge base).
     #[arg(long, default_value_t = DEFAULTS.jump.pool, value_parser = crate::commands::cli::args::count::<usize>)]
     jump_pool: usize,
-    /// Start chain c at the c-th entry of the jump pool (lifted annotations; chain 0 at the
+    /// Start the chains spread evenly over the jump pool (lifted annotations; chain 0 at the
     /// seed), all chains on the seed's one density.
     #[arg(long)]
     lifted_starts: bool,
