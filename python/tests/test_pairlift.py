@@ -89,7 +89,10 @@ except KeyboardInterrupt as e:
     sys.exit(130)
 """
     pairlift.save_pairs(tmp_path / "seed.json", seed)
-    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    # As from a terminal: SIGINT at its default, so that Python installs its own handler (a
+    # shell running the tests as a background job would otherwise pass SIGINT ignored on).
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert p.stdout.readline().strip() == "block"
     p.send_signal(signal.SIGINT)
     out, _ = p.communicate(timeout=60)
