@@ -243,7 +243,7 @@ fn annotation_level<L: crate::prior::JointLimits, D: crate::likelihood::Dissimil
 /// search on log prior + l_k (l against annotation `k` alone, which bounds the view's l from
 /// below) over the chain's free parameters and the view, steps halved from 0.05 (radians, or
 /// metres for B's root) while a sweep finds no gain, at most `evals` evaluations.
-/// Deterministic. Returns the coordinates, the view, the level reached and the evaluations.
+/// Deterministic. Returns the coordinates, the view and the level reached.
 pub fn refine_on_annotation<L: crate::prior::JointLimits, D: crate::likelihood::Dissimilarity>(
     prior: &crate::prior::PhysicalPrior<L>,
     likelihood: &crate::likelihood::Likelihood<'_, D>,
@@ -251,14 +251,14 @@ pub fn refine_on_annotation<L: crate::prior::JointLimits, D: crate::likelihood::
     chart: &crate::pose::Chart,
     (theta, view): (Params, View),
     evals: usize,
-) -> (Params, View, f64, usize) {
+) -> (Params, View, f64) {
     let free = crate::pose::free_mask(false);
     let level = |t: &Params, v: View| annotation_level(prior, likelihood, k, chart, t, v);
     let (mut t, mut v) = (theta, view);
     let mut best = level(&t, v);
     let mut used = 1;
     if !best.is_finite() {
-        return (t, v, best, used);
+        return (t, v, best);
     }
     // Coordinates: the free parameters, then the view's psi and phi (NP2, NP2 + 1).
     let coords: Vec<usize> = (0..NP2)
@@ -293,7 +293,7 @@ pub fn refine_on_annotation<L: crate::prior::JointLimits, D: crate::likelihood::
             step *= 0.5;
         }
     }
-    (t, v, best, used)
+    (t, v, best)
 }
 
 /// A seed refined on the density: its best view over all directions and the annotation that
@@ -320,7 +320,7 @@ pub fn refined_seed<L: crate::prior::JointLimits, D: crate::likelihood::Dissimil
         &pair, &frame, v,
     ));
     let k = likelihood.best_match_from(&q, v, None).best;
-    let (x, _, level, _) = refine_on_annotation(prior, likelihood, k, chart, (*start, v), evals);
+    let (x, _, level) = refine_on_annotation(prior, likelihood, k, chart, (*start, v), evals);
     level.is_finite().then_some((x, level))
 }
 
