@@ -42,7 +42,7 @@ pub fn log_posterior(log_prior: f64, log_likelihood: f64) -> f64 {
 
 use crate::frame::LocalFrame;
 use crate::interaction;
-use crate::likelihood::{Dissimilarity, Likelihood, ViewMatch};
+use crate::likelihood::{Dissimilarity, Likelihood, Resolve, ViewMatch};
 use crate::pose::{Chart, Params, Skeleton, fk, log_haar};
 use crate::prior::{JointLimits, PhysicalPrior, PriorEval};
 use crate::skeleton::PosePair;
@@ -103,6 +103,9 @@ pub struct PairPosterior<'a, L: JointLimits, D: Dissimilarity> {
     pub bones: Option<(Skeleton, f64)>,
     /// The chain's coordinates of B's root rotation (theta here is in chain coordinates).
     pub chart: Chart,
+    /// How far each view's search goes: [`Resolve::Contributing`] where nothing the chain
+    /// reads needs a negligible view's best annotation (the log density is the same bits).
+    pub resolve: Resolve,
 }
 
 impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
@@ -135,7 +138,7 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
                 *h = m.best;
             }
             self.likelihood
-                .log_likelihood_from(&pair, views, &hints[..nh], &mut matches)
+                .log_likelihood_resolved(&pair, views, &hints[..nh], self.resolve, &mut matches)
                 .unwrap_or(f64::NEG_INFINITY)
         };
         let same_views = near.is_some_and(|e| {
@@ -168,8 +171,23 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         let log_likelihood = match LocalFrame::of(&e.pair) {
             Ok(frame) if e.prior.log_prior > f64::NEG_INFINITY => {
                 let q = interaction::Query::new(Likelihood::<D>::project(&e.pair, &frame, v));
-                matches[i] = self.likelihood.best_match_from(&q, v, Some(old.best));
-                crate::likelihood::combine(&matches)
+                // Contributing: the new view matters only within the margin of the best other
+                // exact view; bounded views whose proof the change voids are searched again.
+                let ceiling = match self.resolve {
+                    Resolve::Every => f64::INFINITY,
+                    Resolve::Contributing => {
+                        let others = crate::likelihood::least_exact(&matches[..i])
+                            .min(crate::likelihood::least_exact(&matches[i + 1..]));
+                        others + self.likelihood.negligible_margin()
+                    }
+                };
+                matches[i] = self
+                    .likelihood
+                    .best_match_below(&q, v, Some(old.best), ceiling);
+                match self.likelihood.settle(&e.pair, &mut matches) {
+                    Ok(()) => self.likelihood.combine(&matches),
+                    Err(_) => f64::NEG_INFINITY,
+                }
             }
             _ => f64::NEG_INFINITY,
         };

@@ -148,6 +148,7 @@ fn target<'a>(
         truncation: None,
         bones: None,
         chart: pairlift_core::pose::Chart::centred_on(seed),
+        resolve: SampleSettings::default().resolve(),
     };
     let f0 = t
         .evaluate(&pairlift_core::pose::Chart::start(seed).1, &views)

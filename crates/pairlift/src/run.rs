@@ -584,7 +584,7 @@ fn run_loaded<D: Dissimilarity>(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use pairlift_core::likelihood::Candidates;
+    use pairlift_core::likelihood::{Candidates, Resolve};
     use pairlift_core::sampler::run::run;
     use pairlift_core::view::ViewKde;
 
@@ -684,6 +684,56 @@ mod tests {
             }
             assert_eq!(whole.records.len(), rest.records.len());
         }
+    }
+
+    /// Searching only the views that count in L-hat makes the decisions of searching every
+    /// view: the same records bit for bit, with every move type, for m = 1, 4 and 11 (a full
+    /// block of lanes and part of another), from the seed and from lifted starts.
+    #[test]
+    fn the_contributing_views_shortcut_makes_the_exhaustive_decisions() {
+        for (views, lifted) in [(1, false), (4, false), (11, true)] {
+            let mut settings = SampleSettings {
+                chains: 2,
+                steps: 60,
+                warmup: 30,
+                block: 30,
+                views,
+                ..SampleSettings::default()
+            };
+            settings.clip.every = 3;
+            settings.jump.every = 5;
+            settings.jump.pool = 6;
+            settings.jump.lifted_starts = lifted;
+            settings.view_moves.every = 2;
+            let mut lazy = pairlift_core::sampler::run::VecSink::default();
+            let summaries = demo_run(&settings, None, &mut lazy).unwrap();
+            assert_eq!(settings.resolve(), Resolve::Contributing);
+            let every = SampleSettings {
+                exhaustive: true,
+                ..settings.clone()
+            };
+            assert_eq!(every.resolve(), Resolve::Every);
+            let mut full = pairlift_core::sampler::run::VecSink::default();
+            let full_summaries = demo_run(&every, None, &mut full).unwrap();
+            assert_eq!(lazy.records.len(), full.records.len());
+            for (a, b) in lazy.records.iter().zip(&full.records) {
+                assert_eq!(
+                    (a.accepted, a.log_posterior.to_bits(), a.joints),
+                    (b.accepted, b.log_posterior.to_bits(), b.joints),
+                    "m = {views}: step {} of chain {} differs",
+                    a.step,
+                    a.chain
+                );
+            }
+            for (a, b) in summaries.iter().zip(&full_summaries) {
+                assert_eq!(a.moves, b.moves, "m = {views}");
+            }
+            assert!(lazy.records.iter().any(|r| r.accepted), "m = {views}");
+        }
+        // D* as eq. 12 writes it reads every view's best annotation: every view is searched.
+        let mut written = SampleSettings::default();
+        written.velocity.d_star = pairlift_core::sampler::velocity::DStar::EveryView;
+        assert_eq!(written.resolve(), Resolve::Every);
     }
 
     /// The demo's jump pool as the run builds it for `settings` (the seed is entry 0), as pairs.

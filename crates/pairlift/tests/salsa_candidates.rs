@@ -77,7 +77,9 @@ fn exact_searches(takes: &[pairlift_io::salsa::Take], kb: &KnowledgeBase, indexe
     let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let n = kb.len();
+    use pairlift_core::likelihood::{Resolve, contributes, least_exact};
     let (mut checked, mut evaluated, mut grouped) = (0usize, 0usize, 0usize);
+    let (mut lazy_views, mut lazy_bounded) = (0usize, 0usize);
     for cands in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED] {
         let lik = Likelihood::new(kb, cands);
         assert_eq!(lik.groups().is_some(), indexed, "{} annotations", n);
@@ -99,6 +101,28 @@ fn exact_searches(takes: &[pairlift_io::salsa::Take], kb: &KnowledgeBase, indexe
                     checked += 1;
                     evaluated += got.evaluated;
                     grouped += got.grouped;
+                }
+                // Only the contributing views resolved (as the sampler asks), from the random
+                // hints and from the best ones: those views exact, the rest proved negligible,
+                // log L the same bits.
+                let best: Vec<usize> = all.iter().map(|m| m.best).collect();
+                let margin = lik.negligible_margin();
+                let least = least_exact(&all);
+                for h in [&hints, &best] {
+                    let mut lazy = Vec::new();
+                    let ll = lik
+                        .log_likelihood_resolved(pair, &views, h, Resolve::Contributing, &mut lazy)
+                        .unwrap();
+                    assert_eq!(ll.to_bits(), lik.combine(&all).to_bits());
+                    for (e, z) in all.iter().zip(&lazy) {
+                        if z.bounded {
+                            assert!(e.d > z.d && !contributes(e, least, margin));
+                            lazy_bounded += 1;
+                        } else {
+                            assert_eq!((z.best, z.d.to_bits()), (e.best, e.d.to_bits()));
+                        }
+                        lazy_views += 1;
+                    }
                 }
                 for _ in 0..4 {
                     let v = kde.sample(&mut rng);
@@ -122,7 +146,14 @@ fn exact_searches(takes: &[pairlift_io::salsa::Take], kb: &KnowledgeBase, indexe
         100.0 * evaluated as f64 / (checked * n) as f64,
         100.0 * grouped as f64 / (checked * n) as f64
     );
+    eprintln!(
+        "contributing views only: {lazy_bounded} of {lazy_views} view searches left bounded, the rest and log L equal to the exhaustive search"
+    );
     assert!(checked > 500);
+    assert!(
+        lazy_bounded > lazy_views / 2,
+        "most views are negligible on salsa"
+    );
     assert_eq!(
         grouped > checked * n / 4,
         indexed,

@@ -427,12 +427,21 @@ fn every_move_type_runs_reports_and_is_deterministic_across_threads() {
         "300",
         "--threads",
     ];
-    let (one, two) = (tmp("moves1"), tmp("moves2"));
+    let (one, two, every) = (tmp("moves1"), tmp("moves2"), tmp("moves-exhaustive"));
     let (ok, err) = sample(&ann, &data, &one, &[&moves[..], &["1"]].concat());
     assert!(ok, "{err}");
     let (ok, err) = sample(&ann, &data, &two, &[&moves[..], &["2"]].concat());
     assert!(ok, "{err}");
     assert_eq!(files(&one), files(&two));
+    // Every view searched to its best at every step: the same decisions, the same bytes.
+    let (ok, err) = sample(
+        &ann,
+        &data,
+        &every,
+        &[&moves[..], &["2", "--exhaustive"]].concat(),
+    );
+    assert!(ok, "{err}");
+    assert_eq!(files(&one), files(&every), "--exhaustive changes no sample");
     let run: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(one.join("run.json")).unwrap()).unwrap();
     let names: Vec<&str> = run["chains"][0]["moves"]
@@ -456,7 +465,9 @@ fn every_move_type_runs_reports_and_is_deterministic_across_threads() {
     );
     assert_eq!(run["settings"]["jump"]["lifted_starts"], true);
     assert_eq!(run["settings"]["refine_seed"], 300);
-    for d in [&one, &two] {
+    assert_eq!(run["settings"]["velocity"]["d_star"], "contributing");
+    assert_eq!(run["settings"]["exhaustive"], false);
+    for d in [&one, &two, &every] {
         let _ = std::fs::remove_dir_all(d);
     }
 }

@@ -295,6 +295,45 @@ pub struct ViewMatch {
     pub evaluated: usize,
     /// How many of them a group bound set aside without reading their points ([`groups`]).
     pub grouped: usize,
+    /// The search only proved this view's least dissimilarity above `d` ([`Resolve::Contributing`]):
+    /// its term of L-hat is below f64 precision, `l` is an upper bound and `best` only the best
+    /// annotation seen (a hint for the next search).
+    pub bounded: bool,
+}
+
+/// How far, in nats, a view's l_i may lie below the best view's before its term of L-hat is
+/// left out: e^-45 times 64 views is 1.8e-18, below half an ulp of 1 (1.1e-16), so leaving it
+/// out changes logsumexp by nothing at f64 precision.
+pub const NEGLIGIBLE_NATS: f64 = 45.0;
+
+/// How much of each view's best match a search must pin down.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Resolve {
+    /// Every view searched to its exact best annotation.
+    #[default]
+    Every,
+    /// Only the views whose term of L-hat counts at f64 precision ([`contributes`]); each other
+    /// view is only proved to lie more than [`NEGLIGIBLE_NATS`] below the best (a
+    /// [`ViewMatch::bounded`] match). log L, and everything that reads only contributing
+    /// views, is the same bits as with [`Resolve::Every`].
+    Contributing,
+}
+
+/// The least d of the views searched to their best (+infinity if none).
+pub fn least_exact(matches: &[ViewMatch]) -> f64 {
+    matches
+        .iter()
+        .filter(|m| !m.bounded)
+        .map(|m| m.d)
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// Whether a view's term counts in L-hat: searched to its best and within `margin` (d units,
+/// [`Likelihood::negligible_margin`]) of the best view's d, `least` ([`least_exact`]). The
+/// rule reads only exact values, so a search that bounds the other views finds the same set.
+#[inline]
+pub fn contributes(m: &ViewMatch, least: f64, margin: f64) -> bool {
+    !m.bounded && m.d <= least + margin
 }
 
 /// The likelihood L(theta) of eq. 6 over a knowledge base.
@@ -375,6 +414,65 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             scored,
             evaluated,
             grouped,
+            bounded: false,
+        }
+    }
+
+    /// A view proved to have no annotation within `ceiling` (`seen`: the best one found, if
+    /// any): a [`ViewMatch::bounded`] match at d = `ceiling`.
+    fn bounded_match(
+        &self,
+        view: View,
+        ceiling: f64,
+        seen: usize,
+        counts: [usize; 3],
+    ) -> ViewMatch {
+        ViewMatch {
+            bounded: true,
+            ..self.view_match(view, (ceiling, seen), counts)
+        }
+    }
+
+    /// The margin in d above the best view's d past which a view's term of L-hat is negligible:
+    /// [`NEGLIGIBLE_NATS`] times 2 sigma_l^2 (l = -d / (2 sigma_l^2)).
+    pub fn negligible_margin(&self) -> f64 {
+        NEGLIGIBLE_NATS * 2.0 * self.sigma_l * self.sigma_l
+    }
+
+    /// log L-hat over the views' matches: logsumexp of the contributing views' l - log m
+    /// ([`contributes`]; the others add less than half an ulp).
+    pub fn combine(&self, matches: &[ViewMatch]) -> f64 {
+        combine(matches, self.negligible_margin())
+    }
+
+    /// Makes every bounded match of `matches` (views of `pair`) negligible against the best
+    /// exact view again, after a view changed: a bounded view whose proof no longer reaches
+    /// the least exact d plus the margin is searched again, up to that new ceiling.
+    pub fn settle(&self, pair: &PosePair, matches: &mut [ViewMatch]) -> Result<(), FrameError> {
+        let mut frame = None;
+        self.settle_with(matches, |view| {
+            let f = match frame {
+                Some(f) => f,
+                None => *frame.insert(LocalFrame::of(pair)?),
+            };
+            Ok(interaction::Query::new(Self::project(pair, &f, view)))
+        })
+    }
+
+    /// [`Likelihood::settle`] with each view's query from `query_of`.
+    pub fn settle_with<E>(
+        &self,
+        matches: &mut [ViewMatch],
+        mut query_of: impl FnMut(View) -> Result<interaction::Query, E>,
+    ) -> Result<(), E> {
+        let margin = self.negligible_margin();
+        loop {
+            let ceiling = least_exact(matches) + margin;
+            let Some(j) = matches.iter().position(|m| m.bounded && m.d < ceiling) else {
+                return Ok(());
+            };
+            let q = query_of(matches[j].view)?;
+            matches[j] = self.best_match_below(&q, matches[j].view, Some(matches[j].best), ceiling);
         }
     }
 
@@ -564,6 +662,20 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         view: View,
         hint: Option<usize>,
     ) -> ViewMatch {
+        self.best_match_below(q, view, hint, f64::INFINITY)
+    }
+
+    /// As [`Likelihood::best_match_from`], but only the annotations within `ceiling` matter:
+    /// candidates are pruned at the lesser of the best so far and `ceiling`. Where the best
+    /// lies within `ceiling` it is found exactly (the same match); else the match is
+    /// [`ViewMatch::bounded`] at `ceiling`, every candidate proved above it.
+    pub fn best_match_below(
+        &self,
+        q: &interaction::Query,
+        view: View,
+        hint: Option<usize>,
+        ceiling: f64,
+    ) -> ViewMatch {
         let entries = self.kb.entries();
         let n = entries.len();
         let set = self.candidate_set(view);
@@ -585,11 +697,12 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         }
         let mut visit = |k: usize, best: &mut (f64, usize), counts: &mut [usize; 3]| {
             counts[0] += 1;
+            let bound = best.0.min(ceiling);
             let d = match entries[k].mask {
-                Some(m) => self.masked_within(&mut masked, (k, m, 0), q, best.0),
+                Some(m) => self.masked_within(&mut masked, (k, m, 0), q, bound),
                 None => {
                     self.dissim
-                        .dissimilarity_within(&entries[k], &self.prepared[k], q, &qa, best.0)
+                        .dissimilarity_within(&entries[k], &self.prepared[k], q, &qa, bound)
                 }
             };
             if let Some(d) = d {
@@ -614,7 +727,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             Some(g) => {
                 // Groups by increasing bound: once one is set aside, so is every later one.
                 for (pos, &gi) in order.iter().enumerate() {
-                    if interaction::group_pruned(lower[gi as usize], best.0) {
+                    if interaction::group_pruned(lower[gi as usize], best.0.min(ceiling)) {
                         for &gj in &order[pos..] {
                             let grp = &g.list[gj as usize];
                             let c = self.competing(grp.start..grp.end, set, hint);
@@ -631,6 +744,14 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                     }
                 }
             }
+        }
+        if best.0 > ceiling {
+            let seen = if best.0.is_finite() {
+                best.1
+            } else {
+                hint.unwrap_or(0)
+            };
+            return self.bounded_match(view, ceiling, seen, counts);
         }
         self.view_match(view, best, counts)
     }
@@ -705,14 +826,28 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         hints: &[usize],
         matches: &mut Vec<ViewMatch>,
     ) -> Result<f64, FrameError> {
+        self.log_likelihood_resolved(pair, views, hints, Resolve::Every, matches)
+    }
+
+    /// As [`Likelihood::log_likelihood_from`], resolving the views as `resolve` says: with
+    /// [`Resolve::Contributing`] the same log L, the contributing views' matches the same, the
+    /// others [`ViewMatch::bounded`].
+    pub fn log_likelihood_resolved(
+        &self,
+        pair: &PosePair,
+        views: &[View],
+        hints: &[usize],
+        resolve: Resolve,
+        matches: &mut Vec<ViewMatch>,
+    ) -> Result<f64, FrameError> {
         matches.clear();
         let frame = LocalFrame::of(pair)?;
         let queries: Vec<interaction::Query> = views
             .iter()
             .map(|v| interaction::Query::new(Self::project(pair, &frame, *v)))
             .collect();
-        self.best_matches_from(&queries, views, hints, matches);
-        Ok(combine(matches))
+        self.best_matches_resolved(&queries, views, hints, resolve, matches);
+        Ok(self.combine(matches))
     }
 
     /// [`Likelihood::best_match_from`] for several views at once, filling `matches` (one a
@@ -723,6 +858,23 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         queries: &[interaction::Query],
         views: &[View],
         hints: &[usize],
+        matches: &mut Vec<ViewMatch>,
+    ) {
+        self.best_matches_resolved(queries, views, hints, Resolve::Every, matches)
+    }
+
+    /// As [`Likelihood::best_matches_from`], resolving the views as `resolve` says. With
+    /// [`Resolve::Contributing`] the view whose hint matches best (the first) is searched to
+    /// its best, and every other view only up to that view's best so far plus
+    /// [`Likelihood::negligible_margin`]: a view with an annotation within it is found exactly
+    /// (every candidate it prunes lies above its best), one without is bounded at the final
+    /// ceiling (every candidate was pruned at a ceiling at least as high).
+    pub fn best_matches_resolved(
+        &self,
+        queries: &[interaction::Query],
+        views: &[View],
+        hints: &[usize],
+        resolve: Resolve,
         matches: &mut Vec<ViewMatch>,
     ) {
         struct Search {
@@ -802,6 +954,25 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 take(s, h, d);
             }
         }
+        // The view searched to its best while the others are capped (Resolve::Contributing).
+        let margin = self.negligible_margin();
+        let lead = match resolve {
+            Resolve::Every => None,
+            Resolve::Contributing => {
+                let mut lead = 0;
+                for (i, s) in searches.iter().enumerate() {
+                    if s.best.0 < searches[lead].best.0 {
+                        lead = i;
+                    }
+                }
+                Some(lead)
+            }
+        };
+        // View i's pruning bound: its best so far, capped at the lead's plus the margin.
+        let bound_of = |searches: &[Search], i: usize| match lead {
+            Some(d) if d != i => searches[i].best.0.min(searches[d].best.0 + margin),
+            _ => searches[i].best.0,
+        };
         // The views in blocks of interaction::LANES, each annotation against a whole block at once.
         let blocks: Vec<interaction::ViewBlock> = queries
             .chunks(interaction::LANES)
@@ -818,8 +989,10 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 Some(g) => {
                     let gi = gi as usize;
                     let grp = &g.list[gi];
-                    for (i, s) in searches.iter_mut().enumerate() {
-                        allowed[i] = !interaction::group_pruned(lower[gi * m + i], s.best.0);
+                    for i in 0..m {
+                        let bound = bound_of(&searches, i);
+                        let s = &mut searches[i];
+                        allowed[i] = !interaction::group_pruned(lower[gi * m + i], bound);
                         if !allowed[i] {
                             let c = self.competing(grp.start..grp.end, s.set, s.hint);
                             s.counts[0] += c;
@@ -839,10 +1012,10 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 };
                 if entry.mask.is_some() {
                     // Hidden joints: one view at a time against the pattern's own queries.
-                    for (i, s) in searches.iter_mut().enumerate() {
-                        if tries(s, i) {
-                            let d = within(k, i, s.best.0);
-                            take(s, k, d);
+                    for i in 0..m {
+                        if tries(&searches[i], i) {
+                            let d = within(k, i, bound_of(&searches, i));
+                            take(&mut searches[i], k, d);
                         }
                     }
                     continue;
@@ -857,13 +1030,13 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                     .enumerate()
                 {
                     let base = bi * interaction::LANES;
-                    let ss = &mut searches[base..base + qs.len()];
                     let mut active = [false; interaction::LANES];
                     let mut bounds = [f64::INFINITY; interaction::LANES];
-                    for (l, s) in ss.iter().enumerate() {
-                        active[l] = tries(s, base + l);
-                        bounds[l] = s.best.0;
+                    for l in 0..qs.len() {
+                        active[l] = tries(&searches[base + l], base + l);
+                        bounds[l] = bound_of(&searches, base + l);
                     }
+                    let ss = &mut searches[base..base + qs.len()];
                     if !active.iter().any(|a| *a) {
                         continue;
                     }
@@ -883,21 +1056,36 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 }
             }
         }
-        matches.extend(
-            searches
-                .iter()
-                .zip(views)
-                .map(|(s, view)| self.view_match(*view, s.best, s.counts)),
-        );
+        let ceiling = lead.map(|d| searches[d].best.0 + margin);
+        matches.extend(searches.iter().zip(views).enumerate().map(
+            |(i, (s, view))| match ceiling {
+                Some(c) if lead != Some(i) && s.best.0 > c => {
+                    let seen = if s.best.0.is_finite() {
+                        s.best.1
+                    } else {
+                        s.hint.unwrap_or(0)
+                    };
+                    self.bounded_match(*view, c, seen, s.counts)
+                }
+                _ => self.view_match(*view, s.best, s.counts),
+            },
+        ));
     }
 }
 
-/// log L = logsumexp(l_i) - log m.
-pub fn combine(matches: &[ViewMatch]) -> f64 {
+/// log L = logsumexp(l_i) - log m over the views that [`contributes`] (the others, each more
+/// than `margin` in d below the best, add less than half an ulp).
+pub fn combine(matches: &[ViewMatch], margin: f64) -> f64 {
     if matches.is_empty() {
         return f64::NEG_INFINITY;
     }
-    logsumexp(matches.iter().map(|m| m.l)) - (matches.len() as f64).ln()
+    let least = least_exact(matches);
+    logsumexp(
+        matches
+            .iter()
+            .filter(|m| contributes(m, least, margin))
+            .map(|m| m.l),
+    ) - (matches.len() as f64).ln()
 }
 
 #[cfg(test)]
@@ -911,6 +1099,95 @@ mod tests {
     /// of evaluated and set-aside candidates).
     fn same(m: &ViewMatch) -> (View, usize, u64, u64, usize) {
         (m.view, m.best, m.d.to_bits(), m.l.to_bits(), m.scored)
+    }
+
+    /// Checks [`Resolve::Contributing`] against [`Resolve::Every`] on these views (and on them
+    /// twice over, so that views tie for the lead): every view that counts is found exactly,
+    /// every bounded one is proved above its bound and counts for nothing, log L is the same
+    /// bits, and it is the full logsumexp at f64 precision. Also replaces each view in turn by
+    /// the next one's view, as a view move does, and settles. Returns the bounded views seen.
+    fn contributing_agrees<D: Dissimilarity>(
+        lik: &Likelihood<'_, D>,
+        qs: &[interaction::Query],
+        views: &[View],
+        hints: &[usize],
+    ) -> usize {
+        let mut bounded = 0;
+        let twice: (Vec<interaction::Query>, Vec<View>) = (
+            qs.iter().chain(qs).cloned().collect(),
+            views.iter().chain(views).copied().collect(),
+        );
+        for (qs, views) in [(qs.to_vec(), views.to_vec()), twice] {
+            let (mut every, mut lazy) = (Vec::new(), Vec::new());
+            lik.best_matches_resolved(&qs, &views, hints, Resolve::Every, &mut every);
+            lik.best_matches_resolved(&qs, &views, hints, Resolve::Contributing, &mut lazy);
+            bounded += agree(lik, &every, &lazy);
+            // A view move: view i takes view i+1's sample, searched up to the others' ceiling,
+            // then the bounded views are settled against the new best.
+            for i in 0..views.len() {
+                let j = (i + 1) % views.len();
+                let mut moved = lazy.clone();
+                let others = least_exact(&moved[..i]).min(least_exact(&moved[i + 1..]));
+                let c = others + lik.negligible_margin();
+                moved[i] = lik.best_match_below(&qs[j], views[j], Some(lazy[i].best), c);
+                let mut qm = qs.clone();
+                qm[i] = qs[j].clone();
+                let mut vm = views.clone();
+                vm[i] = views[j];
+                let query_of = |v: View| {
+                    let k = vm.iter().position(|w| *w == v).unwrap();
+                    Ok::<_, ()>(qm[k].clone())
+                };
+                lik.settle_with(&mut moved, query_of).unwrap();
+                let mut want = Vec::new();
+                lik.best_matches_resolved(&qm, &vm, &[], Resolve::Every, &mut want);
+                bounded += agree(lik, &want, &moved);
+            }
+        }
+        bounded
+    }
+
+    /// The checks of [`contributing_agrees`] for one set of views; returns how many are bounded.
+    fn agree<D: Dissimilarity>(
+        lik: &Likelihood<'_, D>,
+        every: &[ViewMatch],
+        lazy: &[ViewMatch],
+    ) -> usize {
+        let margin = lik.negligible_margin();
+        let least = least_exact(every);
+        assert_eq!(least.to_bits(), least_exact(lazy).to_bits());
+        for (i, (e, z)) in every.iter().zip(lazy).enumerate() {
+            assert!(!e.bounded);
+            if contributes(e, least, margin) || !z.bounded {
+                assert!(
+                    !z.bounded,
+                    "view {i} counts ({} within {margin} of {least})",
+                    e.d
+                );
+                assert_eq!((z.best, z.d.to_bits()), (e.best, e.d.to_bits()), "view {i}");
+            } else {
+                assert!(
+                    e.d > z.d,
+                    "view {i}: bounded at {} but its best is {}",
+                    z.d,
+                    e.d
+                );
+                assert!(
+                    z.d >= least + margin,
+                    "view {i}: bound {} below the ceiling",
+                    z.d
+                );
+            }
+            assert_eq!(contributes(e, least, margin), contributes(z, least, margin));
+        }
+        assert_eq!(lik.combine(every).to_bits(), lik.combine(lazy).to_bits());
+        let full = logsumexp(every.iter().map(|m| m.l)) - (every.len() as f64).ln();
+        let got = lik.combine(lazy);
+        assert!(
+            (got - full).abs() <= 4.0 * f64::EPSILON * full.abs().max(1.0),
+            "{got} against the full logsumexp {full}"
+        );
+        lazy.iter().filter(|m| m.bounded).count()
     }
 
     /// The pair projected under `view`, drawn as a pixel annotation (y down, scaled, moved).
@@ -954,7 +1231,7 @@ mod tests {
         }
         let ll = lik.log_likelihood(&pair, &views, &mut m).unwrap();
         assert!(ll.is_finite() && ll <= 0.0);
-        assert!((ll - combine(&m)).abs() < 1e-12);
+        assert!((ll - lik.combine(&m)).abs() < 1e-12);
     }
 
     #[test]
@@ -1017,6 +1294,19 @@ mod tests {
                     assert_eq!(got.d.to_bits(), brute.d.to_bits());
                     assert_eq!(got.scored, brute.scored);
                     assert!(got.evaluated <= got.scored);
+                    // Capped: the same match within the ceiling, else proved above it.
+                    for c in [brute.d - 1e-3, brute.d, brute.d + 1e-3, 0.0] {
+                        let below = lik.best_match_below(&qy, v, hint, c);
+                        if brute.d <= c {
+                            assert!(!below.bounded);
+                            assert_eq!(
+                                (below.best, below.d.to_bits()),
+                                (brute.best, brute.d.to_bits())
+                            );
+                        } else {
+                            assert!(below.bounded && below.d == c && brute.d > c);
+                        }
+                    }
                 }
                 assert_eq!(brute.best % 2, 0, "of two equal annotations the first wins");
             }
@@ -1080,6 +1370,7 @@ mod tests {
                 assert_eq!((one.best, one.d.to_bits()), (brute.best, brute.d.to_bits()));
                 assert_eq!(brute.best % 2, 0, "of two equal annotations the first wins");
             }
+            assert!(contributing_agrees(&lik, &qs, &views, &hints) > 0);
         }
         // d of a hidden annotation is d_I over its seen points, from the raw points.
         let mut raw = [DVec2::ZERO; NJ2];
@@ -1141,7 +1432,7 @@ mod tests {
         let views: Vec<View> = (0..11)
             .map(|k| View::new(-2.9 + 0.5 * k as f64, 1.5))
             .collect();
-        let mut grouped = 0;
+        let (mut grouped, mut bounded) = (0, 0);
         for (cands, index) in [Candidates::Exact, Candidates::DEFAULT_RESTRICTED]
             .into_iter()
             .flat_map(|c| [(c, false), (c, true)])
@@ -1170,8 +1461,10 @@ mod tests {
                     );
                     grouped += all[i].grouped + one.grouped;
                 }
+                bounded += contributing_agrees(&lik, &qs, &views, &hints);
             }
         }
+        assert!(bounded > 0, "{}: no view was left bounded", dissim.name());
         // d_I bounds groups, and here they set candidates aside; the others bound none.
         assert_eq!(grouped > 0, dissim.bounds_groups(), "{}", dissim.name());
     }
@@ -1221,6 +1514,7 @@ mod tests {
                 assert_eq!((one.best, one.d.to_bits()), (brute.best, brute.d.to_bits()));
                 grouped += all[i].grouped + one.grouped;
             }
+            assert!(contributing_agrees(&lik, &qs, &views, &hints) > 0);
         }
         assert!(
             grouped > 0,

@@ -75,6 +75,11 @@ pub struct SampleSettings {
     /// that explains an annotation as well as it can.
     #[serde(default)]
     pub refine_seed: usize,
+    /// Search every view to its best annotation at every step, even where the chain's
+    /// decisions need only the views that count in L-hat (the same samples, slower: for
+    /// tests and benchmarks of [`crate::likelihood::Resolve::Contributing`]).
+    #[serde(default)]
+    pub exhaustive: bool,
     /// The view moves (with auxiliary views).
     #[serde(default)]
     pub view_moves: ViewMoveSettings,
@@ -154,6 +159,23 @@ impl Default for ViewMoveSettings {
     }
 }
 
+impl SampleSettings {
+    /// How far the chains' searches go: only the views that count in L-hat, unless the run
+    /// asks for every view (`exhaustive`) or its velocity proposal reads every view's best
+    /// annotation (D* as eq. 12 writes it).
+    pub fn resolve(&self) -> crate::likelihood::Resolve {
+        use crate::likelihood::Resolve;
+        let every_view_d_star = self.proposal == ProposalKind::Velocity
+            && !self.prior_only
+            && self.velocity.d_star == super::velocity::DStar::EveryView;
+        if self.exhaustive || every_view_d_star {
+            Resolve::Every
+        } else {
+            Resolve::Contributing
+        }
+    }
+}
+
 impl Default for SampleSettings {
     fn default() -> Self {
         SampleSettings {
@@ -176,6 +198,7 @@ impl Default for SampleSettings {
             reference: Reference::BestView,
             reference_margin: REFERENCE_MARGIN,
             refine_seed: 0,
+            exhaustive: false,
             view_moves: ViewMoveSettings::default(),
             bone_tolerance: None,
             warmup: 500,
@@ -463,6 +486,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
             .bone_tolerance
             .map(|t| (Skeleton::of(&seeds[k]), t)),
         chart: charts[k],
+        resolve: settings.resolve(),
     };
     // The best-view reference of each seed, once (it does not depend on the chain).
     let jumps = (settings.jump.every > 0 || settings.jump.lifted_starts) && !settings.prior_only;

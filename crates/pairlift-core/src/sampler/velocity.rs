@@ -32,6 +32,30 @@ pub struct VelocitySettings {
     pub damping: f64,
     /// A factor on the lifted motion (1 = eq. 12 as written).
     pub scale: f64,
+    /// Which views' best annotations make D*. Absent in run.json files written before it
+    /// existed: those runs used every view, and resume so.
+    #[serde(default = "DStar::every_view")]
+    pub d_star: DStar,
+}
+
+/// The views whose best annotations make the set D* of eq. 12.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum DStar {
+    /// Every view sample's, as eq. 12 is written: every view must then be searched to its
+    /// best at every step.
+    EveryView,
+    /// Those of the views whose term of L-hat counts at f64 precision
+    /// ([`crate::likelihood::contributes`]): a view e^-45 below the best adds nothing to L and
+    /// no motion here, so the chain need not find its best annotation (issue 17).
+    Contributing,
+}
+
+impl DStar {
+    fn every_view() -> Self {
+        DStar::EveryView
+    }
 }
 
 impl Default for VelocitySettings {
@@ -40,6 +64,7 @@ impl Default for VelocitySettings {
             sigma0: Widths::DEFAULT.scaled(0.5),
             damping: 0.03,
             scale: 0.1,
+            d_star: DStar::Contributing,
         }
     }
 }
@@ -180,11 +205,28 @@ impl<L: JointLimits, D: Dissimilarity> ProposalWidths<PairPosterior<'_, L, D>> f
     }
     fn widths(&self, target: &PairPosterior<'_, L, D>, x: &Params, e: &PairEval) -> [f64; NP2] {
         let kb = target.likelihood.knowledge();
+        let least = crate::likelihood::least_exact(&e.matches);
+        let margin = target.likelihood.negligible_margin();
+        let d_star: Vec<crate::likelihood::ViewMatch> = match self.settings.d_star {
+            DStar::EveryView => {
+                debug_assert!(
+                    e.matches.iter().all(|m| !m.bounded),
+                    "D* of every view needs every view searched to its best"
+                );
+                e.matches.clone()
+            }
+            DStar::Contributing => e
+                .matches
+                .iter()
+                .filter(|m| crate::likelihood::contributes(m, least, margin))
+                .copied()
+                .collect(),
+        };
         let lifted = lifted_motions(
             kb,
             &target.chart,
             x,
-            &e.matches,
+            &d_star,
             self.settings.damping,
             &self.free,
         );

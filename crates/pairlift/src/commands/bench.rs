@@ -137,6 +137,7 @@ fn chain_target<'a>(
         truncation: None,
         bones: None,
         chart: pairlift_core::pose::Chart::centred_on(seed),
+        resolve: SampleSettings::default().resolve(),
     };
     let f0 = t
         .evaluate(&pairlift_core::pose::Chart::start(seed).1, &views)

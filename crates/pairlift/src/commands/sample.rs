@@ -8,6 +8,7 @@ use pairlift_core::likelihood::DissimilarityKind;
 use pairlift_core::pose::{fk, gauge_params};
 use pairlift_core::sampler::gaussian::Widths;
 use pairlift_core::sampler::run::{ProposalKind, Reference, SampleSettings, ViewsMode};
+use pairlift_core::sampler::velocity::DStar;
 use pairlift_io::run::{RUN_FORMAT_VERSION, Status, read_meta, read_run_json, run_format_version};
 use serde_json::{Value, json};
 use std::io::IsTerminal;
@@ -143,6 +144,15 @@ pub struct Args {
     /// written, which stalls: see docs/sampler.md).
     #[arg(long, default_value_t = DEFAULTS.velocity.scale, value_parser = crate::commands::cli::args::non_negative)]
     velocity_scale: f64,
+    /// Which views' best annotations make the velocity proposal's D* (eq. 12): those that
+    /// count in L-hat at f64 precision (the default; the others need not be searched to their
+    /// best), or every view's, as eq. 12 is written (every view searched every step).
+    #[arg(long, value_enum, default_value_t = DEFAULTS.velocity.d_star)]
+    d_star: DStar,
+    /// Search every view to its best annotation at every step, as if the decisions needed it:
+    /// the same samples, slower (to check or time the default's shortcut).
+    #[arg(long)]
+    exhaustive: bool,
     /// Use Akhter & Black's joint-angle limits from this jointAngleModel_v2.mat (your copy).
     #[arg(long, value_name = "MAT")]
     akhter_black: Option<PathBuf>,
@@ -169,7 +179,7 @@ pub struct Args {
 }
 
 /// Options a resumed run takes from its run.json, so they cannot be given with --resume.
-const RESUME_CONFLICTS: [&str; 32] = [
+const RESUME_CONFLICTS: [&str; 34] = [
     "annotations",
     "out",
     "seeds",
@@ -199,6 +209,8 @@ const RESUME_CONFLICTS: [&str; 32] = [
     "width_scale",
     "sigma_l",
     "velocity_scale",
+    "d_star",
+    "exhaustive",
     "akhter_black",
     "dissimilarity",
     "prior_only",
@@ -491,6 +503,8 @@ pub fn job_of(a: &Args) -> Result<Job> {
             settings.widths = settings.widths.scaled(a.width_scale);
             settings.velocity.sigma0 = settings.velocity.sigma0.scaled(a.width_scale);
             settings.velocity.scale = a.velocity_scale;
+            settings.velocity.d_star = a.d_star;
+            settings.exhaustive = a.exhaustive;
             let ann_abs =
                 std::fs::canonicalize(&ann).with_context(|| format!("{}", ann.display()))?;
             let mut meta = new_meta(&ann_abs, seed_src, &settings, &seeds);
