@@ -504,8 +504,10 @@ fn second_term(
     Some(first + num / den)
 }
 
-/// Views a [`ViewBlock`] holds: the lanes of [`d_i_within_lanes`].
-pub const LANES: usize = 8;
+/// Views a [`ViewBlock`] holds: the lanes of [`d_i_within_lanes`]. Four: at m = 4 (the
+/// sampler's default) a step took 0.6 of the time it took with eight lanes, half of them
+/// idle, and at m = 16 no more (docs/performance.md).
+pub const LANES: usize = 4;
 
 /// Up to [`LANES`] prepared projections, each point's x and y laid out across the views, for
 /// [`d_i_within_lanes`] (lanes past `len` are padding).

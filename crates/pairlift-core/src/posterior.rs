@@ -1,5 +1,10 @@
 //! The posterior of eq. 1 and its truncation (eq. 11, SPEC 7), in log space.
 
+/// Relative slack of a decision settled by a bound ([`PairPosterior::evaluate_view_above`]): a
+/// bound must lie this far below the threshold, far above the rounding of the log target's
+/// sums, so that the bound never refuses what the exact value would accept.
+pub const DECISION_SLACK: f64 = 1e-9;
+
 /// The paper's truncation constant c.
 pub const C: f64 = 100.0;
 
@@ -162,6 +167,68 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
     /// The evaluation after view `i` of the state evaluated as `e` is replaced by `v`: only
     /// that view's match is searched again (its old best annotation first).
     pub fn evaluate_view(&self, theta: &Params, e: &PairEval, i: usize, v: View) -> PairEval {
+        self.evaluate_view_above(theta, e, i, v, None, f64::NEG_INFINITY)
+            .expect("nothing lies below -infinity")
+    }
+
+    /// The searches of a sweep of view moves in one pass (`proposals[i]` to replace view i of
+    /// the state evaluated as `e`), each capped as [`PairPosterior::evaluate_view`] would cap
+    /// it at `e`; empty where the state has no likelihood or every view is searched in full.
+    pub fn look_ahead(&self, _theta: &Params, e: &PairEval, proposals: &[View]) -> Vec<ViewMatch> {
+        if self.resolve == Resolve::Every
+            || !self.use_likelihood
+            || e.prior.log_prior == f64::NEG_INFINITY
+            || proposals.len() != e.matches.len()
+        {
+            return Vec::new();
+        }
+        let Ok(frame) = LocalFrame::of(&e.pair) else {
+            return Vec::new();
+        };
+        let queries: Vec<interaction::Query> = proposals
+            .iter()
+            .map(|v| interaction::Query::new(Likelihood::<D>::project(&e.pair, &frame, *v)))
+            .collect();
+        let ceilings: Vec<f64> = (0..proposals.len())
+            .map(|i| self.view_ceiling(&e.matches, i))
+            .collect();
+        let hints: Vec<usize> = e.matches.iter().map(|m| m.best).collect();
+        let mut out = Vec::with_capacity(proposals.len());
+        self.likelihood
+            .best_matches_below(&queries, proposals, &hints, &ceilings, &mut out);
+        out
+    }
+
+    /// How far a new view i must be searched: to its best ([`Resolve::Every`]), else up to the
+    /// least exact d of the other views plus the negligible margin.
+    fn view_ceiling(&self, matches: &[ViewMatch], i: usize) -> f64 {
+        match self.resolve {
+            Resolve::Every => f64::INFINITY,
+            Resolve::Contributing => {
+                let others = crate::likelihood::least_exact(&matches[..i])
+                    .min(crate::likelihood::least_exact(&matches[i + 1..]));
+                others + self.likelihood.negligible_margin()
+            }
+        }
+    }
+
+    /// [`PairPosterior::evaluate_view`] for a decision that only asks whether the log target
+    /// clears `floor`: `None` where an upper bound proves it below `floor` (by more than
+    /// [`DECISION_SLACK`]). View i's new match may come searched already (`ahead`, from
+    /// [`PairPosterior::look_ahead`] at this or an earlier state of the same theta): an exact
+    /// match is the view's best whatever the state, a bounded one is used where its proof
+    /// still reaches the ceiling and searched again where not ([`Likelihood::settle`]). The
+    /// bound is taken before bounded views are searched again: their upper l stand in for
+    /// their terms, so a move to a worse best view is usually refused without those searches.
+    pub fn evaluate_view_above(
+        &self,
+        theta: &Params,
+        e: &PairEval,
+        i: usize,
+        v: View,
+        ahead: Option<ViewMatch>,
+        floor: f64,
+    ) -> Option<PairEval> {
         let mut matches = e.matches.clone();
         let old = matches[i];
         let mut view_log_density = e.view_log_density.clone();
@@ -170,20 +237,36 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         }
         let log_likelihood = match LocalFrame::of(&e.pair) {
             Ok(frame) if e.prior.log_prior > f64::NEG_INFINITY => {
-                let q = interaction::Query::new(Likelihood::<D>::project(&e.pair, &frame, v));
                 // Contributing: the new view matters only within the margin of the best other
                 // exact view; bounded views whose proof the change voids are searched again.
-                let ceiling = match self.resolve {
-                    Resolve::Every => f64::INFINITY,
-                    Resolve::Contributing => {
-                        let others = crate::likelihood::least_exact(&matches[..i])
-                            .min(crate::likelihood::least_exact(&matches[i + 1..]));
-                        others + self.likelihood.negligible_margin()
+                matches[i] = match ahead.filter(|a| a.view == v) {
+                    Some(a) => a,
+                    None => {
+                        let q =
+                            interaction::Query::new(Likelihood::<D>::project(&e.pair, &frame, v));
+                        let ceiling = self.view_ceiling(&matches, i);
+                        self.likelihood
+                            .best_match_below(&q, v, Some(old.best), ceiling)
                     }
                 };
-                matches[i] = self
-                    .likelihood
-                    .best_match_below(&q, v, Some(old.best), ceiling);
+                let margin = self.likelihood.negligible_margin();
+                let ceiling = crate::likelihood::least_exact(&matches) + margin;
+                if floor > f64::NEG_INFINITY && matches.iter().any(|m| m.bounded && m.d < ceiling) {
+                    // Every l here is exact or an upper bound: so is their log L-hat, and the
+                    // log target is non-decreasing in it.
+                    let upper = crate::math::logsumexp(matches.iter().map(|m| m.l))
+                        - (matches.len() as f64).ln();
+                    let log_views: f64 = view_log_density.iter().sum();
+                    let post = log_posterior(e.prior.log_prior, upper);
+                    let trunc = self.truncation.map_or(post, |t| t.apply(post));
+                    let bound = trunc + log_views + e.log_reference;
+                    if trunc == f64::NEG_INFINITY
+                        || e.log_reference == f64::NEG_INFINITY
+                        || bound + DECISION_SLACK * (1.0 + bound.abs()) < floor
+                    {
+                        return None;
+                    }
+                }
                 match self.likelihood.settle(&e.pair, &mut matches) {
                     Ok(()) => self.likelihood.combine(&matches),
                     Err(_) => f64::NEG_INFINITY,
@@ -191,14 +274,14 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
             }
             _ => f64::NEG_INFINITY,
         };
-        self.finish(
+        Some(self.finish(
             theta,
             e.pair,
             e.prior,
             log_likelihood,
             view_log_density,
             matches,
-        )
+        ))
     }
 
     fn finish(

@@ -687,8 +687,9 @@ mod tests {
     }
 
     /// Searching only the views that count in L-hat makes the decisions of searching every
-    /// view: the same records bit for bit, with every move type, for m = 1, 4 and 11 (a full
-    /// block of lanes and part of another), from the seed and from lifted starts.
+    /// view: the same records bit for bit, with every move type, for m = 1, 4 and 11 (full
+    /// blocks of lanes and part of another), from the seed and from lifted starts; the view
+    /// moves' searches ahead and refusals by a bound included.
     #[test]
     fn the_contributing_views_shortcut_makes_the_exhaustive_decisions() {
         for (views, lifted) in [(1, false), (4, false), (11, true)] {

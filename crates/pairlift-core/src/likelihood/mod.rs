@@ -877,6 +877,38 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         resolve: Resolve,
         matches: &mut Vec<ViewMatch>,
     ) {
+        let lead = resolve == Resolve::Contributing;
+        self.search_views(queries, views, hints, lead, None, matches)
+    }
+
+    /// [`Likelihood::best_match_below`] for several views at once (view i capped at
+    /// `ceilings[i]`), sharing the pass over the knowledge base as
+    /// [`Likelihood::best_matches_from`] does: each view's result is its own capped search's.
+    pub fn best_matches_below(
+        &self,
+        queries: &[interaction::Query],
+        views: &[View],
+        hints: &[usize],
+        ceilings: &[f64],
+        matches: &mut Vec<ViewMatch>,
+    ) {
+        assert_eq!(ceilings.len(), views.len(), "one ceiling a view");
+        self.search_views(queries, views, hints, false, Some(ceilings), matches)
+    }
+
+    /// The shared search of [`Likelihood::best_matches_resolved`] and
+    /// [`Likelihood::best_matches_below`]: with `lead`, every view but the one whose hint
+    /// matches best is capped at that view's best so far plus the margin; with `caps`, view i
+    /// at `caps[i]` too. A view whose best lies above its final ceiling is bounded there.
+    fn search_views(
+        &self,
+        queries: &[interaction::Query],
+        views: &[View],
+        hints: &[usize],
+        lead: bool,
+        caps: Option<&[f64]>,
+        matches: &mut Vec<ViewMatch>,
+    ) {
         struct Search {
             set: (glam::DVec3, f64, bool),
             hint: Option<usize>,
@@ -956,23 +988,26 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         }
         // The view searched to its best while the others are capped (Resolve::Contributing).
         let margin = self.negligible_margin();
-        let lead = match resolve {
-            Resolve::Every => None,
-            Resolve::Contributing => {
-                let mut lead = 0;
-                for (i, s) in searches.iter().enumerate() {
-                    if s.best.0 < searches[lead].best.0 {
-                        lead = i;
-                    }
+        let lead = lead.then(|| {
+            let mut lead = 0;
+            for (i, s) in searches.iter().enumerate() {
+                if s.best.0 < searches[lead].best.0 {
+                    lead = i;
                 }
-                Some(lead)
             }
+            lead
+        });
+        // View i's ceiling (+infinity: none): the lead's best so far plus the margin, and its cap.
+        let ceiling_of = |searches: &[Search], i: usize| {
+            let c = match lead {
+                Some(d) if d != i => searches[d].best.0 + margin,
+                _ => f64::INFINITY,
+            };
+            caps.map_or(c, |caps| c.min(caps[i]))
         };
-        // View i's pruning bound: its best so far, capped at the lead's plus the margin.
-        let bound_of = |searches: &[Search], i: usize| match lead {
-            Some(d) if d != i => searches[i].best.0.min(searches[d].best.0 + margin),
-            _ => searches[i].best.0,
-        };
+        // View i's pruning bound: its best so far, or its ceiling where lower.
+        let bound_of =
+            |searches: &[Search], i: usize| searches[i].best.0.min(ceiling_of(searches, i));
         // The views in blocks of interaction::LANES, each annotation against a whole block at once.
         let blocks: Vec<interaction::ViewBlock> = queries
             .chunks(interaction::LANES)
@@ -1056,20 +1091,25 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 }
             }
         }
-        let ceiling = lead.map(|d| searches[d].best.0 + margin);
-        matches.extend(searches.iter().zip(views).enumerate().map(
-            |(i, (s, view))| match ceiling {
-                Some(c) if lead != Some(i) && s.best.0 > c => {
-                    let seen = if s.best.0.is_finite() {
-                        s.best.1
+        let ceilings: Vec<f64> = (0..m).map(|i| ceiling_of(&searches, i)).collect();
+        matches.extend(
+            searches
+                .iter()
+                .zip(views)
+                .zip(ceilings)
+                .map(|((s, view), c)| {
+                    if s.best.0 > c {
+                        let seen = if s.best.0.is_finite() {
+                            s.best.1
+                        } else {
+                            s.hint.unwrap_or(0)
+                        };
+                        self.bounded_match(*view, c, seen, s.counts)
                     } else {
-                        s.hint.unwrap_or(0)
-                    };
-                    self.bounded_match(*view, c, seen, s.counts)
-                }
-                _ => self.view_match(*view, s.best, s.counts),
-            },
-        ));
+                        self.view_match(*view, s.best, s.counts)
+                    }
+                }),
+        );
     }
 }
 
@@ -1428,7 +1468,7 @@ mod tests {
         let pair = facing_pair();
         let kb = ring(&pair, 30, 0.2, 1.3);
         let f = LocalFrame::of(&pair).unwrap();
-        // Eleven views: one full block of lanes and a partial one.
+        // Eleven views: full blocks of lanes and a partial one.
         let views: Vec<View> = (0..11)
             .map(|k| View::new(-2.9 + 0.5 * k as f64, 1.5))
             .collect();

@@ -76,6 +76,32 @@ pub trait Model: Sync {
     fn log_target(&self, e: &Self::Eval) -> f64;
     /// The view density p(v) of the auxiliary views.
     fn kde(&self) -> &ViewKde;
+    /// Searches ahead for a sweep of view moves: `proposals[i]` is to replace view i of the
+    /// state evaluated as `e`, each in turn after the previous decision. What it finds goes to
+    /// [`Model::evaluate_view_above`] (a speed-up only); the default finds nothing.
+    fn look_ahead(
+        &self,
+        _theta: &Params,
+        _e: &Self::Eval,
+        _proposals: &[View],
+    ) -> Vec<crate::likelihood::ViewMatch> {
+        Vec::new()
+    }
+    /// [`Model::evaluate_view`] for a decision that needs only to know whether the log target
+    /// clears `floor`, given the sweep's look-ahead for this proposal (`None`: none): `None`
+    /// where the model proves it below (the move is refused, as the full evaluation would
+    /// have it refused), else the evaluation. Default: evaluates in full.
+    fn evaluate_view_above(
+        &self,
+        theta: &Params,
+        e: &Self::Eval,
+        i: usize,
+        v: View,
+        _ahead: Option<&crate::likelihood::ViewMatch>,
+        _floor: f64,
+    ) -> Option<Self::Eval> {
+        Some(self.evaluate_view(theta, e, i, v))
+    }
 }
 
 /// A chain's state: the parameters, the view samples and their evaluation.
@@ -512,6 +538,9 @@ pub struct ViewMoves {
     /// The local steps' widths in radians, one drawn uniformly a proposal.
     pub scales: Vec<f64>,
     hastings: bool,
+    /// Refuse proposals whose log target a bound proves too low, before evaluating them in
+    /// full (the same decisions; off only to test that).
+    lazy: bool,
 }
 
 impl ViewMoves {
@@ -521,7 +550,15 @@ impl ViewMoves {
             independence,
             scales,
             hastings: true,
+            lazy: true,
         }
+    }
+
+    /// The same moves, every proposal evaluated in full before its decision (for tests that
+    /// the lazy decisions are the same).
+    pub fn eager(mut self) -> Self {
+        self.lazy = false;
+        self
     }
 }
 
@@ -540,26 +577,48 @@ impl<M: Model> Kernel<M> for ViewMoves {
     ) -> bool {
         let mut changed = false;
         let kde = model.kde();
-        for i in 0..s.views.len() {
-            let v = s.views[i];
-            let fresh = rng.random::<f64>() < self.independence;
-            let (w, kind) = if fresh {
-                let w = kde.sample(rng);
-                let h = if self.hastings {
-                    kde.log_density(v) - kde.log_density(w)
+        // Every proposal of the sweep is drawn first (the draws never read the state's
+        // evaluation, and view i's own step only its own view), so that their searches can
+        // share one pass over the knowledge base; the decisions still come one at a time.
+        let sweep: Vec<((View, f64), usize, f64)> = s
+            .views
+            .iter()
+            .map(|&v| {
+                let fresh = rng.random::<f64>() < self.independence;
+                let (w, kind) = if fresh {
+                    let w = kde.sample(rng);
+                    let h = if self.hastings {
+                        kde.log_density(v) - kde.log_density(w)
+                    } else {
+                        0.0
+                    };
+                    ((w, h), 0)
                 } else {
-                    0.0
+                    let k = rng.random_range(0..self.scales.len());
+                    let sc = self.scales[k];
+                    let (zp, zf): (f64, f64) =
+                        (rng.sample(StandardNormal), rng.sample(StandardNormal));
+                    ((View::new(wrap(v.psi + sc * zp), v.phi + sc * zf), 0.0), 1)
                 };
-                ((w, h), 0)
-            } else {
-                let k = rng.random_range(0..self.scales.len());
-                let sc = self.scales[k];
-                let (zp, zf): (f64, f64) = (rng.sample(StandardNormal), rng.sample(StandardNormal));
-                ((View::new(wrap(v.psi + sc * zp), v.phi + sc * zf), 0.0), 1)
-            };
-            let u: f64 = rng.random();
+                let u: f64 = rng.random();
+                (w, kind, u)
+            })
+            .collect();
+        let proposals: Vec<View> = sweep.iter().map(|(w, _, _)| w.0).collect();
+        let ahead = model.look_ahead(&s.theta, &s.eval, &proposals);
+        for (i, (w, kind, u)) in sweep.into_iter().enumerate() {
             counts[kind].proposed += 1;
-            let e = model.evaluate_view(&s.theta, &s.eval, i, w.0);
+            // Accepted iff ln u < lt - lt0 + h: a log target proved below lt0 + ln u - h is
+            // refused without its full evaluation.
+            let floor = if self.lazy {
+                s.log_target + u.ln() - w.1
+            } else {
+                f64::NEG_INFINITY
+            };
+            let Some(e) = model.evaluate_view_above(&s.theta, &s.eval, i, w.0, ahead.get(i), floor)
+            else {
+                continue;
+            };
             let lt = model.log_target(&e);
             if lt == f64::NEG_INFINITY || lt.is_nan() {
                 continue;

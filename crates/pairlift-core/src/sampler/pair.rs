@@ -24,6 +24,25 @@ impl<L: JointLimits, D: Dissimilarity> Model for PairPosterior<'_, L, D> {
     fn kde(&self) -> &ViewKde {
         self.kde
     }
+    fn look_ahead(
+        &self,
+        theta: &Params,
+        e: &PairEval,
+        proposals: &[View],
+    ) -> Vec<crate::likelihood::ViewMatch> {
+        PairPosterior::look_ahead(self, theta, e, proposals)
+    }
+    fn evaluate_view_above(
+        &self,
+        theta: &Params,
+        e: &PairEval,
+        i: usize,
+        v: View,
+        ahead: Option<&crate::likelihood::ViewMatch>,
+        floor: f64,
+    ) -> Option<PairEval> {
+        PairPosterior::evaluate_view_above(self, theta, e, i, v, ahead.copied(), floor)
+    }
 }
 
 impl<L: JointLimits, D: Dissimilarity> super::jump::DominantView for PairPosterior<'_, L, D> {
