@@ -564,6 +564,10 @@ pub struct MoveStats {
     /// accepted / proposed (0 before any proposal; null reads as NaN).
     #[serde(deserialize_with = "f64_or_nan")]
     pub acceptance: f64,
+    /// Proposals refused on a bound of their log target, without a full evaluation (absent in
+    /// run.json files before it: 0).
+    #[serde(default)]
+    pub settled_by_bound: u64,
 }
 
 /// One chain's statistics in run.json.
@@ -607,6 +611,7 @@ impl ChainStats {
                     proposed: m.proposed,
                     accepted: m.accepted,
                     acceptance: m.acceptance(),
+                    settled_by_bound: m.settled_by_bound,
                 })
                 .collect(),
         }

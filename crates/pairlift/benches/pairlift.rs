@@ -118,15 +118,26 @@ mod best_candidate {
     }
 }
 
-#[divan::bench(sample_count = 10)]
-fn likelihood_16_views(b: Bencher) {
+/// The 16-view likelihood of the seed, warm (hints of its own best matches), resolved as `how`.
+fn likelihood_warm(b: Bencher, how: pairlift_core::likelihood::Resolve) {
     let fx = data(6000);
     let (views, _) = views_and_queries(fx);
     let lik = Likelihood::new(&fx.kb, Candidates::Exact);
     let mut m = Vec::new();
     lik.log_likelihood(&fx.seed, &views, &mut m).unwrap();
     let hints: Vec<usize> = m.iter().map(|x| x.best).collect();
-    b.bench_local(|| lik.log_likelihood_from(&fx.seed, &views, &hints, &mut m));
+    b.bench_local(|| lik.log_likelihood_resolved(&fx.seed, &views, &hints, how, &mut m));
+}
+
+#[divan::bench(sample_count = 10)]
+fn likelihood_16_views(b: Bencher) {
+    likelihood_warm(b, pairlift_core::likelihood::Resolve::Every);
+}
+
+/// As `likelihood_16_views`, only the views that count in L-hat resolved (the sampler's way).
+#[divan::bench(sample_count = 10)]
+fn likelihood_16_views_contributing(b: Bencher) {
+    likelihood_warm(b, pairlift_core::likelihood::Resolve::Contributing);
 }
 
 fn target<'a>(

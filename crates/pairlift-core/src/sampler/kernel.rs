@@ -157,6 +157,10 @@ pub struct MoveCount {
     /// log of the factor on the move's widths, adapted during warm-up and then frozen.
     #[serde(default)]
     pub log_scale: f64,
+    /// Proposals refused on a bound of their log target, before a full evaluation (issue 17:
+    /// the decision was certain without it).
+    #[serde(default)]
+    pub settled_by_bound: u64,
 }
 
 /// Whether a step belongs to the warm-up (adaptation on, samples discarded) or the sampling.
@@ -617,6 +621,7 @@ impl<M: Model> Kernel<M> for ViewMoves {
             };
             let Some(e) = model.evaluate_view_above(&s.theta, &s.eval, i, w.0, ahead.get(i), floor)
             else {
+                counts[kind].settled_by_bound += 1;
                 continue;
             };
             let lt = model.log_target(&e);

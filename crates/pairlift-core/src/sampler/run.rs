@@ -658,6 +658,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
                     for m in &mut c.walker.counts {
                         m.proposed = 0;
                         m.accepted = 0;
+                        m.settled_by_bound = 0;
                     }
                 }
             });

@@ -146,7 +146,8 @@ fn chain_target<'a>(
     (t, views)
 }
 
-/// Seconds a step and the acceptance of one chain of `steps` theta moves from the seed.
+/// Seconds a step, the acceptance and the mean number of views left bounded in the states of
+/// one chain of `steps` theta moves from the seed.
 fn chain_figures<'t, W>(
     target: &PairPosterior<'t, Anatomical, InteractionCoordinates>,
     views: &[View],
@@ -154,12 +155,12 @@ fn chain_figures<'t, W>(
     seed: &Params,
     steps: u64,
     repeat: usize,
-) -> (f64, f64)
+) -> (f64, f64, f64)
 where
     W: Widths<PairPosterior<'t, Anatomical, InteractionCoordinates>>,
 {
     let k = DiagonalMove::new(widths);
-    let mut acc = 0.0;
+    let (mut acc, mut bounded) = (0.0, 0);
     let t = median(
         (0..repeat.max(1))
             .map(|_| {
@@ -167,16 +168,41 @@ where
                 let start = pairlift_core::pose::Chart::start(seed).1;
                 let mut s = State::new(target, start, views.to_vec());
                 let mut counts = vec![MoveCount::default()];
+                bounded = 0;
                 let t0 = Instant::now();
                 for step in 1..=steps {
                     k.apply(target, &mut s, &mut rng, step, Phase::Sampling, &mut counts);
+                    bounded += s.eval.matches.iter().filter(|m| m.bounded).count();
                 }
                 acc = counts[0].acceptance();
                 t0.elapsed().as_secs_f64() / steps as f64
             })
             .collect(),
     );
-    (t, acc)
+    (t, acc, bounded as f64 / steps as f64)
+}
+
+/// One whole run from `seed` into `sink`, uninterrupted.
+fn run_once(
+    density: &Density<'_, Anatomical, InteractionCoordinates>,
+    seed: &Params,
+    settings: &SampleSettings,
+    sink: &mut dyn Sink,
+) -> std::result::Result<
+    Vec<pairlift_core::sampler::run::ChainSummary>,
+    pairlift_core::sampler::run::RunError,
+> {
+    run(
+        density,
+        std::slice::from_ref(seed),
+        settings,
+        Session {
+            resume: None,
+            sink,
+            stop: &AtomicBool::new(false),
+            progress: &mut |_| {},
+        },
+    )
 }
 
 /// The figures of one knowledge base.
@@ -335,9 +361,14 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     let free = free_mask(false);
     let vel = VelocityBiased::new(settings.velocity, &free);
     let gau = Gaussian::new(settings.widths, &free);
-    let (step_vel, acc_vel) = chain_figures(&target, &views, vel, &seed, steps, rep);
-    let (step_gau, acc_gau) = chain_figures(&target, &views, gau, &seed, steps, rep);
+    let (step_vel, acc_vel, bounded_vel) = chain_figures(&target, &views, vel, &seed, steps, rep);
+    let (step_gau, acc_gau, _) = chain_figures(&target, &views, gau, &seed, steps, rep);
 
+    let density = Density {
+        prior: &prior,
+        likelihood: &lik,
+        kde: &kde,
+    };
     // Whole runs: 2 chains, on 1 and 2 threads, output discarded.
     let mut runs = Vec::new();
     let threads: &[usize] = if large { &[2] } else { &[1, 2] };
@@ -354,23 +385,7 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
             let mut fig = Vec::new();
             for _ in 0..rep.max(1) {
                 let t0 = Instant::now();
-                let sum = pool.install(|| {
-                    run(
-                        &Density {
-                            prior: &prior,
-                            likelihood: &lik,
-                            kde: &kde,
-                        },
-                        &[seed],
-                        &s,
-                        Session {
-                            resume: None,
-                            sink: &mut Discard,
-                            stop: &AtomicBool::new(false),
-                            progress: &mut |_| {},
-                        },
-                    )
-                })?;
+                let sum = pool.install(|| run_once(&density, &seed, &s, &mut Discard))?;
                 let el = t0.elapsed().as_secs_f64();
                 let st: u64 = sum.iter().map(|c| c.steps).sum();
                 let ac: u64 = sum.iter().map(|c| c.accepted).sum();
@@ -384,6 +399,51 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
             );
         }
     }
+    // The default run against the exhaustive one (every view searched to its best every step):
+    // the same records, and how many decisions a bound settled.
+    let [lazy, full] = [false, true].map(|exhaustive| {
+        let s = SampleSettings {
+            chains: 2,
+            steps,
+            block: 100,
+            exhaustive,
+            ..SampleSettings::default()
+        };
+        let mut sink = pairlift_core::sampler::run::VecSink::default();
+        let t0 = Instant::now();
+        let sum = run_once(&density, &seed, &s, &mut sink);
+        (sum, sink, t0.elapsed().as_secs_f64())
+    });
+    let (lazy_sum, lazy_sink, lazy_s) = (lazy.0?, lazy.1, lazy.2);
+    let (_, full_sink, full_s) = (full.0?, full.1, full.2);
+    let same = lazy_sink.records.len() == full_sink.records.len()
+        && lazy_sink
+            .records
+            .iter()
+            .zip(&full_sink.records)
+            .all(|(x, y)| {
+                (x.accepted, x.log_posterior.to_bits(), x.joints)
+                    == (y.accepted, y.log_posterior.to_bits(), y.joints)
+            });
+    anyhow::ensure!(
+        same,
+        "the default run's records differ from the exhaustive run's: a bound decided wrongly"
+    );
+    let (mut view_proposed, mut view_settled) = (0u64, 0u64);
+    for m in lazy_sum.iter().flat_map(|c| &c.moves) {
+        if m.name.starts_with("view-") {
+            view_proposed += m.proposed;
+            view_settled += m.settled_by_bound;
+        }
+    }
+    let total_steps = 2.0 * (steps + SampleSettings::default().warmup) as f64;
+    r["decisions"] = json!({
+        "identical_records": lazy_sink.records.len(),
+        "steps_per_s": total_steps / lazy_s, "steps_per_s_exhaustive": total_steps / full_s,
+        "view_proposals": view_proposed, "view_proposals_settled_by_bound": view_settled,
+        "views_bounded_per_state": bounded_vel,
+    });
+    r["checked_against_brute_force"] = json!(checked + 1);
     r["step_s"] = json!({"velocity": step_vel, "gaussian": step_gau});
     r["acceptance"] = json!({"velocity": acc_vel, "gaussian": acc_gau});
     r["runs"] = json!(runs);
@@ -439,6 +499,17 @@ fn print_table(r: &Value) {
         r["acceptance"]["velocity"].as_f64().unwrap_or(0.0),
         us(&r["step_s"]["gaussian"]),
         r["acceptance"]["gaussian"].as_f64().unwrap_or(0.0)
+    );
+    let d = &r["decisions"];
+    println!(
+        "  decisions: {} records of the default run equal the exhaustive run's; {:.1} steps/s against {:.1} exhaustive; {} of {} view proposals refused on a bound; {:.1} of {} views left bounded in a state (16-view chain)",
+        d["identical_records"],
+        d["steps_per_s"].as_f64().unwrap_or(0.0),
+        d["steps_per_s_exhaustive"].as_f64().unwrap_or(0.0),
+        d["view_proposals_settled_by_bound"],
+        d["view_proposals"],
+        d["views_bounded_per_state"].as_f64().unwrap_or(0.0),
+        r["views"]
     );
     for x in r["runs"].as_array().into_iter().flatten() {
         println!(
