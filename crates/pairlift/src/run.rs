@@ -726,9 +726,24 @@ mod tests {
                     a.chain
                 );
             }
+            // The same proposals and acceptances; only the lazy run refuses some on a bound.
+            let mut settled = 0;
             for (a, b) in summaries.iter().zip(&full_summaries) {
-                assert_eq!(a.moves, b.moves, "m = {views}");
+                for (x, y) in a.moves.iter().zip(&b.moves) {
+                    assert_eq!(
+                        (&x.name, x.proposed, x.accepted, x.log_scale.to_bits()),
+                        (&y.name, y.proposed, y.accepted, y.log_scale.to_bits()),
+                        "m = {views}"
+                    );
+                    assert_eq!(y.settled_by_bound, 0);
+                    settled += x.settled_by_bound;
+                }
             }
+            assert_eq!(
+                settled > 0,
+                views > 1,
+                "m = {views}: {settled} settled on a bound"
+            );
             assert!(lazy.records.iter().any(|r| r.accepted), "m = {views}");
         }
         // D* as eq. 12 writes it reads every view's best annotation: every view is searched.
