@@ -348,15 +348,14 @@ pub fn best_view<D: Dissimilarity>(
     grid: usize,
     tolerance: f64,
 ) -> Option<(View, f64)> {
-    let l_of = view_score(likelihood, pair)?;
-    let mut scored: Vec<(View, f64)> = sphere_views(grid)
-        .into_iter()
-        .map(|v| (v, l_of(v)))
-        .collect();
-    scored.sort_by(|a, b| b.1.total_cmp(&a.1));
+    let score = views_score(likelihood, pair)?;
+    let lattice = sphere_views(grid);
+    let mut scored: Vec<(View, (f64, usize))> =
+        lattice.iter().copied().zip(score(&lattice, None)).collect();
+    scored.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
     let mut best: Option<(View, f64)> = None;
     for &(v0, l0) in scored.iter().take(4) {
-        let cur = compass(&l_of, (v0, l0), tolerance);
+        let cur = compass(&score, (v0, l0), tolerance);
         if best.is_none_or(|b| cur.1 > b.1) {
             best = Some(cur);
         }
@@ -364,39 +363,53 @@ pub fn best_view<D: Dissimilarity>(
     best.map(|(v, l)| (View::from_local_direction(v.local_direction()), l))
 }
 
-/// l(pair, v) as a function of the view: the best annotation's l for the pair's projection
-/// under v. `None` where the pair has no local frame.
-fn view_score<'a, D: Dissimilarity>(
+/// l(pair, v) of several views at once, with each view's best annotation: the views' searches
+/// share one pass over the knowledge base (the same values as one view at a time), `hint` tried
+/// first in each. `None` where the pair has no local frame.
+#[allow(clippy::type_complexity)]
+fn views_score<'a, D: Dissimilarity>(
     likelihood: &'a Likelihood<'_, D>,
     pair: &'a PosePair,
-) -> Option<impl Fn(View) -> f64 + 'a> {
+) -> Option<impl Fn(&[View], Option<usize>) -> Vec<(f64, usize)> + 'a> {
     let frame = LocalFrame::of(pair).ok()?;
-    Some(move |v: View| {
-        let q = interaction::Query::new(Likelihood::<D>::project(pair, &frame, v));
-        likelihood.best_match_from(&q, v, None).l
+    Some(move |views: &[View], hint: Option<usize>| {
+        let queries: Vec<interaction::Query> = views
+            .iter()
+            .map(|v| interaction::Query::new(Likelihood::<D>::project(pair, &frame, *v)))
+            .collect();
+        let hints: Vec<usize> = hint.map_or(Vec::new(), |h| vec![h; views.len()]);
+        let mut matches = Vec::with_capacity(views.len());
+        likelihood.best_matches_from(&queries, views, &hints, &mut matches);
+        matches.iter().map(|m| (m.l, m.best)).collect()
     })
 }
 
-/// Compass search for a higher `l_of` from `start` (its view and value): steps of 0.05 rad on
-/// psi and phi, halved when no step improves, down to below `tolerance` rad.
-fn compass(l_of: &impl Fn(View) -> f64, start: (View, f64), tolerance: f64) -> (View, f64) {
+/// Compass search for a higher l from `start` (its view, and its l with its best annotation):
+/// steps of 0.05 rad on psi and phi, halved when no step improves, down to below `tolerance`
+/// rad. The four trials of a step are scored together, from the current best annotation.
+fn compass(
+    score: &impl Fn(&[View], Option<usize>) -> Vec<(f64, usize)>,
+    start: (View, (f64, usize)),
+    tolerance: f64,
+) -> (View, f64) {
     let mut cur = start;
     let mut step = 0.05;
     while step >= tolerance {
         let c = cur.0;
-        let trials = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)];
+        let trials = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)]
+            .map(|(dp, dq)| View::new(c.psi + dp, c.phi + dq));
         let found = trials
             .iter()
-            .map(|(dp, dq)| View::new(c.psi + dp, c.phi + dq))
-            .map(|v| (v, l_of(v)))
-            .filter(|(_, l)| *l > cur.1)
-            .max_by(|a, b| a.1.total_cmp(&b.1));
+            .copied()
+            .zip(score(&trials, Some(cur.1.1)))
+            .filter(|(_, l)| l.0 > cur.1.0)
+            .max_by(|a, b| a.1.0.total_cmp(&b.1.0));
         match found {
             Some(b) => cur = b,
             None => step *= 0.5,
         }
     }
-    cur
+    (cur.0, cur.1.0)
 }
 
 /// The view near `start` where l(pair, v) is highest, by compass search to `tolerance` rad;
@@ -407,8 +420,9 @@ pub fn refine_view<D: Dissimilarity>(
     start: View,
     tolerance: f64,
 ) -> Option<(View, f64)> {
-    let l_of = view_score(likelihood, pair)?;
-    let (v, l) = compass(&l_of, (start, l_of(start)), tolerance);
+    let score = views_score(likelihood, pair)?;
+    let first = score(&[start], None)[0];
+    let (v, l) = compass(&score, (start, first), tolerance);
     Some((View::from_local_direction(v.local_direction()), l))
 }
 

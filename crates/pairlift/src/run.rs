@@ -752,6 +752,70 @@ mod tests {
         assert_eq!(written.resolve(), Resolve::Every);
     }
 
+    /// The best view found with the views of a lattice and of each compass step scored
+    /// together is the one found one view at a time, bit for bit (the old way, written out).
+    #[test]
+    fn best_view_scored_in_batches_is_best_view_one_view_at_a_time() {
+        use pairlift_core::posterior::{best_view, refine_view, sphere_views};
+        use pairlift_core::view::View;
+        let kb = KnowledgeBase::new(&crate::demo_annotations(1)).unwrap();
+        let lik = Likelihood::new(&kb, Candidates::Exact);
+        let l_of = |pair: &PosePair, v: View| {
+            let f = pairlift_core::frame::LocalFrame::of(pair).unwrap();
+            lik.best_match(
+                &Likelihood::<pairlift_core::likelihood::InteractionCoordinates>::project(
+                    pair, &f, v,
+                ),
+                v,
+            )
+            .l
+        };
+        let compass = |pair: &PosePair, start: (View, f64), tol: f64| {
+            let (mut cur, mut step) = (start, 0.05);
+            while step >= tol {
+                let c = cur.0;
+                let found = [(step, 0.0), (-step, 0.0), (0.0, step), (0.0, -step)]
+                    .iter()
+                    .map(|(dp, dq)| View::new(c.psi + dp, c.phi + dq))
+                    .map(|v| (v, l_of(pair, v)))
+                    .filter(|(_, l)| *l > cur.1)
+                    .max_by(|a, b| a.1.total_cmp(&b.1));
+                match found {
+                    Some(b) => cur = b,
+                    None => step *= 0.5,
+                }
+            }
+            cur
+        };
+        for (k, pair) in pairlift_core::demo::animation(3.0)
+            .iter()
+            .step_by(20)
+            .enumerate()
+        {
+            let mut scored: Vec<(View, f64)> = sphere_views(48)
+                .into_iter()
+                .map(|v| (v, l_of(pair, v)))
+                .collect();
+            scored.sort_by(|a, b| b.1.total_cmp(&a.1));
+            let mut want: Option<(View, f64)> = None;
+            for &s0 in scored.iter().take(4) {
+                let cur = compass(pair, s0, 1e-3);
+                if want.is_none_or(|b| cur.1 > b.1) {
+                    want = Some(cur);
+                }
+            }
+            let want = want.map(|(v, l)| (View::from_local_direction(v.local_direction()), l));
+            assert_eq!(best_view(&lik, pair, 48, 1e-3), want, "pair {k}");
+            let start = View::new(0.3, 1.4);
+            let (v, l) = compass(pair, (start, l_of(pair, start)), 1e-3);
+            assert_eq!(
+                refine_view(&lik, pair, start, 1e-3),
+                Some((View::from_local_direction(v.local_direction()), l)),
+                "pair {k}"
+            );
+        }
+    }
+
     /// The demo's jump pool as the run builds it for `settings` (the seed is entry 0), as pairs.
     fn demo_pool(settings: &SampleSettings) -> Vec<PosePair> {
         use pairlift_core::sampler::jump::{PoolSeed, PoolSize, lifted_pool};
