@@ -175,8 +175,8 @@ pub fn lift_motion(
     Some(std::array::from_fn(|k| dtheta[k]))
 }
 
-/// The lifted motions Delta theta, one per view sample that has a best annotation with a
-/// neighbouring frame (its next, else its previous); only the parameters `free` marks move.
+/// The lifted motions Delta theta, one per view sample in D* (`in_d_star`) whose best annotation
+/// has a neighbouring frame (its next, else its previous); only the parameters `free` marks move.
 pub fn lifted_motions(
     kb: &crate::knowledge::KnowledgeBase,
     chart: &crate::pose::Chart,
@@ -184,10 +184,12 @@ pub fn lifted_motions(
     matches: &[crate::likelihood::ViewMatch],
     damping: f64,
     free: &[bool; NP2],
+    in_d_star: impl Fn(&crate::likelihood::ViewMatch) -> bool,
 ) -> Vec<[f64; NP2]> {
     let at = Perturbed::at(chart, theta, free);
     matches
         .iter()
+        .filter(|m| in_d_star(m))
         .filter_map(|m| {
             let e = &kb.entries()[m.best];
             let nb = e.next.or(e.prev)?;
@@ -207,28 +209,19 @@ impl<L: JointLimits, D: Dissimilarity> ProposalWidths<PairPosterior<'_, L, D>> f
         let kb = target.likelihood.knowledge();
         let least = crate::likelihood::least_exact(&e.matches);
         let margin = target.likelihood.negligible_margin();
-        let d_star: Vec<crate::likelihood::ViewMatch> = match self.settings.d_star {
-            DStar::EveryView => {
-                debug_assert!(
-                    e.matches.iter().all(|m| !m.bounded),
-                    "D* of every view needs every view searched to its best"
-                );
-                e.matches.clone()
-            }
-            DStar::Contributing => e
-                .matches
-                .iter()
-                .filter(|m| crate::likelihood::contributes(m, least, margin))
-                .copied()
-                .collect(),
-        };
+        let every = self.settings.d_star == DStar::EveryView;
+        debug_assert!(
+            !every || e.matches.iter().all(|m| !m.bounded),
+            "D* of every view needs every view searched to its best"
+        );
         let lifted = lifted_motions(
             kb,
             &target.chart,
             x,
-            &d_star,
+            &e.matches,
             self.settings.damping,
             &self.free,
+            |m| every || crate::likelihood::contributes(m, least, margin),
         );
         let mut var = self.sigma0.map(|s| s * s);
         if !lifted.is_empty() {
