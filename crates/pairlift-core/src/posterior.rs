@@ -174,7 +174,7 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
     /// The searches of a sweep of view moves in one pass (`proposals[i]` to replace view i of
     /// the state evaluated as `e`), each capped as [`PairPosterior::evaluate_view`] would cap
     /// it at `e`; empty where the state has no likelihood or every view is searched in full.
-    pub fn look_ahead(&self, _theta: &Params, e: &PairEval, proposals: &[View]) -> Vec<ViewMatch> {
+    pub fn look_ahead(&self, e: &PairEval, proposals: &[View]) -> Vec<ViewMatch> {
         if self.resolve == Resolve::Every
             || !self.use_likelihood
             || e.prior.log_prior == f64::NEG_INFINITY
@@ -249,9 +249,7 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
                             .best_match_below(&q, v, Some(old.best), ceiling)
                     }
                 };
-                let margin = self.likelihood.negligible_margin();
-                let ceiling = crate::likelihood::least_exact(&matches) + margin;
-                if floor > f64::NEG_INFINITY && matches.iter().any(|m| m.bounded && m.d < ceiling) {
+                if floor > f64::NEG_INFINITY && self.likelihood.unsettled(&matches).is_some() {
                     // Every l here is exact or an upper bound: so is their log L-hat, and the
                     // log target is non-decreasing in it.
                     let upper = crate::math::logsumexp(matches.iter().map(|m| m.l))
@@ -350,7 +348,7 @@ pub fn best_view<D: Dissimilarity>(
 ) -> Option<(View, f64)> {
     let score = views_score(likelihood, pair)?;
     let lattice = sphere_views(grid);
-    let mut scored: Vec<(View, (f64, usize))> =
+    let mut scored: Vec<(View, Scored)> =
         lattice.iter().copied().zip(score(&lattice, None)).collect();
     scored.sort_by(|a, b| b.1.0.total_cmp(&a.1.0));
     let mut best: Option<(View, f64)> = None;
@@ -363,14 +361,16 @@ pub fn best_view<D: Dissimilarity>(
     best.map(|(v, l)| (View::from_local_direction(v.local_direction()), l))
 }
 
+/// A view's l and the index of its best annotation.
+type Scored = (f64, usize);
+
 /// l(pair, v) of several views at once, with each view's best annotation: the views' searches
 /// share one pass over the knowledge base (the same values as one view at a time), `hint` tried
 /// first in each. `None` where the pair has no local frame.
-#[allow(clippy::type_complexity)]
 fn views_score<'a, D: Dissimilarity>(
     likelihood: &'a Likelihood<'_, D>,
     pair: &'a PosePair,
-) -> Option<impl Fn(&[View], Option<usize>) -> Vec<(f64, usize)> + 'a> {
+) -> Option<impl Fn(&[View], Option<usize>) -> Vec<Scored> + 'a> {
     let frame = LocalFrame::of(pair).ok()?;
     Some(move |views: &[View], hint: Option<usize>| {
         let queries: Vec<interaction::Query> = views
@@ -388,8 +388,8 @@ fn views_score<'a, D: Dissimilarity>(
 /// steps of 0.05 rad on psi and phi, halved when no step improves, down to below `tolerance`
 /// rad. The four trials of a step are scored together, from the current best annotation.
 fn compass(
-    score: &impl Fn(&[View], Option<usize>) -> Vec<(f64, usize)>,
-    start: (View, (f64, usize)),
+    score: &impl Fn(&[View], Option<usize>) -> Vec<Scored>,
+    start: (View, Scored),
     tolerance: f64,
 ) -> (View, f64) {
     let mut cur = start;

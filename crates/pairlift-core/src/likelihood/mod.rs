@@ -418,15 +418,22 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         }
     }
 
-    /// A view proved to have no annotation within `ceiling` (`seen`: the best one found, if
-    /// any): a [`ViewMatch::bounded`] match at d = `ceiling`.
+    /// A view proved to have no annotation within `ceiling`: a [`ViewMatch::bounded`] match at
+    /// d = `ceiling`, keeping the best annotation seen (`best`, if one was scored in full; else
+    /// the search's `hint`) for the next search to start from.
     fn bounded_match(
         &self,
         view: View,
         ceiling: f64,
-        seen: usize,
+        best: (f64, usize),
+        hint: Option<usize>,
         counts: [usize; 3],
     ) -> ViewMatch {
+        let seen = if best.0.is_finite() {
+            best.1
+        } else {
+            hint.unwrap_or(0)
+        };
         ViewMatch {
             bounded: true,
             ..self.view_match(view, (ceiling, seen), counts)
@@ -459,21 +466,27 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         })
     }
 
+    /// The first bounded view whose proof no longer reaches the ceiling (the least exact d
+    /// plus the margin), with that ceiling: what [`Likelihood::settle`] searches again.
+    pub fn unsettled(&self, matches: &[ViewMatch]) -> Option<(usize, f64)> {
+        let ceiling = least_exact(matches) + self.negligible_margin();
+        matches
+            .iter()
+            .position(|m| m.bounded && m.d < ceiling)
+            .map(|j| (j, ceiling))
+    }
+
     /// [`Likelihood::settle`] with each view's query from `query_of`.
     pub fn settle_with<E>(
         &self,
         matches: &mut [ViewMatch],
         mut query_of: impl FnMut(View) -> Result<interaction::Query, E>,
     ) -> Result<(), E> {
-        let margin = self.negligible_margin();
-        loop {
-            let ceiling = least_exact(matches) + margin;
-            let Some(j) = matches.iter().position(|m| m.bounded && m.d < ceiling) else {
-                return Ok(());
-            };
+        while let Some((j, ceiling)) = self.unsettled(matches) {
             let q = query_of(matches[j].view)?;
             matches[j] = self.best_match_below(&q, matches[j].view, Some(matches[j].best), ceiling);
         }
+        Ok(())
     }
 
     /// A likelihood with another dissimilarity or bandwidth.
@@ -746,12 +759,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
             }
         }
         if best.0 > ceiling {
-            let seen = if best.0.is_finite() {
-                best.1
-            } else {
-                hint.unwrap_or(0)
-            };
-            return self.bounded_match(view, ceiling, seen, counts);
+            return self.bounded_match(view, ceiling, best, hint, counts);
         }
         self.view_match(view, best, counts)
     }
@@ -1099,12 +1107,7 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 .zip(ceilings)
                 .map(|((s, view), c)| {
                     if s.best.0 > c {
-                        let seen = if s.best.0.is_finite() {
-                            s.best.1
-                        } else {
-                            s.hint.unwrap_or(0)
-                        };
-                        self.bounded_match(*view, c, seen, s.counts)
+                        self.bounded_match(*view, c, s.best, s.hint, s.counts)
                     } else {
                         self.view_match(*view, s.best, s.counts)
                     }

@@ -542,9 +542,6 @@ pub struct ViewMoves {
     /// The local steps' widths in radians, one drawn uniformly a proposal.
     pub scales: Vec<f64>,
     hastings: bool,
-    /// Refuse proposals whose log target a bound proves too low, before evaluating them in
-    /// full (the same decisions; off only to test that).
-    lazy: bool,
 }
 
 impl ViewMoves {
@@ -554,15 +551,7 @@ impl ViewMoves {
             independence,
             scales,
             hastings: true,
-            lazy: true,
         }
-    }
-
-    /// The same moves, every proposal evaluated in full before its decision (for tests that
-    /// the lazy decisions are the same).
-    pub fn eager(mut self) -> Self {
-        self.lazy = false;
-        self
     }
 }
 
@@ -614,11 +603,7 @@ impl<M: Model> Kernel<M> for ViewMoves {
             counts[kind].proposed += 1;
             // Accepted iff ln u < lt - lt0 + h: a log target proved below lt0 + ln u - h is
             // refused without its full evaluation.
-            let floor = if self.lazy {
-                s.log_target + u.ln() - w.1
-            } else {
-                f64::NEG_INFINITY
-            };
+            let floor = s.log_target + u.ln() - w.1;
             let Some(e) = model.evaluate_view_above(&s.theta, &s.eval, i, w.0, ahead.get(i), floor)
             else {
                 counts[kind].settled_by_bound += 1;

@@ -26,11 +26,11 @@ impl<L: JointLimits, D: Dissimilarity> Model for PairPosterior<'_, L, D> {
     }
     fn look_ahead(
         &self,
-        theta: &Params,
+        _theta: &Params,
         e: &PairEval,
         proposals: &[View],
     ) -> Vec<crate::likelihood::ViewMatch> {
-        PairPosterior::look_ahead(self, theta, e, proposals)
+        PairPosterior::look_ahead(self, e, proposals)
     }
     fn evaluate_view_above(
         &self,
