@@ -35,7 +35,8 @@ pub struct Args {
     /// A smoke run: 200 annotations, a few steps; checks that the pruned search equals brute force.
     #[arg(long)]
     quick: bool,
-    /// Steps a chain in the step and run figures.
+    /// Steps a chain in the step and run figures (at --scale sizes the default run takes this
+    /// many draws after half as many warm-up steps, and the step figures a twentieth).
     #[arg(long, default_value_t = 100, value_parser = crate::commands::cli::args::count::<u64>)]
     steps: u64,
     /// Repeats of each timing (the median is reported).
@@ -102,6 +103,39 @@ pub fn memory() -> (u64, u64) {
             * 1024
     };
     (kb("VmRSS:"), kb("VmHWM:"))
+}
+
+/// Keeps a run's records and the time each block arrived: the sampling phase's own rate,
+/// start-up and warm-up left out.
+#[derive(Default)]
+struct Timed {
+    kept: pairlift_core::sampler::run::VecSink,
+    /// (records so far, when) at each sampling block.
+    blocks: Vec<(usize, Instant)>,
+}
+
+impl Sink for Timed {
+    fn block(
+        &mut self,
+        records: &[Record],
+        checkpoints: &[Checkpoint],
+    ) -> std::result::Result<(), pairlift_core::sampler::run::SinkError> {
+        self.kept.block(records, checkpoints)?;
+        // Warm-up blocks carry no records: the clock starts at the first sampling block.
+        if !records.is_empty() {
+            self.blocks.push((self.kept.records.len(), Instant::now()));
+        }
+        Ok(())
+    }
+}
+
+impl Timed {
+    /// Records a second between the first block and the last (None with fewer than two).
+    fn sampling_rate(&self) -> Option<f64> {
+        let (first, last) = (self.blocks.first()?, self.blocks.last()?);
+        let dt = last.1.duration_since(first.1).as_secs_f64();
+        (last.0 > first.0 && dt > 0.0).then(|| (last.0 - first.0) as f64 / dt)
+    }
 }
 
 struct Discard;
@@ -369,11 +403,16 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
         likelihood: &lik,
         kde: &kde,
     };
-    // Whole runs: 2 chains, on 1 and 2 threads, output discarded.
+    // Whole runs: 2 chains, on 1 and 2 threads, output discarded. A large knowledge base runs
+    // the default cycle alone (below): a step there takes a second.
     let mut runs = Vec::new();
-    let threads: &[usize] = if large { &[2] } else { &[1, 2] };
-    for proposal in [ProposalKind::Velocity, ProposalKind::Gaussian] {
-        for &t in threads {
+    let kinds: &[ProposalKind] = if large {
+        &[]
+    } else {
+        &[ProposalKind::Velocity, ProposalKind::Gaussian]
+    };
+    for &proposal in kinds {
+        for t in [1, 2] {
             let s = SampleSettings {
                 chains: 2,
                 steps,
@@ -399,36 +438,56 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
             );
         }
     }
-    // The default run against the exhaustive one (every view searched to its best every step):
-    // the same records, and how many decisions a bound settled.
-    let [lazy, full] = [false, true].map(|exhaustive| {
+    // The default run (the v2 cycle, m = 4), its draws a second and ESS a second; and, at the
+    // reference size, the exhaustive run (every view searched to its best every step) with the
+    // same records. A large knowledge base takes a.steps draws after a.steps / 2 warm-up
+    // steps (the default 500 would take most of an hour at 600,000 annotations).
+    let (draws, warmup) = if large {
+        (a.steps, (a.steps / 2).max(1))
+    } else {
+        (steps, SampleSettings::default().warmup)
+    };
+    let modes: &[bool] = if large { &[false] } else { &[false, true] };
+    let mut done = modes.iter().map(|&exhaustive| {
         let s = SampleSettings {
             chains: 2,
-            steps,
-            block: 100,
+            steps: draws,
+            warmup,
+            block: (draws / 10).max(1),
             exhaustive,
             ..SampleSettings::default()
         };
-        let mut sink = pairlift_core::sampler::run::VecSink::default();
+        let mut sink = Timed::default();
         let t0 = Instant::now();
         let sum = run_once(&density, &seed, &s, &mut sink);
         (sum, sink, t0.elapsed().as_secs_f64())
     });
-    let (lazy_sum, lazy_sink, lazy_s) = (lazy.0?, lazy.1, lazy.2);
-    let (_, full_sink, full_s) = (full.0?, full.1, full.2);
-    let same = lazy_sink.records.len() == full_sink.records.len()
-        && lazy_sink
-            .records
-            .iter()
-            .zip(&full_sink.records)
-            .all(|(x, y)| {
-                (x.accepted, x.log_posterior.to_bits(), x.joints)
-                    == (y.accepted, y.log_posterior.to_bits(), y.joints)
-            });
-    anyhow::ensure!(
-        same,
-        "the default run's records differ from the exhaustive run's: a bound decided wrongly"
-    );
+    let (lazy_sum, timed, lazy_s) = done.next().expect("the default run");
+    let lazy_sum = lazy_sum?;
+    let sampling_draws_per_s = timed.sampling_rate();
+    let lazy_sink = timed.kept;
+    let total_steps = 2.0 * (draws + warmup) as f64;
+    let full = match done.next() {
+        Some((sum, full, full_s)) => {
+            sum?;
+            let full_sink = full.kept;
+            let same = lazy_sink.records.len() == full_sink.records.len()
+                && lazy_sink
+                    .records
+                    .iter()
+                    .zip(&full_sink.records)
+                    .all(|(x, y)| {
+                        (x.accepted, x.log_posterior.to_bits(), x.joints)
+                            == (y.accepted, y.log_posterior.to_bits(), y.joints)
+                    });
+            anyhow::ensure!(
+                same,
+                "the default run's records differ from the exhaustive run's: a bound decided wrongly"
+            );
+            Some(total_steps / full_s)
+        }
+        None => None,
+    };
     let (mut view_proposed, mut view_settled) = (0u64, 0u64);
     for m in lazy_sum.iter().flat_map(|c| &c.moves) {
         if m.name.starts_with("view-") {
@@ -436,10 +495,24 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
             view_settled += m.settled_by_bound;
         }
     }
-    let total_steps = 2.0 * (steps + SampleSettings::default().warmup) as f64;
+    // Bulk ESS of the run's four summaries (the diagnostics of `sample`), over the whole run's
+    // wall time, start-up and warm-up included.
+    let mut series = vec![vec![Vec::new(); 2]; crate::run::SUMMARY_NAMES.len()];
+    for rec in &lazy_sink.records {
+        for (sr, v) in series.iter_mut().zip(crate::run::summaries(&rec.joints)) {
+            sr[rec.chain].push(v);
+        }
+    }
+    let ess_per_s: Vec<f64> = series
+        .iter()
+        .map(|s| pairlift_core::sampler::diagnostics::bulk_ess(s) / lazy_s)
+        .collect();
     r["decisions"] = json!({
-        "identical_records": lazy_sink.records.len(),
-        "steps_per_s": total_steps / lazy_s, "steps_per_s_exhaustive": total_steps / full_s,
+        "identical_records": full.map(|_| lazy_sink.records.len()),
+        "draws_per_chain": draws, "warmup": warmup, "elapsed_s": lazy_s,
+        "steps_per_s": total_steps / lazy_s, "steps_per_s_exhaustive": full,
+        "draws_per_s": (2 * draws) as f64 / lazy_s, "ess_per_s": ess_per_s,
+        "sampling_draws_per_s": sampling_draws_per_s,
         "view_proposals": view_proposed, "view_proposals_settled_by_bound": view_settled,
         "views_bounded_per_state": bounded_vel,
     });
@@ -501,14 +574,46 @@ fn print_table(r: &Value) {
         r["acceptance"]["gaussian"].as_f64().unwrap_or(0.0)
     );
     let d = &r["decisions"];
+    let f = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
+    let ess: Vec<f64> = d["ess_per_s"]
+        .as_array()
+        .map(|v| v.iter().map(f).collect())
+        .unwrap_or_default();
+    let (lo, hi) = ess
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+            (l.min(x), h.max(x))
+        });
+    let ess = if lo <= hi {
+        format!("{lo:.3}-{hi:.3}")
+    } else {
+        "n/a (too few draws)".to_string()
+    };
     println!(
-        "  decisions: {} records of the default run equal the exhaustive run's; {:.1} steps/s against {:.1} exhaustive; {} of {} view proposals refused on a bound; {:.1} of {} views left bounded in a state (16-view chain)",
-        d["identical_records"],
-        d["steps_per_s"].as_f64().unwrap_or(0.0),
-        d["steps_per_s_exhaustive"].as_f64().unwrap_or(0.0),
+        "  default run, 2 chains x {} draws after {} warm-up: {:.1} draws/s ({:.1} s, start-up and warm-up included; {:.1} draws/s while sampling), bulk ESS/s {ess}",
+        d["draws_per_chain"],
+        d["warmup"],
+        f(&d["draws_per_s"]),
+        f(&d["elapsed_s"]),
+        f(&d["sampling_draws_per_s"])
+    );
+    match d["identical_records"].as_u64() {
+        Some(n) => println!(
+            "  decisions: {n} records of the default run equal the exhaustive run's; {:.1} steps/s against {:.1} exhaustive",
+            f(&d["steps_per_s"]),
+            f(&d["steps_per_s_exhaustive"])
+        ),
+        None => println!(
+            "  decisions: not compared with the exhaustive run at this size ({:.1} steps/s)",
+            f(&d["steps_per_s"])
+        ),
+    }
+    println!(
+        "  bounds: {} of {} view proposals refused on a bound; {:.1} of {} views left bounded in a state (16-view chain)",
         d["view_proposals_settled_by_bound"],
         d["view_proposals"],
-        d["views_bounded_per_state"].as_f64().unwrap_or(0.0),
+        f(&d["views_bounded_per_state"]),
         r["views"]
     );
     for x in r["runs"].as_array().into_iter().flatten() {
