@@ -1099,13 +1099,13 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
                 }
             }
         }
-        let ceilings: Vec<f64> = (0..m).map(|i| ceiling_of(&searches, i)).collect();
         matches.extend(
             searches
                 .iter()
                 .zip(views)
-                .zip(ceilings)
-                .map(|((s, view), c)| {
+                .enumerate()
+                .map(|(i, (s, view))| {
+                    let c = ceiling_of(&searches, i);
                     if s.best.0 > c {
                         self.bounded_match(*view, c, s.best, s.hint, s.counts)
                     } else {
