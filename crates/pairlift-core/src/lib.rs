@@ -12,6 +12,7 @@ pub mod math;
 pub mod pose;
 pub mod posterior;
 pub mod prior;
+pub mod reflection;
 pub mod retrieval;
 pub mod sampler;
 pub mod skeleton;

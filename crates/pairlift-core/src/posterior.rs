@@ -53,6 +53,32 @@ use crate::prior::{JointLimits, PhysicalPrior, PriorEval};
 use crate::skeleton::PosePair;
 use crate::view::{View, ViewKde};
 
+/// Which joint target a chain samples (SPEC 6, 6b).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
+#[serde(rename_all = "kebab-case")]
+pub enum Target {
+    /// SPEC 6: m view samples, each scored by its best annotation (the paper's max over the
+    /// knowledge base; every evaluation reads every annotation). Run folders from before the
+    /// setting read as this.
+    #[default]
+    Max,
+    /// SPEC 6b: one view and one annotation `a` as auxiliary variables, scored by that
+    /// annotation alone: a step costs the same whatever the size of the knowledge base, and
+    /// moves on `a` carry the chain between annotations.
+    Latent,
+}
+
+impl Target {
+    /// The name in run.json and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Target::Max => "max",
+            Target::Latent => "latent",
+        }
+    }
+}
+
 /// Everything one evaluation of the pair posterior at a chain state (theta, views) found.
 #[derive(Clone, Debug)]
 pub struct PairEval {
@@ -77,7 +103,8 @@ pub struct PairEval {
     pub log_reference: f64,
     /// The log density the chain targets (see [`PairPosterior`]).
     pub log_target: f64,
-    /// Each view sample's best annotation.
+    /// Each view sample's best annotation; with [`Target::Latent`], the one view's match to
+    /// the state's annotation `a` (`best` is a, exact).
     pub matches: Vec<ViewMatch>,
 }
 
@@ -111,6 +138,15 @@ pub struct PairPosterior<'a, L: JointLimits, D: Dissimilarity> {
     /// How far each view's search goes: [`Resolve::Contributing`] where nothing the chain
     /// reads needs a negligible view's best annotation (the log density is the same bits).
     pub resolve: Resolve,
+    /// The max target of SPEC 6 or the latent-annotation target of SPEC 6b.
+    pub target: Target,
+}
+
+impl PairEval {
+    /// The annotation a latent-target state explains (SPEC 6b): its one view's match.
+    pub fn annotation(&self) -> usize {
+        self.matches.first().map_or(0, |m| m.best)
+    }
 }
 
 impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
@@ -127,6 +163,9 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         views: &[View],
         near: Option<&PairEval>,
     ) -> PairEval {
+        if self.latent() {
+            return self.evaluate_latent(theta, views, near.map(PairEval::annotation));
+        }
         let plain = self.chart.to_params(theta);
         let pair = fk(&plain);
         let prior = self.prior.evaluate(&pair, &plain);
@@ -176,6 +215,7 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
     /// it at `e`; empty where the state has no likelihood or every view is searched in full.
     pub fn look_ahead(&self, e: &PairEval, proposals: &[View]) -> Vec<ViewMatch> {
         if self.resolve == Resolve::Every
+            || self.latent()
             || !self.use_likelihood
             || e.prior.log_prior == f64::NEG_INFINITY
             || proposals.len() != e.matches.len()
@@ -229,6 +269,9 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         ahead: Option<ViewMatch>,
         floor: f64,
     ) -> Option<PairEval> {
+        if self.latent() {
+            return Some(self.latent_view(theta, e.pair, e.prior, v, e.annotation()));
+        }
         let mut matches = e.matches.clone();
         let old = matches[i];
         let mut view_log_density = e.view_log_density.clone();
@@ -280,6 +323,74 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
             view_log_density,
             matches,
         ))
+    }
+
+    /// Whether the chain samples the latent-annotation target (SPEC 6b) with a likelihood.
+    pub fn latent(&self) -> bool {
+        self.target == Target::Latent && self.use_likelihood
+    }
+
+    /// The latent-annotation target (SPEC 6b) at (theta, [v], a): the one view scored by
+    /// annotation `a` alone. With `a` `None` (a chain's start), a is the view's best annotation
+    /// over the whole knowledge base (the one search of the run that reads every annotation).
+    pub fn evaluate_latent(&self, theta: &Params, views: &[View], a: Option<usize>) -> PairEval {
+        assert_eq!(views.len(), 1, "the latent target has one view sample");
+        let plain = self.chart.to_params(theta);
+        let pair = fk(&plain);
+        let prior = self.prior.evaluate(&pair, &plain);
+        match a {
+            Some(a) => self.latent_view(theta, pair, prior, views[0], a),
+            None => {
+                let best = LocalFrame::of(&pair).ok().map(|frame| {
+                    let q =
+                        interaction::Query::new(Likelihood::<D>::project(&pair, &frame, views[0]));
+                    self.likelihood.best_match_from(&q, views[0], None).best
+                });
+                self.latent_view(theta, pair, prior, views[0], best.unwrap_or(0))
+            }
+        }
+    }
+
+    /// The latent target at (theta, [v], a) with theta's pair and prior already evaluated.
+    pub fn latent_view(
+        &self,
+        theta: &Params,
+        pair: PosePair,
+        prior: PriorEval,
+        v: View,
+        a: usize,
+    ) -> PairEval {
+        let s2 = 2.0 * self.likelihood.sigma_l() * self.likelihood.sigma_l();
+        let d = match LocalFrame::of(&pair) {
+            Ok(frame) if prior.log_prior > f64::NEG_INFINITY => {
+                let q = interaction::Query::new(Likelihood::<D>::project(&pair, &frame, v));
+                self.likelihood.dissimilarity_to(a, &q)
+            }
+            _ => f64::INFINITY,
+        };
+        let l = if d.is_finite() {
+            -d / s2
+        } else {
+            f64::NEG_INFINITY
+        };
+        let m = ViewMatch {
+            view: v,
+            best: a,
+            d,
+            l,
+            scored: 1,
+            evaluated: 1,
+            grouped: 0,
+            bounded: false,
+        };
+        self.finish(
+            theta,
+            pair,
+            prior,
+            l,
+            vec![self.kde.log_density(v)],
+            vec![m],
+        )
     }
 
     fn finish(

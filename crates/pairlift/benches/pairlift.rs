@@ -160,6 +160,7 @@ fn target<'a>(
         bones: None,
         chart: pairlift_core::pose::Chart::centred_on(seed),
         resolve: SampleSettings::default().resolve(),
+        target: pairlift_core::posterior::Target::Max,
     };
     let f0 = t
         .evaluate(&pairlift_core::pose::Chart::start(seed).1, &views)

@@ -906,7 +906,14 @@ impl JointLimits for AkhterBlack {
     }
 
     fn violations(&self, person: &Person) -> usize {
-        self.invalid_joints(person).iter().filter(|&&b| b).count()
+        AkhterBlack::invalid_joints(self, person)
+            .iter()
+            .filter(|&&b| b)
+            .count()
+    }
+
+    fn invalid_joints(&self, person: &Person) -> [bool; crate::NJ] {
+        AkhterBlack::invalid_joints(self, person)
     }
 
     fn nearest_valid(&self, person: &Person) -> Person {

@@ -230,6 +230,14 @@ impl JointLimits for Anatomical {
         self.violations_of(person).len()
     }
 
+    fn invalid_joints(&self, person: &Person) -> [bool; NJ] {
+        let mut out = [false; NJ];
+        for v in self.violations_of(person) {
+            out[v.joint] = true;
+        }
+        out
+    }
+
     fn nearest_valid(&self, person: &Person) -> Person {
         let mut p = [0.0; NP];
         ik_person(person, &mut p);

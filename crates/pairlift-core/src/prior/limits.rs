@@ -1,6 +1,6 @@
 //! The joint-limit seam: how many joints of a person break their limits, and the nearest valid pose.
 
-use crate::skeleton::Person;
+use crate::skeleton::{NJ, Person};
 
 /// A joint-limit model for one person (the isvalid and theta_bar of eq. 2).
 ///
@@ -65,6 +65,12 @@ pub trait JointLimits: Send + Sync {
     fn violations(&self, person: &Person) -> usize;
     /// The nearest pose the model accepts: bones keep their lengths, only directions move.
     fn nearest_valid(&self, person: &Person) -> Person;
+    /// Which joints break their limits (the bone ending in each), for moves that ask where
+    /// (the depth reflections' eligibility). Default, for a model that only counts: every
+    /// joint where any breaks.
+    fn invalid_joints(&self, person: &Person) -> [bool; NJ] {
+        [self.violations(person) > 0; NJ]
+    }
 }
 
 /// A boxed model is a model, so the choice can be made at run time.
@@ -77,5 +83,8 @@ impl<T: JointLimits + ?Sized> JointLimits for Box<T> {
     }
     fn nearest_valid(&self, person: &Person) -> Person {
         (**self).nearest_valid(person)
+    }
+    fn invalid_joints(&self, person: &Person) -> [bool; NJ] {
+        (**self).invalid_joints(person)
     }
 }

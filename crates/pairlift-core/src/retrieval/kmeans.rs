@@ -3,7 +3,7 @@
 use super::*;
 
 #[inline]
-pub(super) fn dist2(a: &[f32; DIM], b: &[f32; DIM]) -> f32 {
+pub(crate) fn dist2(a: &[f32; DIM], b: &[f32; DIM]) -> f32 {
     let mut s = 0.0;
     for k in 0..DIM {
         let d = a[k] - b[k];
@@ -12,7 +12,7 @@ pub(super) fn dist2(a: &[f32; DIM], b: &[f32; DIM]) -> f32 {
     s
 }
 
-pub(super) fn nearest(centroids: &[[f32; DIM]], x: &[f32; DIM]) -> usize {
+pub(crate) fn nearest(centroids: &[[f32; DIM]], x: &[f32; DIM]) -> usize {
     let mut best = (f32::INFINITY, 0);
     for (c, y) in centroids.iter().enumerate() {
         let d = dist2(x, y);
@@ -24,7 +24,7 @@ pub(super) fn nearest(centroids: &[[f32; DIM]], x: &[f32; DIM]) -> usize {
 }
 
 /// Lloyd's k-means from `k` distinct random training points (an emptied list keeps its centre).
-pub(super) fn kmeans(train: &[[f32; DIM]], k: usize, seed: u64) -> Vec<[f32; DIM]> {
+pub(crate) fn kmeans(train: &[[f32; DIM]], k: usize, seed: u64) -> Vec<[f32; DIM]> {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
     let mut idx: Vec<usize> = (0..train.len()).collect();
     for i in 0..k.min(idx.len()) {

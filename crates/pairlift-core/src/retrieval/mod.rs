@@ -23,7 +23,7 @@ use std::f64::consts::PI;
 
 mod encoder;
 mod index;
-mod kmeans;
+pub(crate) mod kmeans;
 mod refine;
 #[cfg(test)]
 mod tests;

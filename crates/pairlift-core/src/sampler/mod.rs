@@ -7,6 +7,7 @@ pub mod diagnostics;
 pub mod gaussian;
 pub mod jump;
 pub mod kernel;
+pub mod latent;
 pub mod pair;
 pub mod run;
 #[cfg(test)]

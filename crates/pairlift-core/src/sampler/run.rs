@@ -8,11 +8,12 @@ use super::jump::{
     JumpMove, JumpSettings, PoolEntry, PoolSeed, PoolSize, lifted_pool, refined_seed,
 };
 use super::kernel::{Cycle, DiagonalMove, MoveCount, State, ViewMoves};
+use super::latent::LatentSettings;
 use super::pair::{Checkpoint, Record, Walker, chain_rng};
 use super::velocity::{VelocityBiased, VelocitySettings};
 use crate::likelihood::{Dissimilarity, Likelihood};
 use crate::pose::{Chart, NP2, Params, Skeleton, free_mask};
-use crate::posterior::{C, PairEval, PairPosterior, Truncation, reference_level};
+use crate::posterior::{C, PairEval, PairPosterior, Target, Truncation, reference_level};
 use crate::prior::{JointLimits, PhysicalPrior};
 use crate::view::{View, ViewKde};
 use rayon::prelude::*;
@@ -97,6 +98,13 @@ pub struct SampleSettings {
     /// along the bone); `None` (the default): each person's bones stay the seed's.
     #[serde(default)]
     pub bone_tolerance: Option<f64>,
+    /// The joint target: SPEC 6's max over annotations, or SPEC 6b's latent annotation (run
+    /// folders from before the setting read as max).
+    #[serde(default)]
+    pub target: Target,
+    /// Sampler v3's moves on the latent target ([`super::latent`]).
+    #[serde(default)]
+    pub latent: LatentSettings,
 }
 
 /// The default reference margin (d_I units): see docs/sampler.md for the study that set it.
@@ -204,6 +212,8 @@ impl Default for SampleSettings {
             warmup: 500,
             clip: ClipSettings::default(),
             jump: JumpSettings::default(),
+            target: Target::Max,
+            latent: LatentSettings::default(),
         }
     }
 }
@@ -487,6 +497,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
             .map(|t| (Skeleton::of(&seeds[k]), t)),
         chart: charts[k],
         resolve: settings.resolve(),
+        target: settings.target,
     };
     // The best-view reference of each seed, once (it does not depend on the chain).
     let jumps = (settings.jump.every > 0 || settings.jump.lifted_starts) && !settings.prior_only;

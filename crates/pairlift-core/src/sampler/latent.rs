@@ -1,0 +1,585 @@
+//! Sampler v3's moves on the latent-annotation target (SPEC 6b): the state is (theta, v, a), one
+//! view and the annotation it explains, so a step reads one annotation whatever the size of the
+//! knowledge base. Besides the theta and view moves of [`super::kernel`] (which keep a):
+//!
+//! - [`AnnotationWalk`]: a' a uniform neighbour of a in a symmetric [`NeighbourGraph`] (the
+//!   clip's neighbouring frames and near annotations), Hastings ln deg(a) - ln deg(a');
+//! - [`Reflections`]: depth reflections of a bone or a limb chain in the plane orthogonal to the
+//!   view ([`crate::reflection`]), drawn uniformly from the eligible set E(x), Hastings the
+//!   swing Jacobian plus ln|E(x)| - ln|E(x')| (and the view's re-expression where the thorax
+//!   moves);
+//! - [`DepthSlide`]: B's root moved along the view direction, the view re-expressed in the
+//!   pair's new frame.
+//!
+//! Each is exact Metropolis-Hastings; the tests below check each on a target with a known
+//! answer, and that it fails when its Hastings term is dropped.
+
+use super::kernel::{Kernel, Model, MoveCount, Phase, State};
+use crate::frame::LocalFrame;
+use crate::knowledge::KnowledgeBase;
+use crate::likelihood::Dissimilarity;
+use crate::pose::{NP, Params, fk, fk_person};
+use crate::posterior::{PairEval, PairPosterior};
+use crate::prior::JointLimits;
+use crate::reflection::{self, KIND_NAMES, KINDS, Reflection};
+use crate::retrieval::{DIM, Encoder, kmeans};
+use crate::skeleton::{NJ, Person};
+use crate::view::View;
+use glam::{DVec2, DVec3};
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::StandardNormal;
+use rayon::prelude::*;
+use std::f64::consts::PI;
+use std::sync::Arc;
+
+/// What the moves on a need of a target with a latent annotation (SPEC 6b).
+pub trait LatentModel: Model {
+    /// The annotation the state evaluated as `e` explains.
+    fn annotation(&self, e: &Self::Eval) -> usize;
+    /// The evaluation at (theta, views) explaining annotation `a`.
+    fn evaluate_at(&self, theta: &Params, views: &[View], a: usize) -> Self::Eval;
+    /// The state evaluated as `e` (at theta) with annotation `a` instead: only the annotation's
+    /// term is new (theta's pose and prior are reused).
+    fn with_annotation(&self, theta: &Params, e: &Self::Eval, a: usize) -> Self::Eval;
+    /// Plain parameters (for geometry) of the chain's coordinates; only person B's root
+    /// rotation differs between the two.
+    fn plain(&self, theta: &Params) -> Params;
+    /// Which joints of a person break their limits (the reflections' eligibility).
+    fn invalid_joints(&self, person: &Person) -> [bool; NJ];
+}
+
+impl<L: JointLimits, D: Dissimilarity> LatentModel for PairPosterior<'_, L, D> {
+    fn annotation(&self, e: &PairEval) -> usize {
+        e.annotation()
+    }
+    fn evaluate_at(&self, theta: &Params, views: &[View], a: usize) -> PairEval {
+        self.evaluate_latent(theta, views, Some(a))
+    }
+    fn with_annotation(&self, theta: &Params, e: &PairEval, a: usize) -> PairEval {
+        let v = e.matches.first().map_or(View::new(0.0, 1.5), |m| m.view);
+        self.latent_view(theta, e.pair, e.prior, v, a)
+    }
+    fn plain(&self, theta: &Params) -> Params {
+        self.chart.to_params(theta)
+    }
+    fn invalid_joints(&self, person: &Person) -> [bool; NJ] {
+        self.prior.limits.invalid_joints(person)
+    }
+}
+
+/// The settings of sampler v3's moves (with the latent target).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LatentSettings {
+    /// Nearest annotations (by descriptor) each annotation is linked to in the graph, besides
+    /// its clip's neighbouring frames.
+    pub neighbours: usize,
+    /// Steps between annotation moves (0: none).
+    pub annotation_every: u64,
+    /// Steps between depth reflections (0: none).
+    pub reflect_every: u64,
+    /// Steps between depth slides (0: none).
+    pub slide_every: u64,
+    /// The depth slide's standard deviation, metres.
+    pub slide_width: f64,
+}
+
+impl Default for LatentSettings {
+    fn default() -> Self {
+        LatentSettings {
+            neighbours: 8,
+            annotation_every: 1,
+            reflect_every: 5,
+            slide_every: 5,
+            slide_width: 0.05,
+        }
+    }
+}
+
+/// A symmetric graph over the annotations (compressed rows): any symmetric graph makes the
+/// annotation walk exact; its links are chosen so that neighbours explain similar poses.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NeighbourGraph {
+    offsets: Vec<u32>,
+    targets: Vec<u32>,
+    /// Connected components before they were linked (1: the graph was connected).
+    pub components: usize,
+}
+
+/// Above this many annotations the nearest neighbours are searched in k-means lists (approximate)
+/// rather than among all.
+pub const EXACT_NEIGHBOURS_UP_TO: usize = 20_000;
+
+impl NeighbourGraph {
+    /// The graph of a knowledge base: each annotation linked to its clip's previous and next
+    /// frames and to its `k` nearest annotations by the retrieval descriptor (the normalised
+    /// points, turned onto a reference and reduced to [`DIM`] principal axes: a cheap stand-in
+    /// for d_I); made symmetric, then its components linked in a chain so that it is connected.
+    /// Deterministic: the same graph for the same knowledge base.
+    pub fn build(kb: &KnowledgeBase, k: usize) -> NeighbourGraph {
+        let n = kb.len();
+        let mut edges: Vec<(u32, u32)> = Vec::new();
+        for (i, e) in kb.entries().iter().enumerate() {
+            for j in [e.prev, e.next].into_iter().flatten() {
+                edges.push((i as u32, j as u32));
+            }
+        }
+        if k > 0 && n > 1 {
+            for (i, nb) in nearest_annotations(kb, k).into_iter().enumerate() {
+                for j in nb {
+                    edges.push((i as u32, j));
+                }
+            }
+        }
+        Self::from_edges(n, edges)
+    }
+
+    /// The symmetric, connected graph over `n` nodes with these links (either direction).
+    pub fn from_edges(n: usize, mut edges: Vec<(u32, u32)>) -> NeighbourGraph {
+        let back: Vec<(u32, u32)> = edges.iter().map(|&(a, b)| (b, a)).collect();
+        edges.extend(back);
+        edges.retain(|&(a, b)| a != b);
+        // Link the components in a chain: their least members, in order.
+        let mut uf: Vec<usize> = (0..n).collect();
+        fn find(uf: &mut [usize], mut x: usize) -> usize {
+            while uf[x] != x {
+                uf[x] = uf[uf[x]];
+                x = uf[x];
+            }
+            x
+        }
+        for &(a, b) in &edges {
+            let (ra, rb) = (find(&mut uf, a as usize), find(&mut uf, b as usize));
+            if ra != rb {
+                uf[ra.max(rb)] = ra.min(rb);
+            }
+        }
+        let mut reps: Vec<usize> = (0..n).filter(|&x| find(&mut uf, x) == x).collect();
+        reps.sort_unstable();
+        let components = reps.len();
+        for w in reps.windows(2) {
+            edges.push((w[0] as u32, w[1] as u32));
+            edges.push((w[1] as u32, w[0] as u32));
+        }
+        edges.sort_unstable();
+        edges.dedup();
+        let mut offsets = vec![0u32; n + 1];
+        for &(a, _) in &edges {
+            offsets[a as usize + 1] += 1;
+        }
+        for i in 0..n {
+            offsets[i + 1] += offsets[i];
+        }
+        NeighbourGraph {
+            offsets,
+            targets: edges.into_iter().map(|(_, b)| b).collect(),
+            components,
+        }
+    }
+
+    /// The neighbours of annotation `a`, in increasing order.
+    pub fn neighbours(&self, a: usize) -> &[u32] {
+        &self.targets[self.offsets[a] as usize..self.offsets[a + 1] as usize]
+    }
+
+    /// Nodes.
+    pub fn len(&self) -> usize {
+        self.offsets.len() - 1
+    }
+
+    /// Whether the graph has no nodes.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Links (each direction counted once).
+    pub fn links(&self) -> usize {
+        self.targets.len() / 2
+    }
+}
+
+/// Each annotation's `k` nearest others by descriptor: exact up to [`EXACT_NEIGHBOURS_UP_TO`]
+/// annotations, else among the members of the four k-means lists nearest to it.
+fn nearest_annotations(kb: &KnowledgeBase, k: usize) -> Vec<Vec<u32>> {
+    let pts: Vec<[DVec2; crate::skeleton::NJ2]> = kb.entries().iter().map(|e| e.ic.pts).collect();
+    let stride = pts.len().div_ceil(EXACT_NEIGHBOURS_UP_TO).max(1);
+    let train: Vec<[DVec2; crate::skeleton::NJ2]> = pts.iter().step_by(stride).copied().collect();
+    let Some(enc) = Encoder::fit(&train) else {
+        return vec![Vec::new(); pts.len()];
+    };
+    let desc: Vec<[f32; DIM]> = kb
+        .entries()
+        .par_iter()
+        .map(|e| enc.encode_seen(&e.ic.pts, &e.seen))
+        .collect();
+    let n = desc.len();
+    let top = |i: usize, cands: &mut dyn Iterator<Item = usize>| -> Vec<u32> {
+        let mut best: Vec<(f32, u32)> = Vec::with_capacity(k + 1);
+        for j in cands {
+            if j == i {
+                continue;
+            }
+            let d = kmeans::dist2(&desc[i], &desc[j]);
+            if best.len() < k || d < best[best.len() - 1].0 {
+                let at = best.partition_point(|&(b, bj)| (b, bj) < (d, j as u32));
+                best.insert(at, (d, j as u32));
+                best.truncate(k);
+            }
+        }
+        best.into_iter().map(|(_, j)| j).collect()
+    };
+    if n <= EXACT_NEIGHBOURS_UP_TO {
+        return (0..n)
+            .into_par_iter()
+            .map(|i| top(i, &mut (0..n)))
+            .collect();
+    }
+    let lists = ((n as f64).sqrt() as usize).max(1);
+    let train_desc: Vec<[f32; DIM]> = desc.iter().step_by(stride).copied().collect();
+    let cent = kmeans::kmeans(&train_desc, lists, 0x6e65_6967);
+    let assign: Vec<usize> = desc.par_iter().map(|x| kmeans::nearest(&cent, x)).collect();
+    let mut members: Vec<Vec<usize>> = vec![Vec::new(); cent.len()];
+    for (i, &c) in assign.iter().enumerate() {
+        members[c].push(i);
+    }
+    (0..n)
+        .into_par_iter()
+        .map(|i| {
+            let mut by: Vec<(f32, usize)> = cent
+                .iter()
+                .enumerate()
+                .map(|(c, y)| (kmeans::dist2(&desc[i], y), c))
+                .collect();
+            by.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+            let mut cands = by
+                .iter()
+                .take(4)
+                .flat_map(|&(_, c)| members[c].iter().copied());
+            top(i, &mut cands)
+        })
+        .collect()
+}
+
+/// Moves a: a' uniform among a's neighbours in the graph, accepted with
+/// pi(theta, v, a') deg(a) / (pi(theta, v, a) deg(a')).
+pub struct AnnotationWalk {
+    /// The graph the walk follows.
+    pub graph: Arc<NeighbourGraph>,
+    hastings: bool,
+}
+
+impl AnnotationWalk {
+    /// The walk over `graph`.
+    pub fn new(graph: Arc<NeighbourGraph>) -> Self {
+        AnnotationWalk {
+            graph,
+            hastings: true,
+        }
+    }
+}
+
+impl<M: LatentModel> Kernel<M> for AnnotationWalk {
+    fn moves(&self) -> Vec<&'static str> {
+        vec!["annotation-local"]
+    }
+    fn apply(
+        &self,
+        model: &M,
+        s: &mut State<M::Eval>,
+        rng: &mut ChaCha8Rng,
+        _step: u64,
+        _phase: Phase,
+        counts: &mut [MoveCount],
+    ) -> bool {
+        let a = model.annotation(&s.eval);
+        let pick: f64 = rng.random();
+        let u: f64 = rng.random();
+        let nb = self.graph.neighbours(a);
+        if nb.is_empty() {
+            return false;
+        }
+        let a2 = nb[((pick * nb.len() as f64) as usize).min(nb.len() - 1)] as usize;
+        counts[0].proposed += 1;
+        let e = model.with_annotation(&s.theta, &s.eval, a2);
+        let lt = model.log_target(&e);
+        if lt == f64::NEG_INFINITY || lt.is_nan() {
+            return false;
+        }
+        let mut log_alpha = lt - s.log_target;
+        if self.hastings {
+            log_alpha += (nb.len() as f64).ln() - (self.graph.neighbours(a2).len() as f64).ln();
+        }
+        if u.ln() < log_alpha {
+            s.accept(s.theta, e, lt, None);
+            counts[0].accepted += 1;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+fn wrap(a: f64) -> f64 {
+    (a + PI).rem_euclid(2.0 * PI) - PI
+}
+
+/// View `v` re-expressed in a new pair frame so that it names the same world direction `d`,
+/// with phi on v's branch (phi in (k pi, (k + 1) pi) stays there, as the view moves unfold it),
+/// and ln|sin phi| - ln|sin phi'|, the Jacobian of the change in (psi, phi). `None` on a
+/// branch's edge (a direction along j).
+pub fn reexpress(v: View, d: DVec3, frame: &LocalFrame) -> Option<(View, f64)> {
+    let c = View::from_local_direction(frame.to_local(d));
+    let branch = (v.phi / PI).floor();
+    if !(c.phi > 0.0 && c.phi < PI && branch.is_finite()) {
+        return None;
+    }
+    let w = if (branch as i64).rem_euclid(2) == 0 {
+        View::new(wrap(c.psi), branch * PI + c.phi)
+    } else {
+        View::new(wrap(c.psi - PI), branch * PI + PI - c.phi)
+    };
+    let (s0, s1) = (v.phi.sin().abs(), w.phi.sin().abs());
+    (s0 > 0.0 && s1 > 0.0).then(|| (w, s0.ln() - s1.ln()))
+}
+
+/// A reflection applied to a state, and what its decision needs.
+struct Reflected {
+    theta: Params,
+    views: Vec<View>,
+    log_jacobian: f64,
+}
+
+/// Depth reflections of bones and limb chains (see [`crate::reflection`]) in the plane
+/// orthogonal to the state's view: one drawn uniformly from those eligible at x (E(x): the
+/// reflection is defined and the joints it changes are within their limits both before and
+/// after), accepted with pi(x') |J| |E(x)| / (pi(x) |E(x')|). Where the spine or thorax bone is
+/// reflected the pair's frame changes, and the view is re-expressed so that it names the same
+/// camera. One counter a kind of reflection ([`KIND_NAMES`]).
+pub struct Reflections {
+    moves: Vec<Reflection>,
+    jacobian: bool,
+    eligibility: bool,
+}
+
+impl Default for Reflections {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+impl Reflections {
+    /// Every reflection of [`reflection::all`].
+    pub fn new() -> Self {
+        Reflections {
+            moves: reflection::all(),
+            jacobian: true,
+            eligibility: true,
+        }
+    }
+
+    /// Only these reflections (a subset of [`reflection::all`]).
+    pub fn only(moves: Vec<Reflection>) -> Self {
+        Reflections {
+            moves,
+            ..Self::new()
+        }
+    }
+
+    /// The reflections eligible at plain parameters `plain` under view direction `d`: their
+    /// indices into the move list and the reflected person's parameters and log Jacobian.
+    fn eligible<M: LatentModel>(
+        &self,
+        model: &M,
+        plain: &Params,
+        d: DVec3,
+    ) -> Vec<(usize, [f64; NP], f64)> {
+        let masks: [[bool; NJ]; 2] =
+            std::array::from_fn(|p| model.invalid_joints(&fk_person(plain.person(p))));
+        self.moves
+            .iter()
+            .enumerate()
+            .filter_map(|(k, r)| {
+                let (q, lj) = reflection::reflect(plain.person(r.person), r.bone, r.chain, d)?;
+                let sub = reflection::subtree(r.bone);
+                let after = model.invalid_joints(&fk_person(&q));
+                let clean = (0..NJ).all(|j| !sub[j] || !(masks[r.person][j] || after[j]));
+                clean.then_some((k, q, lj))
+            })
+            .collect()
+    }
+
+    /// Applies reflection `k` (its person's new parameters `q`) to the state: theta with the
+    /// person's bone angles replaced (the chart only touches B's root, which no reflection
+    /// changes), the view re-expressed where the pair's frame changes.
+    fn apply_one<M: LatentModel>(
+        &self,
+        model: &M,
+        s: &State<M::Eval>,
+        k: usize,
+        q: &[f64; NP],
+        d: DVec3,
+    ) -> Option<Reflected> {
+        let r = self.moves[k];
+        let mut theta = s.theta;
+        let o = r.person * NP;
+        theta.0[o + 6..o + NP].copy_from_slice(&q[6..]);
+        let mut views = s.views.clone();
+        let mut log_jacobian = 0.0;
+        if reflection::moves_thorax(r.bone) && !views.is_empty() {
+            let frame = LocalFrame::of(&fk(&model.plain(&theta))).ok()?;
+            let (w, lj) = reexpress(views[0], d, &frame)?;
+            views[0] = w;
+            log_jacobian += lj;
+        }
+        Some(Reflected {
+            theta,
+            views,
+            log_jacobian,
+        })
+    }
+}
+
+impl<M: LatentModel> Kernel<M> for Reflections {
+    fn moves(&self) -> Vec<&'static str> {
+        KIND_NAMES.to_vec()
+    }
+    fn apply(
+        &self,
+        model: &M,
+        s: &mut State<M::Eval>,
+        rng: &mut ChaCha8Rng,
+        _step: u64,
+        _phase: Phase,
+        counts: &mut [MoveCount],
+    ) -> bool {
+        let pick: f64 = rng.random();
+        let u: f64 = rng.random();
+        let Some(&v) = s.views.first() else {
+            return false;
+        };
+        let plain = model.plain(&s.theta);
+        let Ok(frame) = LocalFrame::of(&fk(&plain)) else {
+            return false;
+        };
+        let d = frame.to_world(v.local_direction()).normalize();
+        let here = self.eligible(model, &plain, d);
+        if here.is_empty() {
+            return false;
+        }
+        let (k, q, lj) = here[((pick * here.len() as f64) as usize).min(here.len() - 1)];
+        let kind = reflection::kind(&self.moves[k]);
+        counts[kind].proposed += 1;
+        let Some(y) = self.apply_one(model, s, k, &q, d) else {
+            return false;
+        };
+        let e = model.evaluate_at(&y.theta, &y.views, model.annotation(&s.eval));
+        let lt = model.log_target(&e);
+        if lt == f64::NEG_INFINITY || lt.is_nan() {
+            return false;
+        }
+        // The reverse move must be eligible there (it is, by the symmetric rule, up to rounding).
+        let there = self.eligible(model, &model.plain(&y.theta), d);
+        if !there.iter().any(|t| t.0 == k) {
+            return false;
+        }
+        let mut log_alpha = lt - s.log_target;
+        if self.jacobian {
+            log_alpha += lj + y.log_jacobian;
+        }
+        if self.eligibility {
+            log_alpha += (here.len() as f64).ln() - (there.len() as f64).ln();
+        }
+        if u.ln() < log_alpha {
+            s.views = y.views;
+            s.accept(y.theta, e, lt, None);
+            counts[kind].accepted += 1;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// Index of B's root translation in theta.
+const B_ROOT: usize = NP + 3;
+
+/// Person B's root moved along the view direction d by t ~ N(0, width^2) (symmetric in t), the
+/// view re-expressed in the pair's new frame (which depends on both pelvises, so the same (psi,
+/// phi) would name another camera), Hastings ln|sin phi| - ln|sin phi'|. Nothing in the prior
+/// holds the pair together along d: the likelihood does, through the frame's i axis.
+pub struct DepthSlide {
+    /// The slide's standard deviation, metres.
+    pub width: f64,
+    hastings: bool,
+}
+
+impl DepthSlide {
+    /// The slide of this width.
+    pub fn new(width: f64) -> Self {
+        DepthSlide {
+            width,
+            hastings: true,
+        }
+    }
+}
+
+impl<M: LatentModel> Kernel<M> for DepthSlide {
+    fn moves(&self) -> Vec<&'static str> {
+        vec!["depth-slide"]
+    }
+    fn apply(
+        &self,
+        model: &M,
+        s: &mut State<M::Eval>,
+        rng: &mut ChaCha8Rng,
+        _step: u64,
+        _phase: Phase,
+        counts: &mut [MoveCount],
+    ) -> bool {
+        let z: f64 = rng.sample(StandardNormal);
+        let u: f64 = rng.random();
+        let Some(&v) = s.views.first() else {
+            return false;
+        };
+        counts[0].proposed += 1;
+        let Ok(frame) = LocalFrame::of(&fk(&model.plain(&s.theta))) else {
+            return false;
+        };
+        let d = frame.to_world(v.local_direction()).normalize();
+        let mut theta = s.theta;
+        for (x, dk) in theta.0[B_ROOT..B_ROOT + 3].iter_mut().zip(d.to_array()) {
+            *x += self.width * z * dk;
+        }
+        let Ok(frame2) = LocalFrame::of(&fk(&model.plain(&theta))) else {
+            return false;
+        };
+        let Some((w, lj)) = reexpress(v, d, &frame2) else {
+            return false;
+        };
+        let mut views = s.views.clone();
+        views[0] = w;
+        let e = model.evaluate_at(&theta, &views, model.annotation(&s.eval));
+        let lt = model.log_target(&e);
+        if lt == f64::NEG_INFINITY || lt.is_nan() {
+            return false;
+        }
+        let mut log_alpha = lt - s.log_target;
+        if self.hastings {
+            log_alpha += lj;
+        }
+        if u.ln() < log_alpha {
+            s.views = views;
+            s.accept(theta, e, lt, None);
+            counts[0].accepted += 1;
+            true
+        } else {
+            false
+        }
+    }
+}
+
+/// The number of counters [`Reflections`] keeps.
+pub const REFLECTION_COUNTERS: usize = KINDS;
+
+#[cfg(test)]
+mod tests;
