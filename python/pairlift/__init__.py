@@ -280,12 +280,13 @@ class Run:
     @property
     def table(self) -> dict[str, np.ndarray]:
         """samples.csv as columns: chain, step, accepted, log_prior, log_likelihood,
-        log_posterior (one row a sample, in samples.npy's order)."""
+        log_posterior, and for the latent target (the default) annotation, sequence, frame,
+        view_psi, view_phi (one row a sample, in samples.npy's order)."""
         path = self.path / "samples.csv"
         with open(path) as f:
             names = f.readline().strip().split(",")
         t = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2).reshape(-1, len(names))
-        ints = {"chain", "step", "accepted"}
+        ints = {"chain", "step", "accepted", "annotation", "sequence", "frame"}
         return {n: t[:, k].astype(np.int64) if n in ints else t[:, k] for k, n in enumerate(names)}
 
     def write_zarr(self) -> Path:

@@ -261,6 +261,11 @@ impl KnowledgeBase {
         self.entries.is_empty()
     }
 
+    /// The sequences' names, in order.
+    pub fn sequence_names(&self) -> &[String] {
+        &self.names
+    }
+
     /// The name of sequence `i`.
     pub fn sequence_name(&self, i: usize) -> &str {
         &self.names[i]

@@ -430,6 +430,7 @@ mod tests {
                 log_likelihood: 0.0,
                 log_posterior: 0.0,
                 joints: *j,
+                latent: None,
             })
             .collect();
         f.append(&recs).unwrap();

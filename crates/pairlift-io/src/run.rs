@@ -33,6 +33,11 @@ pub const NPY_HEADER: usize = 128;
 /// Bytes of one sample in samples.npy (34 joints x 3 float32).
 pub const ROW_BYTES: u64 = (NJ2 * 3 * 4) as u64;
 const CSV_HEADER: &str = "chain,step,accepted,log_prior,log_likelihood,log_posterior\n";
+/// samples.csv's header in a run of the latent target (SPEC 6b): each draw's annotation (its
+/// index in the knowledge base), that annotation's sequence (an index into run.json's
+/// `inputs.sequences`) and frame, and the draw's view.
+pub const LATENT_CSV_HEADER: &str = "chain,step,accepted,log_prior,log_likelihood,log_posterior,\
+annotation,sequence,frame,view_psi,view_phi\n";
 /// The commit file inside `checkpoint/`.
 pub const COMMIT_FILE: &str = "commit.json";
 const COMMIT_FORMAT: &str = "pairlift.commit";
@@ -164,6 +169,8 @@ pub struct RunFolder {
     csv: File,
     rows: u64,
     csv_bytes: u64,
+    /// Whether samples.csv has the latent target's columns ([`LATENT_CSV_HEADER`]).
+    latent: bool,
 }
 
 fn fmt_f(x: f64) -> String {
@@ -234,17 +241,20 @@ impl RunFolder {
     /// [`RunFolder::create`] with the run's run.json written first (replacing, whole, that of
     /// a run that committed nothing): a folder is never without the settings of its samples.
     pub fn create_with(dir: &Path, meta: &RunMeta) -> Result<Self, FileError> {
-        Self::create_then(dir, |d| write_meta(d, meta))
+        let latent = meta.settings.target == pairlift_core::posterior::Target::Latent
+            && !meta.settings.prior_only;
+        Self::create_then(dir, latent, |d| write_meta(d, meta))
     }
 
     /// Creates a new run folder: in a new or empty folder, or over a run that never committed
     /// a block; refuses one that holds a run or other files.
     pub fn create(dir: &Path) -> Result<Self, FileError> {
-        Self::create_then(dir, |_| Ok(()))
+        Self::create_then(dir, false, |_| Ok(()))
     }
 
     fn create_then(
         dir: &Path,
+        latent: bool,
         first: impl FnOnce(&Path) -> Result<(), FileError>,
     ) -> Result<Self, FileError> {
         if check_creatable(dir)? {
@@ -258,14 +268,20 @@ impl RunFolder {
             .map_err(FileError::io(&npy_path))?;
         let csv_path = dir.join("samples.csv");
         let mut csv = File::create(&csv_path).map_err(FileError::io(&csv_path))?;
-        csv.write_all(CSV_HEADER.as_bytes())
+        let header = if latent {
+            LATENT_CSV_HEADER
+        } else {
+            CSV_HEADER
+        };
+        csv.write_all(header.as_bytes())
             .map_err(FileError::io(&csv_path))?;
         Ok(RunFolder {
             dir: dir.into(),
             npy,
             csv,
             rows: 0,
-            csv_bytes: CSV_HEADER.len() as u64,
+            csv_bytes: header.len() as u64,
+            latent,
         })
     }
 
@@ -299,14 +315,18 @@ impl RunFolder {
             .map_err(FileError::io(&npy_path))?;
         // The CSV's header and first `rows` lines must be exactly the committed bytes.
         let csv_path = dir.join("samples.csv");
+        let mut latent = false;
         let keep = {
             let f = File::open(&csv_path).map_err(FileError::io(&csv_path))?;
             let mut r = BufReader::new(f);
             let mut off = 0u64;
             let mut line = String::new();
-            for _ in 0..=rows {
+            for k in 0..=rows {
                 line.clear();
                 let n = r.read_line(&mut line).map_err(FileError::io(&csv_path))?;
+                if k == 0 {
+                    latent = line == LATENT_CSV_HEADER;
+                }
                 if n == 0 || !line.ends_with('\n') {
                     return Err(FileError::invalid(
                         &csv_path,
@@ -344,6 +364,7 @@ impl RunFolder {
             csv,
             rows,
             csv_bytes: keep,
+            latent,
         })
     }
 
@@ -379,6 +400,21 @@ impl RunFolder {
                 fmt_f(r.log_likelihood),
                 fmt_f(r.log_posterior)
             ));
+            if self.latent {
+                // The newline just written moves behind the latent columns.
+                text.pop();
+                match &r.latent {
+                    Some(l) => text.push_str(&format!(
+                        ",{},{},{},{},{}\n",
+                        l.annotation,
+                        l.sequence,
+                        l.frame,
+                        fmt_f(l.view.psi),
+                        fmt_f(l.view.phi)
+                    )),
+                    None => text.push_str(",,,,,\n"),
+                }
+            }
         }
         self.npy
             .write_all(&data)
@@ -517,6 +553,10 @@ pub enum Status {
 pub struct Inputs {
     /// The 2D annotations (absolute path).
     pub annotations: PathBuf,
+    /// The annotations' sequence names in knowledge-base order, which samples.csv's `sequence`
+    /// column indexes (runs of the latent target).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub sequences: Vec<String>,
     /// Where the seeds came from (a file, a BVH pair and frame, a restart's parent, ...).
     #[serde(default)]
     pub seed_source: serde_json::Value,
@@ -647,9 +687,22 @@ pub struct Travel {
     pub max: f64,
 }
 
+/// What a chain of the latent target visited: distinct annotations and their clips
+/// (sequences) over its samples.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Visits {
+    /// Distinct annotations its samples explain.
+    pub annotations: usize,
+    /// Distinct sequences (clips) those annotations come from.
+    pub sequences: usize,
+}
+
 /// The diagnostics over a run's samples.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Diagnostics {
+    /// With the latent target: what each chain visited (samples.csv's annotation column).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub visited: Vec<Visits>,
     /// Each chain's thinning of the series (1 below the diagnostics' cap).
     #[serde(default)]
     pub thinned_every: Vec<u64>,
@@ -709,9 +762,12 @@ pub struct RunMeta {
     /// Convergence diagnostics, written when a session ends.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub diagnostics: Option<Diagnostics>,
-    /// Each chain's jump-pool size (0 without jumps).
+    /// Each chain's jump-pool size (0 without jumps; with the latent target, its lifts).
     #[serde(default)]
     pub jump_pool: Vec<usize>,
+    /// With the latent target: the annotation graph of its walk, as built.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub annotation_graph: Option<pairlift_core::sampler::latent::GraphStats>,
     /// What says the samples are not to be trusted yet.
     #[serde(default)]
     pub warnings: Vec<String>,
@@ -834,6 +890,7 @@ mod tests {
             log_likelihood: f64::NEG_INFINITY,
             log_posterior: -3.25,
             joints: [[step as f32, 1.0, -2.0]; NJ2],
+            latent: None,
         }
     }
 

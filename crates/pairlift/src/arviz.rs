@@ -318,12 +318,53 @@ fn write_into(
             Dtype::F8,
             "log_prior + log_likelihood, untruncated (samples.csv)",
         ),
-        (
-            "sample_stats/accepted",
-            Dtype::Bool,
-            "whether the step's pose move was accepted",
-        ),
     ] {
+        scalars.push(Scalar {
+            path: path.into(),
+            dtype,
+            attrs: json!({ "description": what }),
+            band: Vec::new(),
+        });
+    }
+    // The latent target's draws (docs/SPEC.md 6b): their annotation and view.
+    let latent =
+        csv_header(&dir.join("samples.csv"))? == pairlift_io::run::LATENT_CSV_HEADER.trim_end();
+    let latent_stats: &[(&str, Dtype, &str)] = if latent {
+        &[
+            (
+                "sample_stats/annotation",
+                Dtype::I8,
+                "the annotation the draw explains: its index in the knowledge base, in file order",
+            ),
+            (
+                "sample_stats/sequence",
+                Dtype::I8,
+                "that annotation's sequence: an index into run.json's inputs.sequences",
+            ),
+            (
+                "sample_stats/frame",
+                Dtype::I8,
+                "that annotation's frame number",
+            ),
+            (
+                "sample_stats/view_psi",
+                Dtype::F8,
+                "the draw's view psi, radians (SPEC 4)",
+            ),
+            (
+                "sample_stats/view_phi",
+                Dtype::F8,
+                "the draw's view phi, radians (SPEC 4)",
+            ),
+        ]
+    } else {
+        &[]
+    };
+    for &(path, dtype, what) in latent_stats.iter().chain(&[(
+        "sample_stats/accepted",
+        Dtype::Bool,
+        "whether the step's pose move was accepted",
+    )]) {
         scalars.push(Scalar {
             path: path.into(),
             dtype,
@@ -373,7 +414,7 @@ fn write_into(
                 csv_path.display()
             )
         };
-        if f.len() != 6 {
+        if f.len() != if latent { 11 } else { 6 } {
             bail!(bad());
         }
         let chain: usize = f[0].parse().with_context(bad)?;
@@ -395,8 +436,22 @@ fn write_into(
         joints_band[at * row..(at + 1) * row].copy_from_slice(&buf);
         let values = crate::run::summaries(&j);
         let stats = [truncation[c].apply(lpo), lpr, lli, lpo];
-        for (s, v) in scalars.iter_mut().zip(values.iter().chain(&stats)) {
-            s.band[at * 8..(at + 1) * 8].copy_from_slice(&v.to_le_bytes());
+        let mut cells: Vec<[u8; 8]> = values
+            .iter()
+            .chain(&stats)
+            .map(|v| v.to_le_bytes())
+            .collect();
+        if latent {
+            let int = |s: &str| s.parse::<i64>().with_context(bad);
+            for x in [int(f[6])?, int(f[7])?, int(f[8])?] {
+                cells.push(x.to_le_bytes());
+            }
+            for x in [num(f[9])?, num(f[10])?] {
+                cells.push(x.to_le_bytes());
+            }
+        }
+        for (s, v) in scalars.iter_mut().zip(&cells) {
+            s.band[at * 8..(at + 1) * 8].copy_from_slice(v);
         }
         if let Some(acc) = scalars.last_mut() {
             acc.band[at] = u8::from(accepted != 0);
@@ -423,6 +478,16 @@ fn write_into(
         }
     }
     Ok(w.finish()?)
+}
+
+/// samples.csv's first line, without its newline.
+fn csv_header(path: &Path) -> Result<String> {
+    let f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
+    let mut line = String::new();
+    BufReader::new(f)
+        .read_line(&mut line)
+        .with_context(|| path.display().to_string())?;
+    Ok(line.trim_end().to_string())
 }
 
 /// One band of draws in the chunk grid: `kc` chains by `dc` draws a chunk, of `chains` chains;

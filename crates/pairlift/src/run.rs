@@ -158,6 +158,7 @@ pub fn diagnostics(
         })
         .collect();
     Ok(Diagnostics {
+        visited: latent_visits(dir, chains)?,
         thinned_every: stride,
         distance_from_seed_m: travel
             .iter()
@@ -165,6 +166,43 @@ pub fn diagnostics(
             .collect(),
         summaries,
     })
+}
+
+/// Each chain's distinct annotations and sequences, from a latent run's samples.csv (empty for
+/// a run of the max target).
+fn latent_visits(dir: &Path, chains: usize) -> Result<Vec<pairlift_io::run::Visits>> {
+    use std::io::BufRead;
+    let path = dir.join("samples.csv");
+    let f = std::fs::File::open(&path).with_context(|| path.display().to_string())?;
+    let mut lines = std::io::BufReader::new(f).lines();
+    let header = lines.next().transpose()?.unwrap_or_default();
+    if header != pairlift_io::run::LATENT_CSV_HEADER.trim_end() {
+        return Ok(Vec::new());
+    }
+    let mut seen: Vec<(
+        std::collections::BTreeSet<u64>,
+        std::collections::BTreeSet<u64>,
+    )> = vec![Default::default(); chains];
+    for line in lines {
+        let line = line.with_context(|| path.display().to_string())?;
+        let f: Vec<&str> = line.split(',').collect();
+        let (Some(c), Some(a), Some(q)) = (f.first(), f.get(6), f.get(7)) else {
+            continue;
+        };
+        if let (Ok(c), Ok(a), Ok(q)) = (c.parse::<usize>(), a.parse(), q.parse())
+            && c < chains
+        {
+            seen[c].0.insert(a);
+            seen[c].1.insert(q);
+        }
+    }
+    Ok(seen
+        .iter()
+        .map(|(a, q)| pairlift_io::run::Visits {
+            annotations: a.len(),
+            sequences: q.len(),
+        })
+        .collect())
 }
 
 /// How a job begins.
@@ -233,6 +271,7 @@ pub fn new_meta(
         command: std::env::args().collect(),
         inputs: Inputs {
             annotations: annotations.to_path_buf(),
+            sequences: Vec::new(),
             seed_source,
         },
         settings: settings.clone(),
@@ -266,6 +305,7 @@ pub fn new_meta(
         accepted_per_s: None,
         diagnostics: None,
         jump_pool: Vec::new(),
+        annotation_graph: None,
         warnings: Vec::new(),
         parent: None,
         shard: None,
@@ -492,6 +532,9 @@ fn run_loaded<D: Dissimilarity>(
         _ => None,
     };
     meta.settings = settings.clone();
+    if settings.target == pairlift_core::posterior::Target::Latent && !settings.prior_only {
+        meta.inputs.sequences = lik.knowledge().sequence_names().to_vec();
+    }
     let folder = match &start {
         Start::Resume(c) => RunFolder::reopen(&dir, c)?,
         _ => RunFolder::create_with(&dir, &meta)?,
@@ -566,6 +609,7 @@ fn run_loaded<D: Dissimilarity>(
         accepted_per_s: Some(accepted as f64 / elapsed.max(1e-9)),
         diagnostics,
         jump_pool: summaries.iter().map(|s| s.jump_pool).collect(),
+        annotation_graph: summaries.first().and_then(|s| s.annotation_graph),
         warnings: warnings.clone(),
         ..sink.meta_with(status, &cps)
     };

@@ -164,6 +164,23 @@ fn parse_row(line: &str, joints: [[f32; 3]; pairlift_core::NJ2]) -> Option<Recor
     };
     let mut num = || f.next()?.parse::<f64>().ok();
     let (log_prior, log_likelihood, log_posterior) = (num()?, num()?, num()?);
+    // The latent target's columns (pairlift_io::run::LATENT_CSV_HEADER), where there are any.
+    let latent = match f.next() {
+        None => None,
+        Some(a) => {
+            let annotation = a.parse().ok()?;
+            let sequence = f.next()?.parse().ok()?;
+            let frame = f.next()?.parse().ok()?;
+            let mut num = || f.next()?.parse::<f64>().ok();
+            let view = pairlift_core::view::View::new(num()?, num()?);
+            Some(pairlift_core::sampler::pair::LatentDraw {
+                annotation,
+                sequence,
+                frame,
+                view,
+            })
+        }
+    };
     Some(Record {
         chain,
         step,
@@ -172,6 +189,7 @@ fn parse_row(line: &str, joints: [[f32; 3]; pairlift_core::NJ2]) -> Option<Recor
         log_likelihood,
         log_posterior,
         joints,
+        latent,
     })
 }
 
@@ -280,6 +298,7 @@ pub fn merge(
         accepted_per_s: None,
         diagnostics: None,
         jump_pool: Vec::new(),
+        annotation_graph: first.meta.annotation_graph,
         warnings: Vec::new(),
         ..first.meta.clone()
     };
@@ -348,6 +367,7 @@ pub fn merge(
             seed_index: cp.chain % seeds.len().max(1),
             moves: cp.moves.clone(),
             jump_pool: pool,
+            annotation_graph: None,
         })
         .collect();
     let d = diagnostics(out, n, &seeds, elapsed)?;

@@ -40,6 +40,7 @@ fn records(n: usize, from: usize) -> Vec<Record> {
             joints: frames[k % frames.len()]
                 .0
                 .map(|p| [p.x as f32, p.y as f32, p.z as f32]),
+            latent: None,
         })
         .collect()
 }

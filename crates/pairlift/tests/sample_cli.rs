@@ -416,6 +416,9 @@ fn every_move_type_runs_reports_and_is_deterministic_across_threads() {
         return;
     };
     let moves = [
+        // The max target's moves (sampler v2); the latent target has a test of its own.
+        "--target",
+        "max",
         "--clip-every",
         "3",
         "--jump-every",
@@ -675,4 +678,130 @@ fn a_run_resumed_in_its_warm_up_equals_the_run_in_one_go() {
         );
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_latent_target_runs_every_move_records_its_annotations_and_resumes_bit_identically() {
+    let Some((ann, data)) = knowledge() else {
+        return;
+    };
+    // Every move of sampler v3 often, and few lifts (each costs a lift of an annotation).
+    let moves = [
+        "--target",
+        "latent",
+        "--reanchor-every",
+        "4",
+        "--annotation-jump-every",
+        "3",
+        "--jump-lifts",
+        "12",
+        "--reflect-every",
+        "2",
+        "--slide-every",
+        "2",
+        "--refine-seed",
+        "200",
+    ];
+    let (one, two, cut) = (tmp("latent1"), tmp("latent2"), tmp("latent-cut"));
+    let (ok, err) = sample(
+        &ann,
+        &data,
+        &one,
+        &[&moves[..], &["--threads", "1"]].concat(),
+    );
+    assert!(ok, "{err}");
+    let (ok, err) = sample(
+        &ann,
+        &data,
+        &two,
+        &[&moves[..], &["--threads", "2"]].concat(),
+    );
+    assert!(ok, "{err}");
+    assert_eq!(files(&one), files(&two), "the thread count changes nothing");
+    let (code, err) = sample_status(
+        &ann,
+        &data,
+        &cut,
+        &[&moves[..], &["--interrupt-after-blocks", "3"]].concat(),
+    );
+    assert_eq!(code, INTERRUPTED, "{err}");
+    let cp = std::fs::read_to_string(cut.join("checkpoint/commit.json")).unwrap();
+    assert!(
+        cp.contains("\"annotation\""),
+        "the checkpoint holds a: {cp}"
+    );
+    let (code, err) = resume_with(&cut, &[]);
+    assert_eq!(code, Some(0), "{err}");
+    assert_eq!(
+        files(&one),
+        files(&cut),
+        "the resumed run equals the whole run"
+    );
+
+    let run: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(one.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["settings"]["target"], "latent");
+    let moves: Vec<(&str, u64)> = run["chains"][0]["moves"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| (m["move"].as_str().unwrap(), m["proposed"].as_u64().unwrap()))
+        .collect();
+    for name in [
+        "velocity",
+        "view-local",
+        "annotation-local",
+        "annotation-reanchor",
+        "depth-slide",
+    ] {
+        assert!(
+            moves.iter().any(|m| m.0 == name && m.1 > 0),
+            "{name} never proposed: {moves:?}"
+        );
+    }
+    assert!(
+        moves.iter().any(|m| m.0.starts_with("reflect-") && m.1 > 0),
+        "{moves:?}"
+    );
+    assert!(moves.iter().any(|m| m.0 == "annotation-jump"), "{moves:?}");
+    let names = run["inputs"]["sequences"].as_array().unwrap();
+    // samples.csv names each draw's annotation, its sequence and frame, and its view.
+    let (_, csv) = files(&one);
+    let mut lines = csv.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "chain,step,accepted,log_prior,log_likelihood,log_posterior,annotation,sequence,frame,\
+         view_psi,view_phi"
+    );
+    for line in lines {
+        let f: Vec<&str> = line.split(',').collect();
+        assert_eq!(f.len(), 11, "{line}");
+        let seq: usize = f[7].parse().unwrap();
+        assert!(seq < names.len(), "{line}");
+        let _: i64 = f[8].parse().unwrap();
+        let phi: f64 = f[10].parse().unwrap();
+        assert!(phi.is_finite(), "{line}");
+    }
+    for d in [&one, &two, &cut] {
+        let _ = std::fs::remove_dir_all(d);
+    }
+}
+
+#[test]
+fn moves_of_the_max_target_are_refused_with_the_latent_target() {
+    let Some((ann, data)) = knowledge() else {
+        return;
+    };
+    let out = tmp("latent-clip");
+    let (ok, err) = sample(
+        &ann,
+        &data,
+        &out,
+        &["--target", "latent", "--clip-every", "3"],
+    );
+    assert!(
+        !ok && err.contains("--clip-every") && err.contains("--target max"),
+        "{err}"
+    );
+    assert!(!out.exists(), "nothing written");
 }

@@ -324,6 +324,48 @@ pub fn refined_seed<L: crate::prior::JointLimits, D: crate::likelihood::Dissimil
     level.is_finite().then_some((x, level))
 }
 
+/// Annotation `k` lifted ([`crate::lift::lift`]), moved into the gauge, refit to `skeleton` and
+/// put in `chart`'s coordinates, with the view it was annotated under (refined by compass
+/// search on l), and its level log prior + l there; `None` where the lift fails or leaves the
+/// chart. Deterministic: a function of the annotation, the knowledge base and the settings.
+pub fn lift_annotation<L: crate::prior::JointLimits, D: crate::likelihood::Dissimilarity>(
+    prior: &crate::prior::PhysicalPrior<L>,
+    likelihood: &crate::likelihood::Likelihood<'_, D>,
+    k: usize,
+    skeleton: &crate::pose::Skeleton,
+    chart: &crate::pose::Chart,
+) -> Option<(PoolEntry, f64)> {
+    use crate::pose::{fk, gauge_params, log_haar};
+    // A tighter fit to the 2D points than `pairlift seed`'s, with the run's own bone lengths: on
+    // salsa, 2 cm of reprojection noise leaves log prior + l at -335 to -927, 5 mm at -67 to
+    // -426 (2 of 5 lifts then fail the prior), 2 mm fails 4 of 5 (docs/sampler.md).
+    let settings = crate::lift::LiftSettings {
+        sigma_r: POOL_SIGMA_R,
+        iterations: 100,
+        ..crate::lift::LiftSettings::default()
+    };
+    // Hidden joints (docs/SPEC.md 5a) are placed by the prior.
+    let e = &likelihood.knowledge().entries()[k];
+    let lifted =
+        crate::lift::lift_seen(&e.ic.pts, &e.seen, prior, &settings, Some(skeleton)).ok()?;
+    // The lift is in the camera's axes: the camera looks along -z from +z.
+    let frame = crate::frame::LocalFrame::of(&lifted.pair).ok()?;
+    let seen = View::from_local_direction(frame.to_local(glam::DVec3::Z));
+    let plain = skeleton.refit(&gauge_params(&lifted.pair));
+    let theta = chart.from_params(&plain);
+    if !log_haar(glam::DVec3::from_slice(
+        &theta.0[crate::pose::NP..crate::pose::NP + 3],
+    ))
+    .is_finite()
+    {
+        return None;
+    }
+    let pair = fk(&plain);
+    let lp = prior.evaluate(&pair, &plain).log_prior;
+    let (view, l) = crate::posterior::refine_view(likelihood, &pair, seen, 1e-3)?;
+    Some((PoolEntry { theta, view }, lp + l))
+}
+
 /// The jump pool of a seed: `size.lifts` annotations spread evenly over the knowledge base,
 /// each lifted ([`crate::lift::lift`]), moved into the gauge, refit to the seed's skeleton and
 /// put in its chart's coordinates, with the view it was annotated under (refined by compass
@@ -347,47 +389,19 @@ pub fn lifted_pool<L: crate::prior::JointLimits, D: crate::likelihood::Dissimila
         views: m,
         floor,
     } = size;
-    use crate::pose::{fk, gauge_params, log_haar};
     let kb = likelihood.knowledge();
     let mut pool = vec![PoolEntry { theta, view }];
     let total = kb.len();
     let picks: Vec<usize> = (0..n.min(total))
         .map(|i| i * total / n.min(total))
         .collect();
-    // A tighter fit to the 2D points than `pairlift seed`'s, with the run's own bone lengths: on
-    // salsa, 2 cm of reprojection noise leaves log prior + l at -335 to -927, 5 mm at -67 to
-    // -426 (2 of 5 lifts then fail the prior), 2 mm fails 4 of 5 (docs/sampler.md).
-    let settings = crate::lift::LiftSettings {
-        sigma_r: POOL_SIGMA_R,
-        iterations: 100,
-        ..crate::lift::LiftSettings::default()
-    };
     let found: Vec<Option<PoolEntry>> = {
         use rayon::prelude::*;
         picks
             .par_iter()
             .map(|&k| {
-                // Hidden joints (docs/SPEC.md 5a) are placed by the prior.
-                let e = &kb.entries()[k];
-                let lifted =
-                    crate::lift::lift_seen(&e.ic.pts, &e.seen, prior, &settings, Some(skeleton))
-                        .ok()?;
-                // The lift is in the camera's axes: the camera looks along -z from +z.
-                let frame = crate::frame::LocalFrame::of(&lifted.pair).ok()?;
-                let seen = View::from_local_direction(frame.to_local(glam::DVec3::Z));
-                let plain = skeleton.refit(&gauge_params(&lifted.pair));
-                let theta = chart.from_params(&plain);
-                if !log_haar(glam::DVec3::from_slice(
-                    &theta.0[crate::pose::NP..crate::pose::NP + 3],
-                ))
-                .is_finite()
-                {
-                    return None;
-                }
-                let pair = fk(&plain);
-                let lp = prior.evaluate(&pair, &plain).log_prior;
-                let (view, l) = crate::posterior::refine_view(likelihood, &pair, seen, 1e-3)?;
-                (lp + l - (m.max(1) as f64).ln() >= floor).then_some(PoolEntry { theta, view })
+                let (entry, level) = lift_annotation(prior, likelihood, k, skeleton, chart)?;
+                (level - (m.max(1) as f64).ln() >= floor).then_some(entry)
             })
             .collect()
     };

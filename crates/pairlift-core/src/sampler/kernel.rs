@@ -68,7 +68,9 @@ pub trait Model: Sync {
     /// One evaluation (the target and whatever was found on the way).
     type Eval: Clone + Send + Sync;
     /// Evaluates (theta, views); `near` is a nearby state's evaluation to start searches from
-    /// (a speed-up only: the result must not depend on it).
+    /// (a speed-up only: the result must not depend on it), except for a target with a latent
+    /// annotation (SPEC 6b), where `near` is the state the proposal leaves and carries its
+    /// annotation (`None`: a chain's start, which takes the best).
     fn evaluate(&self, theta: &Params, views: &[View], near: Option<&Self::Eval>) -> Self::Eval;
     /// The evaluation after view `i` of the state evaluated as `e` is replaced by `v`.
     fn evaluate_view(&self, theta: &Params, e: &Self::Eval, i: usize, v: View) -> Self::Eval;
@@ -123,6 +125,19 @@ impl<E: Clone> State<E> {
     /// The state at (theta, views), evaluated.
     pub fn new<M: Model<Eval = E>>(model: &M, theta: Params, views: Vec<View>) -> Self {
         let eval = model.evaluate(&theta, &views, None);
+        State::from_eval(model, theta, views, eval)
+    }
+}
+
+impl<E> State<E> {
+    /// The state at (theta, views) with its evaluation made already (a resumed chain's, whose
+    /// evaluation carries what theta and the views do not: the latent target's annotation).
+    pub fn from_eval<M: Model<Eval = E>>(
+        model: &M,
+        theta: Params,
+        views: Vec<View>,
+        eval: E,
+    ) -> Self {
         let log_target = model.log_target(&eval);
         State {
             theta,
@@ -132,9 +147,7 @@ impl<E: Clone> State<E> {
             widths: None,
         }
     }
-}
 
-impl<E> State<E> {
     /// Moves the state to an accepted proposal (theta, its evaluation and log target), with
     /// the state-dependent `widths` there where the move computed them.
     pub fn accept(&mut self, theta: Params, eval: E, log_target: f64, widths: Option<[f64; NP2]>) {

@@ -47,6 +47,9 @@ pub trait LatentModel: Model {
     fn plain(&self, theta: &Params) -> Params;
     /// Which joints of a person break their limits (the reflections' eligibility).
     fn invalid_joints(&self, person: &Person) -> [bool; NJ];
+    /// The `k` annotations that explain the state's pose under its view best (least
+    /// dissimilarity, ties by index): a function of (theta, v) alone, never of a.
+    fn top_annotations(&self, theta: &Params, e: &Self::Eval, k: usize) -> Vec<usize>;
 }
 
 impl<L: JointLimits, D: Dissimilarity> LatentModel for PairPosterior<'_, L, D> {
@@ -66,6 +69,27 @@ impl<L: JointLimits, D: Dissimilarity> LatentModel for PairPosterior<'_, L, D> {
     fn invalid_joints(&self, person: &Person) -> [bool; NJ] {
         self.prior.limits.invalid_joints(person)
     }
+    fn top_annotations(&self, _theta: &Params, e: &PairEval, k: usize) -> Vec<usize> {
+        let Some(v) = e.matches.first().map(|m| m.view) else {
+            return Vec::new();
+        };
+        let Ok(frame) = LocalFrame::of(&e.pair) else {
+            return Vec::new();
+        };
+        let q = crate::interaction::Query::new(crate::likelihood::Likelihood::<D>::project(
+            &e.pair, &frame, v,
+        ));
+        let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
+        for a in 0..self.likelihood.knowledge().len() {
+            let d = self.likelihood.dissimilarity_to(a, &q);
+            if best.len() < k || d < best[best.len() - 1].0 {
+                let at = best.partition_point(|&(b, _)| b <= d);
+                best.insert(at, (d, a));
+                best.truncate(k);
+            }
+        }
+        best.into_iter().map(|(_, a)| a).collect()
+    }
 }
 
 /// The settings of sampler v3's moves (with the latent target).
@@ -82,6 +106,27 @@ pub struct LatentSettings {
     pub slide_every: u64,
     /// The depth slide's standard deviation, metres.
     pub slide_width: f64,
+    /// Steps between re-anchorings of a among the annotations that explain the state best
+    /// (0: none).
+    #[serde(default)]
+    pub reanchor_every: u64,
+    /// How many best annotations a re-anchoring chooses among.
+    #[serde(default = "default_reanchor_candidates")]
+    pub reanchor_candidates: usize,
+    /// Steps between jumps to another annotation's lift (0: none).
+    #[serde(default)]
+    pub jump_every: u64,
+    /// Annotations lifted for the jumps, spread evenly over the knowledge base.
+    #[serde(default = "default_jump_lifts")]
+    pub jump_lifts: usize,
+}
+
+fn default_reanchor_candidates() -> usize {
+    8
+}
+
+fn default_jump_lifts() -> usize {
+    1500
 }
 
 impl Default for LatentSettings {
@@ -90,8 +135,17 @@ impl Default for LatentSettings {
             neighbours: 8,
             annotation_every: 1,
             reflect_every: 5,
-            slide_every: 5,
+            // Off: on salsa the slides let person B drift along the view (pelvises 5 m apart
+            // at the 95th percentile against the truth's 0.9 m) and closed less of the gap
+            // (docs/sampler.md, sampler v3).
+            slide_every: 0,
             slide_width: 0.05,
+            reanchor_every: 20,
+            reanchor_candidates: default_reanchor_candidates(),
+            // Off: on salsa no jump between lifts was accepted (docs/sampler.md, sampler v3),
+            // and their lifts cost a minute of start-up at 1,500 annotations.
+            jump_every: 0,
+            jump_lifts: default_jump_lifts(),
         }
     }
 }
@@ -103,6 +157,17 @@ pub struct NeighbourGraph {
     offsets: Vec<u32>,
     targets: Vec<u32>,
     /// Connected components before they were linked (1: the graph was connected).
+    pub components: usize,
+}
+
+/// What run.json says of a run's annotation graph.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct GraphStats {
+    /// Annotations (nodes).
+    pub annotations: usize,
+    /// Links, each direction counted once.
+    pub links: usize,
+    /// Connected components before they were linked into one (1: it was connected).
     pub components: usize,
 }
 
@@ -196,6 +261,15 @@ impl NeighbourGraph {
     pub fn links(&self) -> usize {
         self.targets.len() / 2
     }
+
+    /// Its size and components, for run.json.
+    pub fn stats(&self) -> GraphStats {
+        GraphStats {
+            annotations: self.len(),
+            links: self.links(),
+            components: self.components,
+        }
+    }
 }
 
 /// Each annotation's `k` nearest others by descriptor: exact up to [`EXACT_NEIGHBOURS_UP_TO`]
@@ -260,6 +334,28 @@ fn nearest_annotations(kb: &KnowledgeBase, k: usize) -> Vec<Vec<u32>> {
         .collect()
 }
 
+/// The Metropolis-Hastings decision of a proposal evaluated as `e` at (`theta`, `views`) with
+/// log Hastings term `log_h` and uniform `u`: accepts it into `s` (counting it) or not.
+fn decide<M: Model>(
+    model: &M,
+    s: &mut State<M::Eval>,
+    (theta, views, e): (Params, Option<Vec<View>>, M::Eval),
+    log_h: f64,
+    u: f64,
+    count: &mut MoveCount,
+) -> bool {
+    let lt = model.log_target(&e);
+    if lt == f64::NEG_INFINITY || lt.is_nan() || u.ln() >= lt - s.log_target + log_h {
+        return false;
+    }
+    if let Some(v) = views {
+        s.views = v;
+    }
+    s.accept(theta, e, lt, None);
+    count.accepted += 1;
+    true
+}
+
 /// Moves a: a' uniform among a's neighbours in the graph, accepted with
 /// pi(theta, v, a') deg(a) / (pi(theta, v, a) deg(a')).
 pub struct AnnotationWalk {
@@ -301,21 +397,13 @@ impl<M: LatentModel> Kernel<M> for AnnotationWalk {
         let a2 = nb[((pick * nb.len() as f64) as usize).min(nb.len() - 1)] as usize;
         counts[0].proposed += 1;
         let e = model.with_annotation(&s.theta, &s.eval, a2);
-        let lt = model.log_target(&e);
-        if lt == f64::NEG_INFINITY || lt.is_nan() {
-            return false;
-        }
-        let mut log_alpha = lt - s.log_target;
-        if self.hastings {
-            log_alpha += (nb.len() as f64).ln() - (self.graph.neighbours(a2).len() as f64).ln();
-        }
-        if u.ln() < log_alpha {
-            s.accept(s.theta, e, lt, None);
-            counts[0].accepted += 1;
-            true
+        let log_h = if self.hastings {
+            (nb.len() as f64).ln() - (self.graph.neighbours(a2).len() as f64).ln()
         } else {
-            false
-        }
+            0.0
+        };
+        let theta = s.theta;
+        decide(model, s, (theta, None, e), log_h, u, &mut counts[0])
     }
 }
 
@@ -473,8 +561,7 @@ impl<M: LatentModel> Kernel<M> for Reflections {
             return false;
         };
         let e = model.evaluate_at(&y.theta, &y.views, model.annotation(&s.eval));
-        let lt = model.log_target(&e);
-        if lt == f64::NEG_INFINITY || lt.is_nan() {
+        if model.log_target(&e) == f64::NEG_INFINITY {
             return false;
         }
         // The reverse move must be eligible there (it is, by the symmetric rule, up to rounding).
@@ -482,21 +569,203 @@ impl<M: LatentModel> Kernel<M> for Reflections {
         if !there.iter().any(|t| t.0 == k) {
             return false;
         }
-        let mut log_alpha = lt - s.log_target;
+        let mut log_h = 0.0;
         if self.jacobian {
-            log_alpha += lj + y.log_jacobian;
+            log_h += lj + y.log_jacobian;
         }
         if self.eligibility {
-            log_alpha += (here.len() as f64).ln() - (there.len() as f64).ln();
+            log_h += (here.len() as f64).ln() - (there.len() as f64).ln();
         }
-        if u.ln() < log_alpha {
-            s.views = y.views;
-            s.accept(y.theta, e, lt, None);
-            counts[kind].accepted += 1;
-            true
-        } else {
-            false
+        let proposal = (y.theta, Some(y.views), e);
+        decide(model, s, proposal, log_h, u, &mut counts[kind])
+    }
+}
+
+/// Re-anchors a (the "re-anchor" move): C(theta, v), the annotations that explain the state's
+/// pose under its view best, depends on (theta, v) alone; where a is in C, a' is drawn from
+/// the target restricted to C (a Gibbs update of a given (theta, v) and a in C, accepted
+/// always); where a is not in C the move does nothing, which is what keeps it exact.
+pub struct ReAnchor {
+    /// |C|, the candidates' number.
+    pub candidates: usize,
+    require_member: bool,
+}
+
+impl ReAnchor {
+    /// Re-anchoring among the best `candidates` annotations.
+    pub fn new(candidates: usize) -> Self {
+        ReAnchor {
+            candidates,
+            require_member: true,
         }
+    }
+}
+
+impl<M: LatentModel> Kernel<M> for ReAnchor {
+    fn moves(&self) -> Vec<&'static str> {
+        vec!["annotation-reanchor"]
+    }
+    fn apply(
+        &self,
+        model: &M,
+        s: &mut State<M::Eval>,
+        rng: &mut ChaCha8Rng,
+        _step: u64,
+        _phase: Phase,
+        counts: &mut [MoveCount],
+    ) -> bool {
+        let u: f64 = rng.random();
+        let a = model.annotation(&s.eval);
+        let cands = model.top_annotations(&s.theta, &s.eval, self.candidates);
+        if cands.is_empty() || (self.require_member && !cands.contains(&a)) {
+            return false;
+        }
+        counts[0].proposed += 1;
+        let evals: Vec<(M::Eval, f64)> = cands
+            .iter()
+            .map(|&c| {
+                let e = model.with_annotation(&s.theta, &s.eval, c);
+                let lt = model.log_target(&e);
+                (e, lt)
+            })
+            .collect();
+        let top = evals.iter().map(|x| x.1).fold(f64::NEG_INFINITY, f64::max);
+        if !top.is_finite() {
+            return false;
+        }
+        let w: Vec<f64> = evals.iter().map(|x| (x.1 - top).exp()).collect();
+        let mut r = u * w.iter().sum::<f64>();
+        let mut pick = w.len() - 1;
+        for (i, wi) in w.iter().enumerate() {
+            if r < *wi {
+                pick = i;
+                break;
+            }
+            r -= wi;
+        }
+        if cands[pick] == a {
+            return false;
+        }
+        let (e, lt) = evals.into_iter().nth(pick).expect("a candidate");
+        s.accept(s.theta, e, lt, None);
+        counts[0].accepted += 1;
+        true
+    }
+}
+
+/// The lifts the annotation jumps go between: each lifted annotation's parameters (in the
+/// run's chart, refit to its skeleton) and view, sorted by annotation.
+#[derive(Clone, Debug, Default)]
+pub struct Lifts {
+    entries: Vec<(usize, super::jump::PoolEntry)>,
+}
+
+impl Lifts {
+    /// The table of these (annotation, lift) pairs.
+    pub fn new(mut entries: Vec<(usize, super::jump::PoolEntry)>) -> Self {
+        entries.sort_by_key(|e| e.0);
+        entries.dedup_by_key(|e| e.0);
+        Lifts { entries }
+    }
+
+    /// Every (annotation, lift), by annotation.
+    pub fn entries(&self) -> &[(usize, super::jump::PoolEntry)] {
+        &self.entries
+    }
+
+    /// Annotation `a`'s lift, where it has one.
+    pub fn get(&self, a: usize) -> Option<&super::jump::PoolEntry> {
+        self.entries
+            .binary_search_by_key(&a, |e| e.0)
+            .ok()
+            .map(|i| &self.entries[i].1)
+    }
+
+    /// Lifted annotations.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Whether no annotation is lifted.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+}
+
+/// A jump to another annotation's explanation (a mode jump in the manner of JAMS, Pompe, Holmes
+/// & Latuszynski 2020): a' drawn uniformly from the lifted annotations, refused where it is a,
+/// a graph neighbour of a (the walk's business), or where a has no lift; the state carried by
+/// the shift between the two lifts, theta' = theta + (mu_a' - mu_a) on the free parameters and
+/// v' = v + (v_a' - v_a), a translation (Jacobian 1) whose reverse is the jump back. The
+/// proposal is symmetric (a is as likely a pick from a' as a' from a), so the target ratio
+/// decides.
+pub struct AnnotationJump {
+    lifts: Arc<Lifts>,
+    graph: Arc<NeighbourGraph>,
+    free: [bool; crate::pose::NP2],
+}
+
+impl AnnotationJump {
+    /// Jumps between `lifts`, keeping clear of `graph`'s neighbours, on the `free` parameters.
+    pub fn new(
+        lifts: Arc<Lifts>,
+        graph: Arc<NeighbourGraph>,
+        free: &[bool; crate::pose::NP2],
+    ) -> Self {
+        AnnotationJump {
+            lifts,
+            graph,
+            free: *free,
+        }
+    }
+}
+
+impl<M: LatentModel> Kernel<M> for AnnotationJump {
+    fn moves(&self) -> Vec<&'static str> {
+        vec!["annotation-jump"]
+    }
+    fn apply(
+        &self,
+        model: &M,
+        s: &mut State<M::Eval>,
+        rng: &mut ChaCha8Rng,
+        _step: u64,
+        _phase: Phase,
+        counts: &mut [MoveCount],
+    ) -> bool {
+        let pick: f64 = rng.random();
+        let u: f64 = rng.random();
+        let n = self.lifts.len();
+        let (Some(&v), false) = (s.views.first(), n == 0) else {
+            return false;
+        };
+        let (a2, to) = &self.lifts.entries[((pick * n as f64) as usize).min(n - 1)];
+        let a = model.annotation(&s.eval);
+        let Some(from) = self.lifts.get(a) else {
+            return false;
+        };
+        if *a2 == a
+            || self
+                .graph
+                .neighbours(a)
+                .binary_search(&(*a2 as u32))
+                .is_ok()
+        {
+            return false;
+        }
+        counts[0].proposed += 1;
+        let mut theta = s.theta;
+        for k in 0..crate::pose::NP2 {
+            if self.free[k] {
+                theta.0[k] += to.theta.0[k] - from.theta.0[k];
+            }
+        }
+        let w = View::new(
+            wrap(v.psi + (to.view.psi - from.view.psi)),
+            v.phi + (to.view.phi - from.view.phi),
+        );
+        let e = model.evaluate_at(&theta, &[w], *a2);
+        decide(model, s, (theta, Some(vec![w]), e), 0.0, u, &mut counts[0])
     }
 }
 
@@ -559,22 +828,8 @@ impl<M: LatentModel> Kernel<M> for DepthSlide {
         let mut views = s.views.clone();
         views[0] = w;
         let e = model.evaluate_at(&theta, &views, model.annotation(&s.eval));
-        let lt = model.log_target(&e);
-        if lt == f64::NEG_INFINITY || lt.is_nan() {
-            return false;
-        }
-        let mut log_alpha = lt - s.log_target;
-        if self.hastings {
-            log_alpha += lj;
-        }
-        if u.ln() < log_alpha {
-            s.views = views;
-            s.accept(theta, e, lt, None);
-            counts[0].accepted += 1;
-            true
-        } else {
-            false
-        }
+        let log_h = if self.hastings { lj } else { 0.0 };
+        decide(model, s, (theta, Some(views), e), log_h, u, &mut counts[0])
     }
 }
 

@@ -90,6 +90,23 @@ pub struct Checkpoint {
     /// Warm-up steps done (they are not recorded).
     #[serde(default)]
     pub warmup: u64,
+    /// With the latent target (SPEC 6b): the annotation the chain's state explains (its index
+    /// in the knowledge base).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub annotation: Option<usize>,
+}
+
+/// What a draw of the latent target (SPEC 6b) holds besides theta: its view and annotation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LatentDraw {
+    /// The annotation the state explains (its index in the knowledge base).
+    pub annotation: usize,
+    /// The annotation's sequence (its index in the knowledge base's order) and frame.
+    pub sequence: usize,
+    /// The annotation's frame number.
+    pub frame: i64,
+    /// The state's view.
+    pub view: View,
 }
 
 /// One recorded step of one chain.
@@ -109,6 +126,8 @@ pub struct Record {
     pub log_posterior: f64,
     /// Joint positions, float32 as stored (person A's root frame: the gauge).
     pub joints: [[f32; 3]; crate::skeleton::NJ2],
+    /// With the latent target: the draw's annotation and view.
+    pub latent: Option<LatentDraw>,
 }
 
 /// One chain as it moves: its state, its moves' counters, the steps it has taken and its
@@ -126,6 +145,8 @@ pub struct Walker {
     pub warm: u64,
     /// The chain's random stream ([`chain_rng`]).
     pub rng: ChaCha8Rng,
+    /// Whether the chain samples the latent target (its records then carry a and v).
+    pub latent: bool,
 }
 
 impl Walker {
@@ -159,6 +180,12 @@ impl Walker {
                     log_likelihood: e.log_likelihood,
                     log_posterior: e.log_posterior,
                     joints: e.pair.to_stored(),
+                    latent: self.latent.then(|| LatentDraw {
+                        annotation: e.annotation(),
+                        sequence: 0,
+                        frame: 0,
+                        view: self.state.views[0],
+                    }),
                 });
             }
         }

@@ -8,7 +8,10 @@ use super::jump::{
     JumpMove, JumpSettings, PoolEntry, PoolSeed, PoolSize, lifted_pool, refined_seed,
 };
 use super::kernel::{Cycle, DiagonalMove, MoveCount, State, ViewMoves};
-use super::latent::LatentSettings;
+use super::latent::{
+    AnnotationJump, AnnotationWalk, DepthSlide, GraphStats, LatentSettings, Lifts, NeighbourGraph,
+    ReAnchor, Reflections,
+};
 use super::pair::{Checkpoint, Record, Walker, chain_rng};
 use super::velocity::{VelocityBiased, VelocitySettings};
 use crate::likelihood::{Dissimilarity, Likelihood};
@@ -17,6 +20,7 @@ use crate::posterior::{C, PairEval, PairPosterior, Target, Truncation, reference
 use crate::prior::{JointLimits, PhysicalPrior};
 use crate::view::{View, ViewKde};
 use rayon::prelude::*;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 /// Which proposal the chains use.
@@ -267,6 +271,16 @@ pub enum RunError {
         found: usize,
     },
     #[error(
+        "resume: chain {chain}: the checkpoint does not hold the latent target's one view and \
+         annotation of this knowledge base (a checkpoint of another run or target)"
+    )]
+    /// A latent-target checkpoint without its annotation and one view, or with an annotation
+    /// past the knowledge base.
+    LatentCheckpoint {
+        /// The chain.
+        chain: usize,
+    },
+    #[error(
         "resume: chain {chain}: the checkpoint's move statistics do not match this run's moves \
          (a checkpoint of another sampler version)"
     )]
@@ -324,6 +338,8 @@ pub struct ChainSummary {
     pub moves: Vec<MoveCount>,
     /// Entries of the chain's jump pool (0 without jumps).
     pub jump_pool: usize,
+    /// With the latent target: its annotation graph's size and components before linking.
+    pub annotation_graph: Option<GraphStats>,
 }
 
 struct Chain<'a, L: JointLimits, D: Dissimilarity> {
@@ -356,10 +372,14 @@ fn seed_density_why(e: &PairEval) -> String {
 pub fn kernel_for<'k, 'a, L: JointLimits, D: Dissimilarity>(
     settings: &SampleSettings,
     pool: Vec<PoolEntry>,
+    latent: Option<(Arc<NeighbourGraph>, Arc<Lifts>)>,
 ) -> Cycle<'k, PairPosterior<'a, L, D>>
 where
     'a: 'k,
 {
+    if let Some((graph, lifts)) = latent {
+        return latent_kernel(settings, graph, lifts);
+    }
     let free = free_mask(settings.bone_tolerance.is_some());
     let cycle = match (settings.proposal, settings.prior_only) {
         (ProposalKind::Gaussian, _) | (_, true) => {
@@ -388,6 +408,77 @@ where
     } else {
         cycle
     }
+}
+
+/// Sampler v3's kernel on the latent target (SPEC 6b): the theta move every step (its D* the
+/// state's annotation), the view moves on the one view, then the annotation walk over `graph`,
+/// the re-anchoring, the jumps between `lifts`, the depth reflections and the depth slide, each
+/// every so many steps as [`SampleSettings::latent`] says (0: never). The clip and jump moves
+/// of the max target are not part of it.
+pub fn latent_kernel<'k, 'a, L: JointLimits, D: Dissimilarity>(
+    settings: &SampleSettings,
+    graph: Arc<NeighbourGraph>,
+    lifts: Arc<Lifts>,
+) -> Cycle<'k, PairPosterior<'a, L, D>>
+where
+    'a: 'k,
+{
+    let free = free_mask(settings.bone_tolerance.is_some());
+    let cycle = match settings.proposal {
+        ProposalKind::Gaussian => {
+            Cycle::new().with(DiagonalMove::new(Gaussian::new(settings.widths, &free)), 1)
+        }
+        ProposalKind::Velocity => Cycle::new().with(
+            DiagonalMove::new(VelocityBiased::new(settings.velocity, &free)),
+            1,
+        ),
+    };
+    let v = &settings.view_moves;
+    let cycle = cycle.with(ViewMoves::new(v.independence, v.scales.clone()), v.every);
+    let l = &settings.latent;
+    let never = u64::MAX;
+    let every = |n: u64| if n == 0 { never } else { n };
+    cycle
+        .with(
+            AnnotationWalk::new(graph.clone()),
+            every(l.annotation_every),
+        )
+        .with(
+            ReAnchor::new(l.reanchor_candidates),
+            every(l.reanchor_every),
+        )
+        .with(
+            AnnotationJump::new(lifts, graph, &free),
+            every(l.jump_every),
+        )
+        .with(Reflections::new(), every(l.reflect_every))
+        .with(DepthSlide::new(l.slide_width), every(l.slide_every))
+}
+
+/// The latent target's lifts for its annotation jumps: `n` annotations spread evenly over the
+/// knowledge base, each lifted ([`super::jump::lift_annotation`]) to `skeleton` in `chart`, kept
+/// where its level log prior + l is at least `floor` (inside the truncation window).
+/// Deterministic, and the same for every chain of the seed.
+pub fn latent_lifts<L: JointLimits, D: Dissimilarity>(
+    prior: &PhysicalPrior<L>,
+    likelihood: &Likelihood<'_, D>,
+    (skeleton, chart): (&Skeleton, &Chart),
+    n: usize,
+    floor: f64,
+) -> Lifts {
+    let total = likelihood.knowledge().len();
+    let picks: Vec<usize> = (0..n.min(total))
+        .map(|i| i * total / n.min(total))
+        .collect();
+    let found: Vec<Option<(usize, PoolEntry)>> = picks
+        .par_iter()
+        .map(|&k| {
+            let (entry, level) =
+                super::jump::lift_annotation(prior, likelihood, k, skeleton, chart)?;
+            (level >= floor).then_some((k, entry))
+        })
+        .collect();
+    Lifts::new(found.into_iter().flatten().collect())
 }
 
 /// The density a run samples (eqs. 1-11): the physical prior, the likelihood over the
@@ -458,8 +549,11 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
     if seeds.is_empty() {
         return Err(RunError::NoSeeds);
     }
+    let latent = settings.target == Target::Latent && !settings.prior_only;
     let m = if settings.prior_only {
         0
+    } else if latent {
+        1
     } else {
         settings.views
     };
@@ -501,10 +595,12 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
     };
     // The best-view reference of each seed, once (it does not depend on the chain).
     let jumps = (settings.jump.every > 0 || settings.jump.lifted_starts) && !settings.prior_only;
+    // The latent target's jumps need the window's floor to choose their lifts, on resume too.
+    let latent_jumps = latent && (settings.latent.jump_every > 0 || settings.jump.lifted_starts);
     let mut references: Vec<Option<(f64, Option<View>)>> = vec![None; seeds.len()];
     // The seeds this range's chains start from (chain k starts from seed k mod their number).
     let used = |k: usize| range.clone().any(|c| c % seeds.len() == k);
-    if (resume.is_none() && settings.reference == Reference::BestView) || jumps {
+    if (resume.is_none() && settings.reference == Reference::BestView) || jumps || latent_jumps {
         for (k, s) in seeds.iter().enumerate().take(settings.chains) {
             if !used(k) {
                 continue;
@@ -520,13 +616,22 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
             );
         }
     }
+    // The latent target's annotation graph, once for every chain.
+    let graph = latent.then(|| {
+        Arc::new(NeighbourGraph::build(
+            likelihood.knowledge(),
+            settings.latent.neighbours,
+        ))
+    });
     // One kernel a seed (the jump pool is the seed's: its skeleton, chart and window).
     let mut pool_sizes = vec![0; seeds.len()];
     let mut lifted_starts: Vec<Vec<PoolEntry>> = vec![Vec::new(); seeds.len()];
+    // With the latent target, the annotation each lifted start explains (None: the seed's).
+    let mut lifted_annotations: Vec<Vec<Option<usize>>> = vec![Vec::new(); seeds.len()];
     let kernels: Vec<Cycle<'_, PairPosterior<'_, L, D>>> = (0..seeds.len())
         .map(|k| {
             let pool = match references[k] {
-                Some((f0, Some(v))) if jumps => lifted_pool(
+                Some((f0, Some(v))) if jumps && !latent => lifted_pool(
                     prior,
                     likelihood,
                     &PoolSeed {
@@ -547,7 +652,35 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
             if settings.jump.lifted_starts {
                 lifted_starts[k] = pool.clone();
             }
-            kernel_for::<L, D>(settings, pool)
+            let latent = graph.as_ref().map(|g| {
+                let lifts = match references[k] {
+                    Some((f0, _)) if latent_jumps => latent_lifts(
+                        prior,
+                        likelihood,
+                        (&Skeleton::of(&seeds[k]), &charts[k]),
+                        settings.latent.jump_lifts,
+                        f0 - settings.c.ln(),
+                    ),
+                    _ => Lifts::default(),
+                };
+                pool_sizes[k] = lifts.len();
+                if settings.jump.lifted_starts {
+                    let seed = PoolEntry {
+                        theta: starts[k],
+                        view: references[k]
+                            .and_then(|r| r.1)
+                            .unwrap_or(View::new(0.0, 1.5)),
+                    };
+                    lifted_starts[k] = std::iter::once(seed)
+                        .chain(lifts.entries().iter().map(|e| e.1))
+                        .collect();
+                    lifted_annotations[k] = std::iter::once(None)
+                        .chain(lifts.entries().iter().map(|e| Some(e.0)))
+                        .collect();
+                }
+                (g.clone(), Arc::new(lifts))
+            });
+            kernel_for::<L, D>(settings, pool, latent)
         })
         .collect();
     if let Some(cps) = resume
@@ -565,8 +698,11 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
     for index in range.clone() {
         let seed_index = index % seeds.len();
         let lifted = &lifted_starts[seed_index];
-        let lifted = (!lifted.is_empty())
-            .then(|| lifted[lifted_entry(index, seeds.len(), settings.chains, lifted.len())]);
+        let entry = (!lifted.is_empty())
+            .then(|| lifted_entry(index, seeds.len(), settings.chains, lifted.len()));
+        let start_annotation =
+            entry.and_then(|i| lifted_annotations[seed_index].get(i).copied().flatten());
+        let lifted = entry.map(|i| lifted[i]);
         let start = lifted.as_ref().map_or(&starts[seed_index], |e| &e.theta);
         let (target, state, counts, (steps, warm), rng, log_f0) = match resume {
             None => {
@@ -590,7 +726,13 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
                     }
                 };
                 let target = make_target(seed_index, Some(log_f0));
-                let state = State::new(&target, *start, views);
+                let state = match start_annotation {
+                    Some(a) if latent => {
+                        let e = target.evaluate_latent(start, &views, Some(a));
+                        State::from_eval(&target, *start, views, e)
+                    }
+                    _ => State::new(&target, *start, views),
+                };
                 if !state.log_target.is_finite() {
                     return Err(RunError::SeedDensityZero {
                         seed: seed_index,
@@ -626,7 +768,21 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
                 }
                 let theta = Params(std::array::from_fn(|k| cp.theta[k]));
                 let target = make_target(seed_index, Some(cp.log_f0));
-                let state = State::new(&target, theta, cp.views.clone());
+                let state = match cp.annotation {
+                    Some(a) if latent => {
+                        if a >= likelihood.knowledge().len() || cp.views.len() != 1 {
+                            return Err(RunError::LatentCheckpoint { chain: index });
+                        }
+                        State::from_eval(
+                            &target,
+                            theta,
+                            cp.views.clone(),
+                            target.evaluate_latent(&theta, &cp.views, Some(a)),
+                        )
+                    }
+                    None if latent => return Err(RunError::LatentCheckpoint { chain: index }),
+                    _ => State::new(&target, theta, cp.views.clone()),
+                };
                 let mut rng = chain_rng(settings.seed, index);
                 rng.set_word_pos(cp.word_pos);
                 (
@@ -649,6 +805,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
                 steps,
                 warm,
                 rng,
+                latent,
             },
             log_f0,
         });
@@ -687,9 +844,17 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
             // the files do not depend on --block, nor on where a run was interrupted, resumed
             // or extended.
             let per = blocks.first().map_or(0, Vec::len);
-            (0..per)
+            let mut rows: Vec<Record> = (0..per)
                 .flat_map(|i| blocks.iter().map(move |b| b[i].clone()))
-                .collect()
+                .collect();
+            // A latent draw names its annotation's sequence and frame.
+            let entries = likelihood.knowledge().entries();
+            for l in rows.iter_mut().filter_map(|r| r.latent.as_mut()) {
+                if let Some(e) = entries.get(l.annotation) {
+                    (l.sequence, l.frame) = (e.sequence, e.frame);
+                }
+            }
+            rows
         };
         let cps: Vec<Checkpoint> = chains.iter().map(checkpoint_of).collect();
         sink.block(&records, &cps).map_err(RunError::Sink)?;
@@ -710,6 +875,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
             seed_index: seed_of(c.walker.index),
             moves: c.walker.counts.clone(),
             jump_pool: pool_sizes[c.seed_index],
+            annotation_graph: graph.as_ref().map(|g| g.stats()),
         })
         .collect())
 }
@@ -739,6 +905,7 @@ fn checkpoint_of<L: JointLimits, D: Dissimilarity>(c: &Chain<'_, L, D>) -> Check
         log_f0: c.log_f0,
         moves: c.walker.counts.clone(),
         warmup: c.walker.warm,
+        annotation: c.walker.latent.then(|| c.walker.state.eval.annotation()),
     }
 }
 

@@ -6,7 +6,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use pairlift_core::PosePair;
 use pairlift_core::likelihood::DissimilarityKind;
 use pairlift_core::pose::{fk, gauge_params};
+use pairlift_core::posterior::Target;
 use pairlift_core::sampler::gaussian::Widths;
+use pairlift_core::sampler::latent::LatentSettings;
 use pairlift_core::sampler::run::{ProposalKind, Reference, SampleSettings, ViewsMode};
 use pairlift_core::sampler::velocity::DStar;
 use pairlift_io::run::{RUN_FORMAT_VERSION, Status, read_meta, read_run_json, run_format_version};
@@ -76,7 +78,8 @@ pub struct Args {
     /// Keep every N-th step.
     #[arg(long, default_value_t = DEFAULTS.thin, value_parser = crate::commands::cli::args::count::<u64>)]
     thin: u64,
-    /// View samples m a likelihood (auxiliary variables of each chain).
+    /// View samples m a likelihood (auxiliary variables of each chain; the max target only:
+    /// the latent target holds one).
     #[arg(long, default_value_t = DEFAULTS.views, value_parser = crate::commands::cli::args::count::<usize>)]
     views: usize,
     /// How each chain's view samples move.
@@ -114,6 +117,44 @@ pub struct Args {
     /// seed), all chains on the seed's one density.
     #[arg(long)]
     lifted_starts: bool,
+    /// The joint target: `max` scores m views by their best annotations (SPEC 6; every step
+    /// reads every annotation); `latent` holds one view and the annotation it explains
+    /// (SPEC 6b; a step reads one annotation, and moves carry the chain between annotations
+    /// and depth reflections). docs/sampler.md says what each measures.
+    /// (Default latent: at equal wall time it closed more of the coverage gap than max on both
+    /// salsa protocols, docs/sampler.md; the library's SampleSettings::default() keeps max.)
+    #[arg(long, value_enum, default_value_t = Target::Latent)]
+    target: Target,
+    /// Latent target: nearest annotations each annotation is linked to in the annotation walk's
+    /// graph (besides its clip's neighbouring frames).
+    #[arg(long, default_value_t = DEFAULTS.latent.neighbours)]
+    neighbours: usize,
+    /// Latent target: an annotation move every N steps (0: none).
+    #[arg(long, default_value_t = DEFAULTS.latent.annotation_every)]
+    annotation_every: u64,
+    /// Latent target: a depth reflection of a bone or limb every N steps (0: none).
+    #[arg(long, default_value_t = DEFAULTS.latent.reflect_every)]
+    reflect_every: u64,
+    /// Latent target: a depth slide of person B along the view every N steps (0: none).
+    #[arg(long, default_value_t = DEFAULTS.latent.slide_every)]
+    slide_every: u64,
+    /// Latent target: re-anchor the annotation every N steps among the --reanchor-candidates
+    /// that explain the state best (0: none; each reads every annotation).
+    #[arg(long, default_value_t = DEFAULTS.latent.reanchor_every)]
+    reanchor_every: u64,
+    /// Latent target: how many best annotations a re-anchoring chooses among.
+    #[arg(long, default_value_t = DEFAULTS.latent.reanchor_candidates, value_parser = crate::commands::cli::args::count::<usize>)]
+    reanchor_candidates: usize,
+    /// Latent target: a jump to another annotation's lift every N steps (0: none).
+    #[arg(long, default_value_t = DEFAULTS.latent.jump_every)]
+    annotation_jump_every: u64,
+    /// Latent target: annotations lifted for the jumps (spread evenly over the knowledge base;
+    /// run.json's jump_pool says how many entered the window).
+    #[arg(long, default_value_t = DEFAULTS.latent.jump_lifts)]
+    jump_lifts: usize,
+    /// Latent target: the depth slide's standard deviation, metres.
+    #[arg(long, default_value_t = DEFAULTS.latent.slide_width, value_parser = crate::commands::cli::args::positive)]
+    slide_width: f64,
     /// A sweep of view moves every N steps.
     #[arg(long, default_value_t = DEFAULTS.view_moves.every, value_parser = clap::value_parser!(u64).range(1..))]
     view_every: u64,
@@ -505,6 +546,46 @@ pub fn job_of(a: &Args) -> Result<Job> {
             settings.velocity.scale = a.velocity_scale;
             settings.velocity.d_star = a.d_star;
             settings.exhaustive = a.exhaustive;
+            settings.target = a.target;
+            settings.latent = LatentSettings {
+                neighbours: a.neighbours,
+                annotation_every: a.annotation_every,
+                reflect_every: a.reflect_every,
+                slide_every: a.slide_every,
+                slide_width: a.slide_width,
+                reanchor_every: a.reanchor_every,
+                reanchor_candidates: a.reanchor_candidates,
+                jump_every: a.annotation_jump_every,
+                jump_lifts: a.jump_lifts,
+            };
+            if a.reanchor_candidates > 256 {
+                bail!(
+                    "--reanchor-candidates {} is more than the 256 a re-anchoring weighs (8 by \
+                     default)",
+                    a.reanchor_candidates
+                );
+            }
+            if a.neighbours > 256 {
+                bail!(
+                    "--neighbours {} is more than the 256 this graph allows (8 by default)",
+                    a.neighbours
+                );
+            }
+            if a.target == Target::Latent && !a.prior_only {
+                // The latent target holds one view (SPEC 6b); --views is the max target's m.
+                settings.views = 1;
+                let max_only = [
+                    ("--clip-every", a.clip_every > 0),
+                    ("--jump-every", a.jump_every > 0),
+                    ("--exhaustive", a.exhaustive),
+                ];
+                if let Some((flag, _)) = max_only.iter().find(|f| f.1) {
+                    bail!(
+                        "{flag} is a move of the max target; --target latent moves between \
+                         annotations with --annotation-every (drop {flag}, or add --target max)"
+                    );
+                }
+            }
             let ann_abs =
                 std::fs::canonicalize(&ann).with_context(|| format!("{}", ann.display()))?;
             let mut meta = new_meta(&ann_abs, seed_src, &settings, &seeds);

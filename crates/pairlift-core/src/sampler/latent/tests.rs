@@ -14,6 +14,13 @@ use crate::view::ViewKde;
 struct ToyAnno {
     c: Vec<f64>,
     kde: ViewKde,
+    /// log target(x, a, c_a); [`centred`] by default.
+    log_target: fn(f64, usize, f64) -> f64,
+}
+
+/// ToyAnno's own target: -x^2/2 - (x - c_a)^2/2.
+fn centred(x: f64, _: usize, c: f64) -> f64 {
+    -0.5 * x * x - 0.5 * (x - c).powi(2)
 }
 
 #[derive(Clone)]
@@ -34,7 +41,7 @@ impl Model for ToyAnno {
         e.clone()
     }
     fn log_target(&self, e: &AnnoEval) -> f64 {
-        -0.5 * e.x * e.x - 0.5 * (e.x - self.c[e.a]).powi(2)
+        (self.log_target)(e.x, e.a, self.c[e.a])
     }
     fn kde(&self) -> &ViewKde {
         &self.kde
@@ -56,6 +63,16 @@ impl LatentModel for ToyAnno {
     }
     fn invalid_joints(&self, _: &Person) -> [bool; NJ] {
         [false; NJ]
+    }
+    fn top_annotations(&self, _: &Params, e: &AnnoEval, k: usize) -> Vec<usize> {
+        let mut by: Vec<(f64, usize)> = self
+            .c
+            .iter()
+            .enumerate()
+            .map(|(a, c)| ((e.x - c).abs(), a))
+            .collect();
+        by.sort_by(|p, q| p.0.total_cmp(&q.0).then(p.1.cmp(&q.1)));
+        by.into_iter().take(k).map(|(_, a)| a).collect()
     }
 }
 
@@ -85,6 +102,7 @@ fn anno_frequencies(walk: AnnotationWalk, n: u64) -> Vec<f64> {
     let model = ToyAnno {
         c: vec![0.0, 0.5, 1.0, 1.5, 2.0],
         kde: kde(),
+        log_target: centred,
     };
     let cycle = Cycle::new()
         .with(DiagonalMove::new(On(vec![(6, 1.5)])), 1)
@@ -127,6 +145,109 @@ fn the_annotation_walk_samples_the_annotations_marginal() {
         (freq2[0] - w[0] / z).abs() > 0.04,
         "without the degrees: {freq2:?}"
     );
+}
+
+/// The exact a-marginal of [`ToyAnno`] with these centres: proportional to exp(-c^2 / 4).
+fn anno_marginal(c: &[f64]) -> Vec<f64> {
+    let w: Vec<f64> = c.iter().map(|c| (-c * c / 4.0).exp()).collect();
+    let z: f64 = w.iter().sum();
+    w.iter().map(|x| x / z).collect()
+}
+
+fn reanchor_frequencies(r: ReAnchor, n: u64) -> Vec<f64> {
+    let c = vec![0.0, 0.5, 1.0, 1.5, 2.0];
+    let model = ToyAnno {
+        c,
+        kde: kde(),
+        log_target: centred,
+    };
+    let cycle = Cycle::new()
+        .with(DiagonalMove::new(On(vec![(6, 1.5)])), 1)
+        .with(r, 1);
+    let mut s = State::new(&model, Params([0.0; NP2]), vec![]);
+    let mut counts = cycle.counters();
+    let mut rng = chain_rng(4, 0);
+    let mut freq = vec![0.0; 5];
+    for t in 1..=n {
+        cycle.apply(&model, &mut s, &mut rng, t, Phase::Sampling, &mut counts);
+        freq[s.eval.a] += 1.0 / n as f64;
+    }
+    freq
+}
+
+#[test]
+fn re_anchoring_samples_the_annotations_marginal_only_from_within_its_set() {
+    let expect = anno_marginal(&[0.0, 0.5, 1.0, 1.5, 2.0]);
+    let freq = reanchor_frequencies(ReAnchor::new(2), 400_000);
+    for (f, e) in freq.iter().zip(&expect) {
+        assert!((f - e).abs() < 0.01, "{freq:?} against {expect:?}");
+    }
+    // Re-anchoring also where a is not among the candidates breaks the balance.
+    let mut wrong = ReAnchor::new(2);
+    wrong.require_member = false;
+    let bad = reanchor_frequencies(wrong, 400_000);
+    let off = bad
+        .iter()
+        .zip(&expect)
+        .map(|(f, e)| (f - e).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        off > 0.03,
+        "without the membership rule: {bad:?} against {expect:?}"
+    );
+}
+
+#[test]
+fn jumps_between_lifts_cross_between_annotations_that_local_moves_cannot() {
+    // Two annotations whose explanations lie at x = -3 and x = +3: a Gaussian of sd 0.3 about
+    // each, weights 1 : 3.
+    let model = ToyAnno {
+        c: vec![-3.0, 3.0],
+        kde: kde(),
+        log_target: |x, a, c| [1.0f64, 3.0][a].ln() - (x - c).powi(2) / (2.0 * 0.09),
+    };
+    let lift = |x: f64| {
+        let mut t = Params([0.0; NP2]);
+        t.0[6] = x;
+        super::super::jump::PoolEntry {
+            theta: t,
+            view: View::new(0.0, 1.5),
+        }
+    };
+    let lifts = Arc::new(Lifts::new(vec![(0, lift(-3.0)), (1, lift(3.0))]));
+    let graph = Arc::new(NeighbourGraph::from_edges(2, vec![]));
+    // from_edges links the two components: the jump must not count the link as a neighbour
+    // here, so the graph is rebuilt without links for the test.
+    let graph = Arc::new(NeighbourGraph {
+        offsets: vec![0, 0, 0],
+        targets: vec![],
+        components: graph.components,
+    });
+    let mut free = [false; NP2];
+    free[6] = true;
+    let cycle = Cycle::new()
+        .with(DiagonalMove::new(On(vec![(6, 0.3)])), 1)
+        .with(AnnotationJump::new(lifts, graph, &free), 3);
+    let mut start = Params([0.0; NP2]);
+    start.0[6] = -3.0;
+    let mut s = State::new(&model, start, vec![View::new(0.0, 1.5)]);
+    let mut counts = cycle.counters();
+    let mut rng = chain_rng(8, 0);
+    let n = 200_000u64;
+    let (mut on1, mut sum, mut sq) = (0.0, 0.0, 0.0);
+    for t in 1..=n {
+        cycle.apply(&model, &mut s, &mut rng, t, Phase::Sampling, &mut counts);
+        on1 += f64::from(u8::from(s.eval.a == 1)) / n as f64;
+        let dx = s.theta.0[6] - [-3.0, 3.0][s.eval.a];
+        sum += dx / n as f64;
+        sq += dx * dx / n as f64;
+    }
+    assert!((on1 - 0.75).abs() < 0.02, "P(a = 1) = {on1}");
+    assert!(
+        sum.abs() < 0.02 && (sq - 0.09).abs() < 0.01,
+        "offset {sum}, {sq}"
+    );
+    assert!(counts[1].accepted > 1000, "{:?}", counts[1]);
 }
 
 #[test]
@@ -213,6 +334,9 @@ impl LatentModel for ToyPose {
     }
     fn plain(&self, theta: &Params) -> Params {
         *theta
+    }
+    fn top_annotations(&self, _: &Params, _: &PoseEval, _: usize) -> Vec<usize> {
+        vec![0]
     }
     fn invalid_joints(&self, person: &Person) -> [bool; NJ] {
         let mut m = [true; NJ];

@@ -47,6 +47,11 @@ pub struct GapArgs {
     /// Replace an existing --json file.
     #[arg(long)]
     force: bool,
+    /// Also measure plausibility (as `eval salsa` does): the best d_I of this many of the run's
+    /// first max(--at) samples, evenly spaced, and as many ground-truth pairs, to the run's
+    /// annotations over 32 views drawn from their view density (mean, median, 90th percentile).
+    #[arg(long, value_parser = crate::commands::cli::args::count::<usize>)]
+    plausibility: Option<usize>,
 }
 
 /// A metric as named on the command line.
@@ -163,8 +168,28 @@ pub fn run(a: GapArgs) -> Result<()> {
         }
         out.push(json!({"metric": metric.name(), "figures": figures}));
     }
+    let mut plaus = serde_json::Value::Null;
+    if let Some(n) = a.plausibility {
+        let meta = pairlift_io::run::read_meta(&a.run)?;
+        let ann = &meta.inputs.annotations;
+        let seqs = pairlift_io::json::read_annotations(ann)
+            .with_context(|| format!("{}: the run's annotations", ann.display()))?;
+        let kb = pairlift_core::knowledge::KnowledgeBase::new(&seqs)
+            .with_context(|| ann.display().to_string())?;
+        let views = super::salsa::plausibility_views(&kb, 32, meta.settings.seed)?;
+        let evenly = pairlift_core::math::evenly;
+        let (sm, smed, s90) = super::salsa::plausibility(&kb, &evenly(&samples, n), &views);
+        let (gm, gmed, g90) = super::salsa::plausibility(&kb, &evenly(&gt, n), &views);
+        println!(
+            "plausibility (best d_I over 32 views): samples mean {sm:.4} median {smed:.4} p90 \
+             {s90:.4}; ground truth mean {gm:.4} median {gmed:.4} p90 {g90:.4}"
+        );
+        plaus = json!({"samples": {"mean": sm, "median": smed, "p90": s90},
+            "ground_truth": {"mean": gm, "median": gmed, "p90": g90}});
+    }
     if let Some(p) = &a.json {
         let v = json!({"format": "pairlift.gap", "version": 1, "run": a.run,
+            "plausibility": plaus,
             "ground_truth": a.ground_truth, "oracle": a.oracle, "level": LEVEL,
             "bootstrap": a.bootstrap, "ground_truth_pairs": gt.len(),
             "oracle_pairs": oracle.len(), "samples": samples.len(), "metrics": out});

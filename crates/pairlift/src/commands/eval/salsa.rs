@@ -569,7 +569,7 @@ fn sample_once(
 
 /// Views for plausibility, drawn once from the knowledge base's view KDE (the same for every
 /// density of a protocol).
-fn plausibility_views(kb: &KnowledgeBase, n: usize, seed: u64) -> Result<Vec<View>> {
+pub(super) fn plausibility_views(kb: &KnowledgeBase, n: usize, seed: u64) -> Result<Vec<View>> {
     let kde = ViewKde::new(kb.views(), SIGMA_V).context("the knowledge base has no views")?;
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x706c_6175_7369_626c);
     Ok((0..n.max(1)).map(|_| kde.sample(&mut rng)).collect())
@@ -577,7 +577,11 @@ fn plausibility_views(kb: &KnowledgeBase, n: usize, seed: u64) -> Result<Vec<Vie
 
 /// Mean, median and 90th percentile over `pairs` of the best d_I of any of their projections
 /// (under `views`) to any annotation: how plausible, as 2D, the pose-pairs look.
-fn plausibility(kb: &KnowledgeBase, pairs: &[PosePair], views: &[View]) -> (f64, f64, f64) {
+pub(super) fn plausibility(
+    kb: &KnowledgeBase,
+    pairs: &[PosePair],
+    views: &[View],
+) -> (f64, f64, f64) {
     let lik = Likelihood::new(kb, Candidates::Exact);
     let mut best: Vec<f64> = pairs
         .par_iter()
