@@ -782,6 +782,28 @@ fn the_latent_target_runs_every_move_records_its_annotations_and_resumes_bit_ide
         let phi: f64 = f[10].parse().unwrap();
         assert!(phi.is_finite(), "{line}");
     }
+    // SPEC 6b's difference at the run's draws: the sum over annotations is at least the max.
+    let o = bin()
+        .args([
+            "eval",
+            "latent",
+            "--run",
+            one.to_str().unwrap(),
+            "--draws",
+            "30",
+        ])
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(text.contains("30 draws of 180"), "{text}");
+    let median: f64 = text
+        .split("median ")
+        .nth(1)
+        .and_then(|t| t.split(',').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or(f64::NAN);
+    assert!(median >= 0.0, "{text}");
     for d in [&one, &two, &cut] {
         let _ = std::fs::remove_dir_all(d);
     }

@@ -3,6 +3,7 @@
 
 mod coverage;
 mod gap;
+mod latent;
 pub(crate) mod report;
 mod salsa;
 
@@ -13,6 +14,7 @@ use anyhow::Result;
 #[command(after_help = "Examples:
   pairlift eval coverage --ground-truth gt.json --run run1 --at 1000,10000 --metrics C
   pairlift eval gap --run run1 --ground-truth gt.json --oracle oracle.json
+  pairlift eval latent --run run1 --draws 1000             # SPEC 6b: the latent target's sum vs the max
   pairlift eval salsa --out eval-salsa --report salsa.md   # the paper's sec. 6, both protocols
   pairlift eval salsa --out eval-quick --quick             # the small version CI runs
 
@@ -28,6 +30,7 @@ pub struct Args {
 enum What {
     Coverage(coverage::CoverageArgs),
     Gap(gap::GapArgs),
+    Latent(latent::LatentArgs),
     Salsa(salsa::SalsaArgs),
 }
 
@@ -35,6 +38,7 @@ pub fn run(a: Args) -> Result<()> {
     match a.what {
         What::Coverage(c) => coverage::run(c),
         What::Gap(g) => gap::run(g),
+        What::Latent(l) => latent::run(l),
         What::Salsa(s) => salsa::run(s),
     }
 }

@@ -64,7 +64,13 @@ fn parse_row(line: &str) -> Option<RowMeta> {
         log_likelihood: parse_f(it.next()?)?,
         log_posterior: parse_f(it.next()?)?,
     };
-    it.next().is_none().then_some(r)
+    // A run of the latent target adds annotation, sequence, frame, view_psi, view_phi
+    // (pairlift_io::run::LATENT_CSV_HEADER): read as numbers, not shown yet.
+    let rest: Vec<&str> = it.collect();
+    let latent = rest.len() == 5
+        && rest[..3].iter().all(|x| x.parse::<i64>().is_ok())
+        && rest[3..].iter().all(|x| parse_f(x).is_some());
+    (rest.is_empty() || latent).then_some(r)
 }
 
 impl Source {
@@ -418,6 +424,11 @@ mod tests {
         assert!(parse_row("1,40,1,-1.5,-inf").is_none());
         assert!(parse_row("1,40,1,-1.5,-inf,-3,9").is_none());
         assert!(parse_row("x,40,1,-1.5,-inf,-3").is_none());
+        // The latent target's five more columns.
+        let r = parse_row("0,3,0,-1.5,-40.25,-41.75,17,2,117,-0.5,1.25\n").unwrap();
+        assert_eq!((r.chain, r.step), (0, 3));
+        assert!(parse_row("0,3,0,-1.5,-40.25,-41.75,17,2,117,-0.5").is_none());
+        assert!(parse_row("0,3,0,-1.5,-40.25,-41.75,x,2,117,-0.5,1.25").is_none());
     }
 
     #[test]
