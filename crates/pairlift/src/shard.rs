@@ -48,10 +48,13 @@ pub fn split(chains: usize, shards: usize) -> Vec<Range<usize>> {
         .collect()
 }
 
-/// What must be equal in every shard of one run: all of run.json that says what is sampled.
+/// What must be equal in every shard of one run: all of run.json that says what is sampled
+/// (not the annotations' sequence names, which a latent run writes from its annotations).
 fn identity(m: &RunMeta) -> serde_json::Value {
+    let mut inputs = m.inputs.clone();
+    inputs.sequences.clear();
     serde_json::json!({
-        "version": m.version, "pairlift": m.pairlift, "inputs": m.inputs, "settings": m.settings,
+        "version": m.version, "pairlift": m.pairlift, "inputs": inputs, "settings": m.settings,
         "likelihood": m.likelihood, "prior": m.prior, "seed_pairs": m.seed_pairs,
     })
 }
