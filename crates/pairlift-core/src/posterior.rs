@@ -69,16 +69,6 @@ pub enum Target {
     Latent,
 }
 
-impl Target {
-    /// The name in run.json and on the command line.
-    pub fn name(self) -> &'static str {
-        match self {
-            Target::Max => "max",
-            Target::Latent => "latent",
-        }
-    }
-}
-
 /// Everything one evaluation of the pair posterior at a chain state (theta, views) found.
 #[derive(Clone, Debug)]
 pub struct PairEval {

@@ -16,7 +16,7 @@
 //! ln |det J| = sum over the changed bones of ln sinc|w| - ln sinc|w'|.
 
 use crate::pose::{NP, REST_DIR, bone_offset, swing, swing_angles};
-use crate::skeleton::{NAMES, NJ, parent};
+use crate::skeleton::{NJ, parent};
 use glam::{DQuat, DVec3};
 use std::f64::consts::PI;
 
@@ -103,11 +103,6 @@ pub fn kind(r: &Reflection) -> usize {
     }
 }
 
-const _: () = {
-    // KIND_NAMES follow the skeleton's joint names.
-    assert!(NAMES.len() == NJ);
-};
-
 /// The bones whose local angles a reflection of `bone` changes: the bone and every bone below.
 pub fn subtree(bone: usize) -> [bool; NJ] {
     let mut s = [false; NJ];
@@ -183,6 +178,7 @@ pub fn reflect(p: &[f64], bone: usize, chain: bool, d: DVec3) -> Option<([f64; N
 mod tests {
     use super::*;
     use crate::pose::fk_person;
+    use crate::skeleton::NAMES;
     use crate::testutil::standing;
     use proptest::prelude::*;
 

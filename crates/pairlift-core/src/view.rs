@@ -311,7 +311,8 @@ pub struct ViewKde {
 /// The paper's KDE bandwidth, radians.
 pub const SIGMA_V: f64 = 0.5;
 
-fn wrap(a: f64) -> f64 {
+/// An angle wrapped onto [-pi, pi) (psi lives on the circle).
+pub fn wrap(a: f64) -> f64 {
     (a + PI).rem_euclid(2.0 * PI) - PI
 }
 

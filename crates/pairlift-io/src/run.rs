@@ -38,6 +38,16 @@ const CSV_HEADER: &str = "chain,step,accepted,log_prior,log_likelihood,log_poste
 /// `inputs.sequences`) and frame, and the draw's view.
 pub const LATENT_CSV_HEADER: &str = "chain,step,accepted,log_prior,log_likelihood,log_posterior,\
 annotation,sequence,frame,view_psi,view_phi\n";
+
+/// Whether the samples.csv at `path` is a latent-target run's ([`LATENT_CSV_HEADER`]).
+pub fn csv_is_latent(path: &Path) -> Result<bool, FileError> {
+    let f = File::open(path).map_err(FileError::io(path))?;
+    let mut line = String::new();
+    BufReader::new(f)
+        .read_line(&mut line)
+        .map_err(FileError::io(path))?;
+    Ok(line == LATENT_CSV_HEADER)
+}
 /// The commit file inside `checkpoint/`.
 pub const COMMIT_FILE: &str = "commit.json";
 const COMMIT_FORMAT: &str = "pairlift.commit";

@@ -327,8 +327,7 @@ fn write_into(
         });
     }
     // The latent target's draws (docs/SPEC.md 6b): their annotation and view.
-    let latent =
-        csv_header(&dir.join("samples.csv"))? == pairlift_io::run::LATENT_CSV_HEADER.trim_end();
+    let latent = pairlift_io::run::csv_is_latent(&dir.join("samples.csv"))?;
     let latent_stats: &[(&str, Dtype, &str)] = if latent {
         &[
             (
@@ -478,16 +477,6 @@ fn write_into(
         }
     }
     Ok(w.finish()?)
-}
-
-/// samples.csv's first line, without its newline.
-fn csv_header(path: &Path) -> Result<String> {
-    let f = std::fs::File::open(path).with_context(|| path.display().to_string())?;
-    let mut line = String::new();
-    BufReader::new(f)
-        .read_line(&mut line)
-        .with_context(|| path.display().to_string())?;
-    Ok(line.trim_end().to_string())
 }
 
 /// One band of draws in the chunk grid: `kc` chains by `dc` draws a chunk, of `chains` chains;

@@ -171,30 +171,16 @@ pub fn diagnostics(
 /// Each chain's distinct annotations and sequences, from a latent run's samples.csv (empty for
 /// a run of the max target).
 fn latent_visits(dir: &Path, chains: usize) -> Result<Vec<pairlift_io::run::Visits>> {
-    use std::io::BufRead;
-    let path = dir.join("samples.csv");
-    let f = std::fs::File::open(&path).with_context(|| path.display().to_string())?;
-    let mut lines = std::io::BufReader::new(f).lines();
-    let header = lines.next().transpose()?.unwrap_or_default();
-    if header != pairlift_io::run::LATENT_CSV_HEADER.trim_end() {
-        return Ok(Vec::new());
-    }
-    let mut seen: Vec<(
-        std::collections::BTreeSet<u64>,
-        std::collections::BTreeSet<u64>,
-    )> = vec![Default::default(); chains];
-    for line in lines {
-        let line = line.with_context(|| path.display().to_string())?;
-        let f: Vec<&str> = line.split(',').collect();
-        let (Some(c), Some(a), Some(q)) = (f.first(), f.get(6), f.get(7)) else {
-            continue;
-        };
-        if let (Ok(c), Ok(a), Ok(q)) = (c.parse::<usize>(), a.parse(), q.parse())
-            && c < chains
-        {
-            seen[c].0.insert(a);
-            seen[c].1.insert(q);
+    use std::collections::BTreeSet;
+    let mut seen: Vec<(BTreeSet<usize>, BTreeSet<usize>)> = vec![Default::default(); chains];
+    let latent = crate::shard::for_each_latent_row(dir, |r| {
+        if let (Some(l), Some(s)) = (&r.latent, seen.get_mut(r.chain)) {
+            s.0.insert(l.annotation);
+            s.1.insert(l.sequence);
         }
+    })?;
+    if !latent {
+        return Ok(Vec::new());
     }
     Ok(seen
         .iter()

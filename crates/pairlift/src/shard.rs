@@ -154,6 +154,24 @@ struct Part {
     csv: std::io::Lines<BufReader<std::fs::File>>,
 }
 
+/// Calls `f` with each row of a latent-target run's samples.csv, in order (its joints left at
+/// 0: they are samples.npy's), streaming; `false` where the run is of the max target.
+pub(crate) fn for_each_latent_row(dir: &Path, mut f: impl FnMut(&Record)) -> Result<bool> {
+    let path = dir.join("samples.csv");
+    if !pairlift_io::run::csv_is_latent(&path)? {
+        return Ok(false);
+    }
+    let file = std::fs::File::open(&path).with_context(|| path.display().to_string())?;
+    for (r, line) in BufReader::new(file).lines().enumerate().skip(1) {
+        let line = line.with_context(|| path.display().to_string())?;
+        let row = parse_row(&line, [[0.0; 3]; pairlift_core::NJ2])
+            .filter(|row| row.latent.is_some())
+            .with_context(|| format!("{}: row {r} is malformed: {line:?}", path.display()))?;
+        f(&row);
+    }
+    Ok(true)
+}
+
 /// Parses one samples.csv row back into its record's numbers (written by `RunFolder::append`,
 /// shortest round-trip floats, so they write back to the same bytes).
 fn parse_row(line: &str, joints: [[f32; 3]; pairlift_core::NJ2]) -> Option<Record> {

@@ -906,10 +906,7 @@ impl JointLimits for AkhterBlack {
     }
 
     fn violations(&self, person: &Person) -> usize {
-        AkhterBlack::invalid_joints(self, person)
-            .iter()
-            .filter(|&&b| b)
-            .count()
+        self.invalid_joints(person).iter().filter(|&&b| b).count()
     }
 
     fn invalid_joints(&self, person: &Person) -> [bool; crate::NJ] {

@@ -14,11 +14,10 @@
 
 use super::kernel::{Kernel, Model, MoveCount, Phase, State, log_q_diag};
 use crate::pose::{NP2, Params};
-use crate::view::View;
+use crate::view::{View, wrap};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use std::f64::consts::PI;
 
 /// Settings of the jump move.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -82,10 +81,6 @@ pub struct JumpMove {
     sigma: [f64; NP2],
     view_width: f64,
     hastings: bool,
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + PI).rem_euclid(2.0 * PI) - PI
 }
 
 impl JumpMove {

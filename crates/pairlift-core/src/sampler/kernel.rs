@@ -3,11 +3,10 @@
 //! move is Metropolis-Hastings with its Hastings term computed from both ends.
 
 use crate::pose::{NP2, Params};
-use crate::view::{View, ViewKde};
+use crate::view::{View, ViewKde, wrap};
 use rand::{Rng, RngExt};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use std::f64::consts::PI;
 
 /// What the kernels need of a target over (theta, views).
 ///
@@ -537,10 +536,6 @@ impl<M: Model, W: Widths<M>> Kernel<M> for DiagonalMove<W> {
             false
         }
     }
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + PI).rem_euclid(2.0 * PI) - PI
 }
 
 /// Moves on the view samples, each view in turn: with probability `independence` a fresh draw

@@ -21,10 +21,10 @@ use crate::likelihood::Dissimilarity;
 use crate::pose::{NP, Params, fk, fk_person};
 use crate::posterior::{PairEval, PairPosterior};
 use crate::prior::JointLimits;
-use crate::reflection::{self, KIND_NAMES, KINDS, Reflection};
+use crate::reflection::{self, KIND_NAMES, Reflection};
 use crate::retrieval::{DIM, Encoder, kmeans};
 use crate::skeleton::{NJ, Person};
-use crate::view::View;
+use crate::view::{View, wrap};
 use glam::{DVec2, DVec3};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
@@ -405,10 +405,6 @@ impl<M: LatentModel> Kernel<M> for AnnotationWalk {
         let theta = s.theta;
         decide(model, s, (theta, None, e), log_h, u, &mut counts[0])
     }
-}
-
-fn wrap(a: f64) -> f64 {
-    (a + PI).rem_euclid(2.0 * PI) - PI
 }
 
 /// View `v` re-expressed in a new pair frame so that it names the same world direction `d`,
@@ -832,9 +828,6 @@ impl<M: LatentModel> Kernel<M> for DepthSlide {
         decide(model, s, (theta, Some(views), e), log_h, u, &mut counts[0])
     }
 }
-
-/// The number of counters [`Reflections`] keeps.
-pub const REFLECTION_COUNTERS: usize = KINDS;
 
 #[cfg(test)]
 mod tests;

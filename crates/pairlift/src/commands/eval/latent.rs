@@ -11,7 +11,6 @@ use pairlift_core::likelihood::{Candidates, Likelihood};
 use pairlift_core::math::{evenly, logsumexp};
 use pairlift_core::view::View;
 use rayon::prelude::*;
-use std::io::BufRead;
 use std::path::PathBuf;
 
 /// SPEC 6b's difference between the latent and the max target, at a latent run's draws.
@@ -42,31 +41,22 @@ struct Draw {
 }
 
 fn read_draws(run: &std::path::Path) -> Result<Vec<Draw>> {
-    let path = run.join("samples.csv");
-    let f = std::fs::File::open(&path).with_context(|| path.display().to_string())?;
-    let mut lines = std::io::BufReader::new(f).lines();
-    let header = lines.next().transpose()?.unwrap_or_default();
-    if header != pairlift_io::run::LATENT_CSV_HEADER.trim_end() {
+    let mut out = Vec::new();
+    let latent = crate::shard::for_each_latent_row(run, |r| {
+        if let Some(l) = &r.latent {
+            out.push(Draw {
+                chain: r.chain,
+                log_prior: r.log_prior,
+                view: l.view,
+            });
+        }
+    })?;
+    if !latent {
         bail!(
             "{}: not a run of the latent target (its samples.csv has no view columns); sample \
              with `--target latent`",
-            path.display()
+            run.join("samples.csv").display()
         );
-    }
-    let mut out = Vec::new();
-    for (r, line) in lines.enumerate() {
-        let line = line.with_context(|| path.display().to_string())?;
-        let f: Vec<&str> = line.split(',').collect();
-        let bad = || format!("{}: row {} is malformed: {line:?}", path.display(), r + 1);
-        if f.len() != 11 {
-            bail!(bad());
-        }
-        let num = |k: usize| f[k].parse::<f64>().with_context(bad);
-        out.push(Draw {
-            chain: f[0].parse().with_context(bad)?,
-            log_prior: num(3)?,
-            view: View::new(num(9)?, num(10)?),
-        });
     }
     Ok(out)
 }
