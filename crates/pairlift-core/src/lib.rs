@@ -1,6 +1,7 @@
 //! pairlift-core: the method of Yin et al., "A Sampling Approach to Generating Closely
 //! Interacting 3D Pose-pairs from 2D Annotations" (IEEE TVCG), as pinned by SPEC.md.
 
+pub mod align;
 pub mod completion;
 pub mod demo;
 pub mod frame;

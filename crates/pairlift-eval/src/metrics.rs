@@ -4,39 +4,11 @@
 
 use crate::delaunay3;
 use glam::{DMat3, DVec3};
-use nalgebra::{Matrix3, Vector3};
 use pairlift_core::frame::LocalFrame;
 use pairlift_core::interaction::Seen;
 use pairlift_core::skeleton::{NJ, NJ2, PosePair, joint};
 
-/// The rigid (rotation + translation, no scale, no reflection) least-squares map of `s` onto
-/// `g` (Kabsch), as a rotation applied to s's centred points.
-pub fn kabsch(g_centred: &[DVec3; NJ2], s_centred: &[DVec3; NJ2]) -> DMat3 {
-    let mut h = Matrix3::<f64>::zeros();
-    for (a, b) in s_centred.iter().zip(g_centred) {
-        h += Vector3::new(a.x, a.y, a.z) * Vector3::new(b.x, b.y, b.z).transpose();
-    }
-    let svd = h.svd(true, true);
-    let (Some(u), Some(vt)) = (svd.u, svd.v_t) else {
-        return DMat3::IDENTITY;
-    };
-    let v = vt.transpose();
-    let d = (v * u.transpose()).determinant().signum();
-    let r = v
-        * Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, if d == 0.0 { 1.0 } else { d }))
-        * u.transpose();
-    DMat3::from_cols_array(&[
-        r[(0, 0)],
-        r[(1, 0)],
-        r[(2, 0)],
-        r[(0, 1)],
-        r[(1, 1)],
-        r[(2, 1)],
-        r[(0, 2)],
-        r[(1, 2)],
-        r[(2, 2)],
-    ])
-}
+pub use pairlift_core::align::kabsch;
 
 /// PA-MPJPE: the mean joint distance after the least-squares similarity (rotation, translation
 /// and scale) of `s` onto `g`, over the given joints (all 34, or one person's 17).

@@ -618,6 +618,10 @@ pub struct MoveStats {
     /// run.json files before it: 0).
     #[serde(default)]
     pub settled_by_bound: u64,
+    /// Accepted proposals that moved the pose by 0.05 m or more (D_C): counted by the depth
+    /// reflections and the jumps between annotations (absent before it: 0).
+    #[serde(default)]
+    pub moved_far: u64,
 }
 
 /// One chain's statistics in run.json.
@@ -662,6 +666,7 @@ impl ChainStats {
                     accepted: m.accepted,
                     acceptance: m.acceptance(),
                     settled_by_bound: m.settled_by_bound,
+                    moved_far: m.moved_far,
                 })
                 .collect(),
         }
@@ -688,13 +693,21 @@ pub struct SummaryDiagnostics {
     pub ess_per_s: f64,
 }
 
-/// A chain's mean joint distance from its seed: at its last sample and at most.
+/// A chain's distance from its seed, at its last sample and at most: the mean joint distance
+/// in the run's gauge, and D_C (SPEC 8: after the rigid alignment, so a turn of the whole pair
+/// does not count).
 #[derive(Clone, Copy, Debug, Serialize, Deserialize)]
 pub struct Travel {
-    /// At the chain's last sample, metres.
+    /// Mean joint distance at the chain's last sample, metres.
     pub last: f64,
-    /// The largest over its samples, metres.
+    /// The largest mean joint distance over its samples, metres.
     pub max: f64,
+    /// D_C at the chain's last sample, metres (absent in runs before it: NaN).
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub d_c_last: f64,
+    /// The largest D_C over its samples, metres.
+    #[serde(default = "nan", deserialize_with = "f64_or_nan")]
+    pub d_c_max: f64,
 }
 
 /// What a chain of the latent target visited: distinct annotations and their clips

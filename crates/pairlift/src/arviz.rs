@@ -5,13 +5,16 @@
 //! Groups: `posterior` (the joints as (chain, draw, joint, xyz) in the run's gauge, and the
 //! diagnostic summaries of run.json as (chain, draw) variables, computed by
 //! [`crate::run::summaries`]) and `sample_stats` (lp, log_prior, log_likelihood,
-//! log_posterior, accepted as (chain, draw); each move type's totals as (chain, move)).
+//! log_posterior, distance_from_seed, accepted as (chain, draw), and the latent target's
+//! annotation and view; each move type's totals as (chain, move)).
 //! Only committed samples are read, and the store is built beside its place and renamed into
 //! it, so it never disagrees with samples.npy's committed rows.
 
 use anyhow::{Context, Result, bail};
+use glam::DVec3;
+use pairlift_core::align::d_c;
 use pairlift_core::posterior::Truncation;
-use pairlift_core::skeleton::{NAMES, NJ2};
+use pairlift_core::skeleton::{NAMES, NJ2, PosePair};
 use pairlift_io::run::{
     COMMIT_FILE, NPY_HEADER, ROW_BYTES, npy_rows, read_checkpoints, read_commit, read_meta,
 };
@@ -250,12 +253,23 @@ fn write_into(
         let (md, mb) = encode_strings(&moves);
         let nm = moves.len() as u64;
         w.whole("sample_stats/move", &[nm], md, &mb, &["move"], json!({}))?;
-        for (name, proposed) in [("move_proposed", true), ("move_accepted", false)] {
+        for (name, what) in [
+            ("move_proposed", "proposals"),
+            ("move_accepted", "acceptances"),
+            (
+                "move_moved_far",
+                "acceptances that moved the pose 0.05 m or more (D_C)",
+            ),
+        ] {
             let b: Vec<u8> = by_chain
                 .iter()
                 .flat_map(|cp| {
                     cp.moves.iter().flat_map(|m| {
-                        let n = if proposed { m.proposed } else { m.accepted };
+                        let n = match name {
+                            "move_proposed" => m.proposed,
+                            "move_accepted" => m.accepted,
+                            _ => m.moved_far,
+                        };
                         (n as i64).to_le_bytes()
                     })
                 })
@@ -267,9 +281,8 @@ fn write_into(
                 &b,
                 &["chain", "move"],
                 json!({"description": format!(
-                    "{} of each move type over the chain's sampling steps (warm-up not \
-                     counted); no per-draw record is kept",
-                    if proposed { "proposals" } else { "acceptances" }
+                    "{what} of each move type over the chain's sampling steps (warm-up not \
+                     counted); no per-draw record is kept"
                 )}),
             )?;
         }
@@ -325,6 +338,24 @@ fn write_into(
             attrs: json!({ "description": what }),
             band: Vec::new(),
         });
+    }
+    scalars.push(Scalar {
+        path: "sample_stats/distance_from_seed".into(),
+        dtype: Dtype::F8,
+        attrs: json!({"units": "m", "description": "D_C (SPEC 8) from the draw to its chain's \
+                      seed: how far the chain has travelled"}),
+        band: Vec::new(),
+    });
+    let seeds: Vec<PosePair> = meta
+        .seed_pairs
+        .iter()
+        .map(|s| PosePair(std::array::from_fn(|k| DVec3::from_array(s[k]))))
+        .collect();
+    if seeds.is_empty() || meta.seed_pairs.iter().any(|s| s.len() != NJ2) {
+        bail!(
+            "{}: seed_pairs must hold {NJ2} joints a seed",
+            dir.join("run.json").display()
+        );
     }
     // The latent target's draws (docs/SPEC.md 6b): their annotation and view.
     let latent = pairlift_io::run::csv_is_latent(&dir.join("samples.csv"))?;
@@ -434,7 +465,8 @@ fn write_into(
         let at = chunk_row(c, dd);
         joints_band[at * row..(at + 1) * row].copy_from_slice(&buf);
         let values = crate::run::summaries(&j);
-        let stats = [truncation[c].apply(lpo), lpr, lli, lpo];
+        let travelled = d_c(&seeds[c % seeds.len()], &PosePair::from_stored(&j));
+        let stats = [truncation[c].apply(lpo), lpr, lli, lpo, travelled];
         let mut cells: Vec<[u8; 8]> = values
             .iter()
             .chain(&stats)

@@ -2,15 +2,13 @@
 //! 2D pose-pair among them (the best, or the K best that differ in 3D).
 
 use anyhow::{Context, Result, bail};
-use glam::DVec3;
 use pairlift_core::interaction::{Ic, Seen};
 use pairlift_core::retrieval::{
     BuildSettings, Hit, Index, Sample, Scratch, SearchSettings, ViewSetSpec, place_seen,
     refine_view_seen,
 };
-use pairlift_core::skeleton::{NJ2, PosePair};
+use pairlift_core::skeleton::PosePair;
 use pairlift_core::view::View;
-use pairlift_eval::metrics::kabsch;
 use pairlift_io::index::{index_path, read_index, read_samples, write_index};
 use std::path::Path;
 
@@ -64,20 +62,7 @@ pub fn open(run: &Path, views: Option<ViewSetSpec>) -> Result<(Database, Opened)
     Ok((Database { samples, index }, Opened::Read))
 }
 
-/// D_C (SPEC 8): mean joint distance after the rigid alignment of `s` onto `g`, metres.
-pub fn d_c(g: &PosePair, s: &PosePair) -> f64 {
-    let centred = |p: &PosePair| {
-        let c = p.0.iter().copied().sum::<DVec3>() / NJ2 as f64;
-        p.0.map(|x| x - c)
-    };
-    let (a, b) = (centred(g), centred(s));
-    let r = kabsch(&a, &b);
-    a.iter()
-        .zip(&b)
-        .map(|(x, y)| (*x - r * *y).length())
-        .sum::<f64>()
-        / NJ2 as f64
-}
+pub use pairlift_core::align::d_c;
 
 /// One explanation of a 2D pose-pair: a sample, the view it is seen from, d_I, and the sample
 /// placed in the annotation's camera ([`place`]).

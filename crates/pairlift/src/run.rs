@@ -109,7 +109,7 @@ pub fn diagnostics(
 ) -> Result<Diagnostics> {
     let names = SUMMARY_NAMES;
     let mut series: Vec<Vec<Vec<f64>>> = vec![vec![Vec::new(); chains]; names.len()];
-    let mut travel = vec![(0.0f64, 0.0f64); chains];
+    let mut travel = vec![[0.0f64; 4]; chains];
     // Memory flat in the number of samples: past 2 x DIAGNOSTIC_CAP samples a chain the series
     // keep every other one and the stride doubles (evenly spaced; unchanged below the cap).
     let mut seen = vec![0u64; chains];
@@ -122,7 +122,8 @@ pub fn diagnostics(
         let p = PosePair::from_stored(j);
         let mean: f64 =
             (0..2 * NJ).map(|k| (p.0[k] - s.0[k]).length()).sum::<f64>() / (2 * NJ) as f64;
-        travel[c] = (mean, travel[c].1.max(mean));
+        let dc = pairlift_core::align::d_c(s, &p);
+        travel[c] = [mean, travel[c][1].max(mean), dc, travel[c][3].max(dc)];
         let i = seen[c];
         seen[c] += 1;
         if !i.is_multiple_of(stride[c]) {
@@ -162,7 +163,12 @@ pub fn diagnostics(
         thinned_every: stride,
         distance_from_seed_m: travel
             .iter()
-            .map(|&(last, max)| Travel { last, max })
+            .map(|&[last, max, d_c_last, d_c_max]| Travel {
+                last,
+                max,
+                d_c_last,
+                d_c_max,
+            })
             .collect(),
         summaries,
     })
@@ -425,6 +431,67 @@ pub struct Outcome {
     pub elapsed_s: f64,
     /// Whether every chain reached its steps (else it was interrupted).
     pub complete: bool,
+    /// What each chain travelled, a line each ([`travel_lines`]).
+    pub travel: Vec<String>,
+}
+
+/// Chains the end-of-run summary describes one by one; the rest are in run.json.
+const TRAVEL_LINES: usize = 8;
+
+/// What each chain of a run travelled, in words, from its run.json: the clips and annotations
+/// it visited, its depth reflections and jumps (proposed, accepted, and how many moved the pose
+/// 0.05 m or more in D_C), and its D_C distance from the seed (issue 29).
+pub fn travel_lines(m: &RunMeta) -> Vec<String> {
+    let Some(d) = &m.diagnostics else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for c in m.chains.iter().take(TRAVEL_LINES) {
+        let mut parts = Vec::new();
+        if let Some(v) = d.visited.get(c.chain) {
+            parts.push(format!(
+                "{} clip{}, {} annotation{}",
+                v.sequences,
+                if v.sequences == 1 { "" } else { "s" },
+                v.annotations,
+                if v.annotations == 1 { "" } else { "s" }
+            ));
+        }
+        for (what, pick) in [
+            (
+                "reflections",
+                &(|n: &str| n.starts_with("reflect-")) as &dyn Fn(&str) -> bool,
+            ),
+            ("jumps", &|n: &str| n == "annotation-jump" || n == "jump"),
+        ] {
+            let ms: Vec<_> = c.moves.iter().filter(|x| pick(&x.name)).collect();
+            if ms.is_empty() {
+                continue;
+            }
+            let (p, a, f) = ms.iter().fold((0, 0, 0), |t, x| {
+                (t.0 + x.proposed, t.1 + x.accepted, t.2 + x.moved_far)
+            });
+            parts.push(if p == 0 {
+                format!("{what} off")
+            } else {
+                format!("{what} {a}/{p} accepted ({f} moved >= 0.05 m)")
+            });
+        }
+        if let Some(t) = d.distance_from_seed_m.get(c.chain) {
+            parts.push(format!(
+                "D_C from the seed {:.3} m at the end, {:.3} m at most",
+                t.d_c_last, t.d_c_max
+            ));
+        }
+        out.push(format!("chain {}: {}", c.chain, parts.join("; ")));
+    }
+    if m.chains.len() > TRAVEL_LINES {
+        out.push(format!(
+            "... and {} more chains (run.json: chains, diagnostics)",
+            m.chains.len() - TRAVEL_LINES
+        ));
+    }
+    out
 }
 
 /// Runs a job until it ends or `stop` is set (checked after each block), without touching the
@@ -608,6 +675,7 @@ fn run_loaded<D: Dissimilarity>(
         samples: sink.folder.rows(),
         elapsed_s: elapsed,
         complete,
+        travel: travel_lines(&m),
     })
 }
 

@@ -416,6 +416,7 @@ pub fn merge(
         samples: folder.rows(),
         elapsed_s: elapsed,
         complete: true,
+        travel: crate::run::travel_lines(&meta),
     })
 }
 

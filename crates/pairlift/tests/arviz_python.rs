@@ -71,7 +71,7 @@ for g in (post, stats):
     assert g.attrs["inference_library"] == "pairlift", g.attrs
     assert g.attrs["inference_library_version"], g.attrs
     np.datetime64(g.attrs["created_at"].rstrip("Z"))
-for v in ("lp", "log_prior", "log_likelihood", "log_posterior", "accepted"):
+for v in ("lp", "log_prior", "log_likelihood", "log_posterior", "distance_from_seed", "accepted"):
     assert stats[v].dims == ("chain", "draw"), (v, stats[v].dims)
 assert stats["accepted"].dtype == bool
 assert stats["move_proposed"].dims == ("chain", "move")
@@ -80,6 +80,26 @@ assert stats.move.values.tolist() == moves, (stats.move.values, moves)
 for c in range(k):
     assert stats["move_accepted"].values[c].tolist() == [m["accepted"] for m in meta["chains"][c]["moves"]]
 assert bool((stats.lp <= stats.log_posterior).all())
+for c in range(k):
+    assert stats["move_moved_far"].values[c].tolist() == [m["moved_far"] for m in meta["chains"][c]["moves"]]
+
+# D_C from each chain's seed, by numpy's SVD (Kabsch, no reflection), against the store and
+# run.json's travel.
+def d_c(g, s):
+    g, s = g - g.mean(0), s - s.mean(0)
+    u, _, vt = np.linalg.svd(s.T @ g)
+    e = np.sign(np.linalg.det(vt.T @ u.T))
+    r = vt.T @ np.diag([1.0, 1.0, e]) @ u.T
+    return np.linalg.norm(g - s @ r.T, axis=1).mean()
+seeds = np.array(meta["seed_pairs"])
+travel = meta["diagnostics"]["distance_from_seed_m"]
+for c in range(k):
+    dist = np.array([d_c(seeds[c % len(seeds)], want[c, t].astype(np.float64)) for t in range(d)])
+    got = stats["distance_from_seed"].values[c]
+    assert np.allclose(got, dist, atol=1e-9), (c, np.abs(got - dist).max())
+    assert abs(travel[c]["d_c_last"] - dist[-1]) < 1e-9, (travel[c], dist[-1])
+    assert abs(travel[c]["d_c_max"] - dist.max()) < 1e-9, (travel[c], dist.max())
+print("distance_from_seed agrees with numpy's Kabsch")
 
 worst = 0.0
 for n in ("root_distance", "a_l_knee_angle", "b_r_elbow_angle", "a_b_head_distance"):

@@ -764,6 +764,44 @@ fn the_latent_target_runs_every_move_records_its_annotations_and_resumes_bit_ide
         "{moves:?}"
     );
     assert!(moves.iter().any(|m| m.0 == "annotation-jump"), "{moves:?}");
+    // Runs say what travelled: moves that moved the pose 0.05 m or more are among the accepted,
+    // and each chain's D_C from its seed is in run.json and the end-of-run lines.
+    let mut far = 0;
+    for c in run["chains"].as_array().unwrap() {
+        for m in c["moves"].as_array().unwrap() {
+            let (a, f) = (
+                m["accepted"].as_u64().unwrap(),
+                m["moved_far"].as_u64().unwrap(),
+            );
+            assert!(f <= a, "{m}");
+            let name = m["move"].as_str().unwrap();
+            if !(name.starts_with("reflect-") || name == "annotation-jump") {
+                assert_eq!(f, 0, "only reflections and jumps count: {m}");
+            }
+            far += f;
+        }
+    }
+    assert!(far > 0, "no reflection or jump moved the pose 0.05 m");
+    let travel = run["diagnostics"]["distance_from_seed_m"]
+        .as_array()
+        .unwrap();
+    for t in travel {
+        let (last, max) = (
+            t["d_c_last"].as_f64().unwrap(),
+            t["d_c_max"].as_f64().unwrap(),
+        );
+        assert!(last > 0.0 && last <= max, "{t}");
+    }
+    for c in 0..2 {
+        assert!(
+            err.contains(&format!("chain {c}: ")) && err.contains("D_C from the seed"),
+            "{err}"
+        );
+    }
+    assert!(
+        err.contains("reflections ") && err.contains("moved >= 0.05 m"),
+        "{err}"
+    );
     let names = run["inputs"]["sequences"].as_array().unwrap();
     // samples.csv names each draw's annotation, its sequence and frame, and its view.
     let (_, csv) = files(&one);

@@ -173,6 +173,10 @@ pub struct MoveCount {
     /// the decision was certain without it).
     #[serde(default)]
     pub settled_by_bound: u64,
+    /// Accepted proposals that moved the pose by at least [`crate::align::FAR_M`] (D_C);
+    /// counted by the moves made to travel (depth reflections, jumps between annotations).
+    #[serde(default)]
+    pub moved_far: u64,
 }
 
 /// Whether a step belongs to the warm-up (adaptation on, samples discarded) or the sampling.

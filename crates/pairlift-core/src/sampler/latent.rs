@@ -15,6 +15,7 @@
 //! answer, and that it fails when its Hastings term is dropped.
 
 use super::kernel::{Kernel, Model, MoveCount, Phase, State};
+use crate::align::{FAR_M, d_c};
 use crate::frame::LocalFrame;
 use crate::knowledge::KnowledgeBase;
 use crate::likelihood::Dissimilarity;
@@ -23,7 +24,7 @@ use crate::posterior::{PairEval, PairPosterior};
 use crate::prior::JointLimits;
 use crate::reflection::{self, KIND_NAMES, Reflection};
 use crate::retrieval::{DIM, Encoder, kmeans};
-use crate::skeleton::{NJ, Person};
+use crate::skeleton::{NJ, Person, PosePair};
 use crate::view::{View, wrap};
 use glam::{DVec2, DVec3};
 use rand::RngExt;
@@ -356,6 +357,19 @@ fn decide<M: Model>(
     true
 }
 
+/// Counts an accepted move in `count.moved_far` where it moved the pose from `before` by at
+/// least [`FAR_M`] (D_C).
+fn count_far<M: LatentModel>(
+    model: &M,
+    before: &PosePair,
+    s: &State<M::Eval>,
+    count: &mut MoveCount,
+) {
+    if d_c(before, &fk(&model.plain(&s.theta))) >= FAR_M {
+        count.moved_far += 1;
+    }
+}
+
 /// Moves a: a' uniform among a's neighbours in the graph, accepted with
 /// pi(theta, v, a') deg(a) / (pi(theta, v, a) deg(a')).
 pub struct AnnotationWalk {
@@ -542,7 +556,8 @@ impl<M: LatentModel> Kernel<M> for Reflections {
             return false;
         };
         let plain = model.plain(&s.theta);
-        let Ok(frame) = LocalFrame::of(&fk(&plain)) else {
+        let before = fk(&plain);
+        let Ok(frame) = LocalFrame::of(&before) else {
             return false;
         };
         let d = frame.to_world(v.local_direction()).normalize();
@@ -573,7 +588,11 @@ impl<M: LatentModel> Kernel<M> for Reflections {
             log_h += (here.len() as f64).ln() - (there.len() as f64).ln();
         }
         let proposal = (y.theta, Some(y.views), e);
-        decide(model, s, proposal, log_h, u, &mut counts[kind])
+        let accepted = decide(model, s, proposal, log_h, u, &mut counts[kind]);
+        if accepted {
+            count_far(model, &before, s, &mut counts[kind]);
+        }
+        accepted
     }
 }
 
@@ -761,7 +780,12 @@ impl<M: LatentModel> Kernel<M> for AnnotationJump {
             v.phi + (to.view.phi - from.view.phi),
         );
         let e = model.evaluate_at(&theta, &[w], *a2);
-        decide(model, s, (theta, Some(vec![w]), e), 0.0, u, &mut counts[0])
+        let before = fk(&model.plain(&s.theta));
+        let accepted = decide(model, s, (theta, Some(vec![w]), e), 0.0, u, &mut counts[0]);
+        if accepted {
+            count_far(model, &before, s, &mut counts[0]);
+        }
+        accepted
     }
 }
 

@@ -827,6 +827,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
                         m.proposed = 0;
                         m.accepted = 0;
                         m.settled_by_bound = 0;
+                        m.moved_far = 0;
                     }
                 }
             });

@@ -720,6 +720,9 @@ pub fn run_job_until(job: Job, stop: &AtomicBool, report: Report) -> Result<Outc
             o.steps as f64 / o.elapsed_s.max(1e-9),
             o.accepted as f64 / o.steps.max(1) as f64,
         );
+        for t in &o.travel {
+            eprintln!("  {t}");
+        }
         for w in &o.warnings {
             eprintln!("warning: {w}");
         }
