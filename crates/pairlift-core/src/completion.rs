@@ -55,7 +55,10 @@ pub fn deform(median: &PosePair, targets: &[DVec3; NJ2], seen: &Seen, sigma: f64
             .fold(f64::INFINITY, f64::min);
         let (mut sum, mut wsum) = (DVec3::ZERO, 0.0);
         for j in (0..NJ2).filter(|j| seen[*j]) {
-            let w = (-(d2(j) - near) * inv).exp();
+            // The nearest seen joints weigh 1 exactly, so that a tiny sigma (inv infinite)
+            // leaves them alone instead of 0 x infinity.
+            let e = d2(j) - near;
+            let w = if e <= 0.0 { 1.0 } else { (-e * inv).exp() };
             sum += w * disp[j];
             wsum += w;
         }

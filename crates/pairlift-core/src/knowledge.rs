@@ -152,6 +152,49 @@ pub fn with_hidden_filled(pts: &[DVec2; NJ2], seen: &Seen) -> [DVec2; NJ2] {
     out
 }
 
+/// Checks each person of an annotated frame as every reader of annotations does: finite
+/// points, and a torso (hips, shoulders, pelvis, thorax) seen, which the view estimate needs.
+pub fn check_persons(sequence: &str, fr: &Frame) -> Result<(), AnnotationError> {
+    let bad = |what: String| AnnotationError::BadFrame {
+        sequence: sequence.to_string(),
+        frame: fr.frame,
+        what,
+    };
+    let joint_names = crate::skeleton::NAMES;
+    for (pi, person) in fr.persons.iter().enumerate() {
+        let seen = &fr.seen[pi];
+        if let Some(j) = (0..NJ).find(|&j| seen[j] && !person[j].is_finite()) {
+            return Err(bad(format!(
+                "person {pi}, joint {} ({}) is not a finite number",
+                j, joint_names[j]
+            )));
+        }
+        if !seen.iter().any(|s| *s) {
+            return Err(bad(format!(
+                "person {pi} is hidden whole: each person needs its torso seen"
+            )));
+        }
+        if let Some(&j) = TORSO.iter().find(|&&j| !seen[j]) {
+            return Err(bad(format!(
+                "person {pi}'s {} is hidden: the torso (hips, shoulders, pelvis, thorax) must \
+                 be seen to estimate the view",
+                joint_names[j]
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// [`check_persons`] over every frame of `seqs`.
+pub fn check_all_persons(seqs: &[Sequence]) -> Result<(), AnnotationError> {
+    for s in seqs {
+        for fr in &s.frames {
+            check_persons(&s.name, fr)?;
+        }
+    }
+    Ok(())
+}
+
 impl KnowledgeBase {
     /// Checks and prepares every frame; the first bad frame is refused with its name.
     pub fn new(sequences: &[Sequence]) -> Result<Self, AnnotationError> {
@@ -176,28 +219,7 @@ impl KnowledgeBase {
                         prev: pf,
                     });
                 }
-                let joint_names = crate::skeleton::NAMES;
-                for (pi, person) in fr.persons.iter().enumerate() {
-                    let seen = &fr.seen[pi];
-                    if let Some(j) = (0..NJ).find(|&j| seen[j] && !person[j].is_finite()) {
-                        return Err(bad(&format!(
-                            "person {pi}, joint {} ({}) is not a finite number",
-                            j, joint_names[j]
-                        )));
-                    }
-                    if !seen.iter().any(|s| *s) {
-                        return Err(bad(&format!(
-                            "person {pi} is hidden whole: each person needs its torso seen"
-                        )));
-                    }
-                    if let Some(&j) = TORSO.iter().find(|&&j| !seen[j]) {
-                        return Err(bad(&format!(
-                            "person {pi}'s {} is hidden: the torso (hips, shoulders, pelvis, \
-                             thorax) must be seen to estimate the view",
-                            joint_names[j]
-                        )));
-                    }
-                }
+                check_persons(&seq.name, fr)?;
                 let seen = fr.seen_pair();
                 let cam = with_hidden_filled(&pixels_to_camera(&fr.persons), &seen);
                 let ic = Ic::from_raw_seen(&cam, &seen).ok_or_else(|| {

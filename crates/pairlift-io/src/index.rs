@@ -254,8 +254,15 @@ pub fn parse_index(path: &Path, b: &[u8]) -> Result<(Header, Index), IndexFileEr
         })
     };
     let mut r = R { b, at: 0, path };
-    if r.take(16, "magic")? != MAGIC {
-        return Err(invalid("not a pairlift index file".into()));
+    if b.len() < MAGIC.len() || r.take(16, "magic")? != MAGIC {
+        let run = path
+            .parent()
+            .and_then(Path::parent)
+            .map_or_else(|| "RUN".into(), |p| p.display().to_string());
+        return Err(invalid(format!(
+            "not a pairlift index file (something else was written over it): rebuild it with \
+             `pairlift lift index {run}`"
+        )));
     }
     let version = r.u32("version")?;
     if version != VERSION {
@@ -418,7 +425,7 @@ mod tests {
         let samples: Vec<Sample> = (0..n)
             .map(|k| frames[k * frames.len() / n].to_stored())
             .collect();
-        let mut f = RunFolder::create(dir).unwrap();
+        let mut f = RunFolder::create(crate::lock::WriterLock::acquire(dir).unwrap()).unwrap();
         let recs: Vec<Record> = samples
             .iter()
             .enumerate()

@@ -47,12 +47,88 @@ pub(crate) fn invalid(path: &Path, at: impl Into<String>, what: impl Into<String
     }
 }
 
-/// Reads a text file whole (see [`crate::read_text`]); errors name it.
+/// Reads a JSON text file whole (see [`crate::read_text`]) and refuses what serde_json would
+/// misread or call by another name: a byte-order mark, and an object with one member twice
+/// (serde_json keeps the last in silence). Errors name the file.
 fn read_text(path: &Path, expected: &str) -> Result<String, FormatError> {
-    crate::read_text(path, expected).map_err(|e| FormatError::Io {
+    let text = crate::read_text(path, expected).map_err(|e| FormatError::Io {
         path: path.into(),
         err: e,
-    })
+    })?;
+    if text.starts_with('\u{feff}') {
+        return Err(invalid(
+            path,
+            "its first bytes",
+            "the file starts with a UTF-8 byte-order mark (BOM), which JSON does not allow: \
+             save it as UTF-8 without BOM",
+        ));
+    }
+    let mut de = serde_json::Deserializer::from_str(&text);
+    // A syntax error is left to the parse that follows, which says it in its own words.
+    if let Err(e) = <NoDuplicates as serde::Deserialize>::deserialize(&mut de)
+        && e.to_string().starts_with(DUPLICATE)
+    {
+        return Err(FormatError::Json {
+            path: path.into(),
+            err: e,
+        });
+    }
+    Ok(text)
+}
+
+/// The start of the error for a member given twice.
+const DUPLICATE: &str = "the member";
+
+/// A JSON value walked only to find an object with one member twice (keys held one object at a
+/// time, values never kept). serde_json has no option for it; serde's visitor is the way.
+struct NoDuplicates;
+
+impl<'de> serde::Deserialize<'de> for NoDuplicates {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(NoDuplicates)
+    }
+}
+
+impl<'de> serde::de::Visitor<'de> for NoDuplicates {
+    type Value = NoDuplicates;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str("any JSON value")
+    }
+    fn visit_bool<E>(self, _: bool) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_i64<E>(self, _: i64) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_u64<E>(self, _: u64) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_f64<E>(self, _: f64) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_str<E>(self, _: &str) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_unit<E>(self) -> Result<Self, E> {
+        Ok(self)
+    }
+    fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut a: A) -> Result<Self, A::Error> {
+        while a.next_element::<NoDuplicates>()?.is_some() {}
+        Ok(self)
+    }
+    fn visit_map<A: serde::de::MapAccess<'de>>(self, mut a: A) -> Result<Self, A::Error> {
+        let mut keys = std::collections::HashSet::new();
+        while let Some(k) = a.next_key::<String>()? {
+            if !keys.insert(k.clone()) {
+                return Err(serde::de::Error::custom(format!(
+                    "{DUPLICATE} {k:?} appears twice in one object (JSON readers would keep only \
+                     one of them): remove one"
+                )));
+            }
+            a.next_value::<NoDuplicates>()?;
+        }
+        Ok(self)
+    }
 }
 
 /// Reads and parses a JSON file; errors name it.
@@ -121,6 +197,13 @@ fn point<const D: usize>(v: &Value) -> Result<[f64; D], String> {
     }
     Ok(out)
 }
+
+/// The members a frame of `pairlift.annotations2d` may have.
+const FRAME_MEMBERS: [&str; 3] = ["frame", "persons", "confidence"];
+
+/// The largest 2D coordinate an annotation may have, pixels: far beyond any image, and small
+/// enough that d_I's squares stay exact (a coordinate near 1e160 px scored as a perfect match).
+pub const MAX_PIXELS: f64 = 1e7;
 
 /// Reads a `pairlift.annotations2d` file; a bad frame is refused naming file, sequence and frame.
 ///
@@ -330,12 +413,34 @@ fn sequence_from_value(path: &Path, si: usize, s: &Value) -> Result<Sequence, Fo
     let mut fs = Vec::with_capacity(frames.len());
     let mut prev: Option<i64> = None;
     for (fi, f) in frames.iter().enumerate() {
-        let n = f.get("frame").and_then(Value::as_i64).ok_or_else(|| {
-            invalid(
+        let entry = format!("sequence {name:?}, frame entry #{fi}");
+        if let Some(o) = f.as_object()
+            && let Some(k) = o.keys().find(|k| !FRAME_MEMBERS.contains(&k.as_str()))
+        {
+            return Err(invalid(
                 path,
-                format!("sequence {name:?}, frame entry #{fi}"),
-                "\"frame\" must be an integer",
-            )
+                &entry,
+                format!(
+                    "unknown member {k:?}{}: a frame has \"frame\", \"persons\" and \
+                     \"confidence\" only (docs/formats.md)",
+                    if k.to_lowercase().starts_with("conf") {
+                        " (did you mean \"confidence\"?)"
+                    } else {
+                        ""
+                    }
+                ),
+            ));
+        }
+        let n = f.get("frame").and_then(Value::as_i64).ok_or_else(|| {
+            let what = match f.get("frame") {
+                Some(Value::Number(x)) => format!(
+                    "\"frame\" must be a whole number from {} to {}, found {x}",
+                    i64::MIN,
+                    i64::MAX
+                ),
+                _ => "\"frame\" must be a whole number".to_string(),
+            };
+            invalid(path, &entry, what)
         })?;
         let at = format!("sequence {name:?}, frame {n}");
         if let Some(p) = prev
@@ -392,6 +497,18 @@ fn sequence_from_value(path: &Path, si: usize, s: &Value) -> Result<Sequence, Fo
                         ),
                     )
                 })?;
+                if x.abs().max(y.abs()) > MAX_PIXELS {
+                    return Err(invalid(
+                        path,
+                        &at,
+                        format!(
+                            "person {pi}, joint {j} ({}): coordinate {} px is beyond {MAX_PIXELS} \
+                             px: not an image coordinate (the file's units should be pixels)",
+                            pairlift_core::skeleton::NAMES[j],
+                            if x.abs() > y.abs() { x } else { y }
+                        ),
+                    ));
+                }
                 pp[pi][j] = DVec2::new(x, y);
             }
         }
@@ -597,6 +714,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FormatError> {
         path: path.into(),
         err: e,
     };
+    crate::replaceable(path).map_err(io)?;
     let tmp = path.with_extension(format!(
         "{}.tmp{}",
         path.extension().and_then(|e| e.to_str()).unwrap_or(""),
@@ -940,10 +1058,20 @@ pub fn skeleton_from_value(
 ) -> Result<pairlift_core::pose::Skeleton, FormatError> {
     let got = v.get("format").and_then(Value::as_str);
     if got != Some("pairlift.skeleton") {
+        let found = match got {
+            None if !v.is_object() => "the file is not a JSON object".to_string(),
+            None => "the file has no \"format\" member".to_string(),
+            Some("pairlift.run") => "it is a run's run.json, whose \"skeletons\" list holds one \
+                                     a seed: copy one of those into a file of its own"
+                .to_string(),
+            Some(g) => format!("found \"{g}\""),
+        };
         return Err(invalid(
             path,
             "top level",
-            format!("\"format\" must be \"pairlift.skeleton\", found {got:?}"),
+            format!(
+                "not a pairlift.skeleton file: \"format\" must be \"pairlift.skeleton\"; {found}"
+            ),
         ));
     }
     if v.get("version").and_then(Value::as_u64) != Some(1) {

@@ -7,6 +7,7 @@ pub mod data;
 pub mod index;
 pub mod json;
 pub mod keypoints;
+pub mod lock;
 pub mod mat5;
 pub mod npy;
 pub mod run;
@@ -53,6 +54,46 @@ impl FileError {
             path: path.to_path_buf(),
             what: what.into(),
         }
+    }
+}
+
+/// What `path` is where it exists and is not a plain file (a folder, a symbolic link, a FIFO,
+/// a socket, a device): pairlift replaces plain files only, never these, not even with
+/// `--force` (renaming over /dev/null would replace the device with a file).
+pub fn not_plain(path: &Path) -> Option<&'static str> {
+    let t = std::fs::symlink_metadata(path).ok()?.file_type();
+    if t.is_file() {
+        return None;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::FileTypeExt;
+        if t.is_fifo() {
+            return Some("a FIFO (named pipe)");
+        }
+        if t.is_socket() {
+            return Some("a socket");
+        }
+        if t.is_block_device() || t.is_char_device() {
+            return Some("a device");
+        }
+    }
+    Some(if t.is_dir() {
+        "a folder"
+    } else if t.is_symlink() {
+        "a symbolic link"
+    } else {
+        "not a plain file"
+    })
+}
+
+/// [`not_plain`] as an I/O error, for the last check before a rename over `path`.
+pub fn replaceable(path: &Path) -> std::io::Result<()> {
+    match not_plain(path) {
+        None => Ok(()),
+        Some(what) => Err(std::io::Error::other(format!(
+            "is {what}; pairlift replaces plain files only: choose a file name"
+        ))),
     }
 }
 

@@ -12,6 +12,7 @@
 //! renamed into place, and removed before a new session's first commit.
 
 use crate::FileError;
+use crate::lock::WriterLock;
 use pairlift_core::sampler::pair::{Checkpoint, Record};
 use pairlift_core::skeleton::NJ2;
 use serde::{Deserialize, Serialize};
@@ -98,6 +99,7 @@ pub fn inspect(dir: &Path) -> Result<Found, FileError> {
         .map_err(FileError::io(dir))?
         .flatten()
         .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !crate::lock::is_lock_file(n))
         .collect();
     if names.is_empty() {
         return Ok(Found::Nothing);
@@ -107,6 +109,9 @@ pub fn inspect(dir: &Path) -> Result<Found, FileError> {
     }
     if dir.join("checkpoint").join("chain-000.json").exists() {
         return Ok(Found::Earlier);
+    }
+    if let Some(what) = lost_commit(dir) {
+        return Ok(Found::Other(what));
     }
     // A run killed before its first commit holds only our files (run.json may not be written
     // yet, or be a temporary never renamed into place).
@@ -172,8 +177,9 @@ pub fn npy_rows(path: &Path) -> Result<u64, FileError> {
     Ok(rows)
 }
 
-/// An open run folder being written.
+/// An open run folder being written, by the one process that holds its lock.
 pub struct RunFolder {
+    lock: WriterLock,
     dir: PathBuf,
     npy: File,
     csv: File,
@@ -250,23 +256,30 @@ pub fn check_creatable(dir: &Path) -> Result<bool, FileError> {
 impl RunFolder {
     /// [`RunFolder::create`] with the run's run.json written first (replacing, whole, that of
     /// a run that committed nothing): a folder is never without the settings of its samples.
-    pub fn create_with(dir: &Path, meta: &RunMeta) -> Result<Self, FileError> {
+    pub fn create_with(lock: WriterLock, meta: &RunMeta) -> Result<Self, FileError> {
         let latent = meta.settings.target == pairlift_core::posterior::Target::Latent
             && !meta.settings.prior_only;
-        Self::create_then(dir, latent, |d| write_meta(d, meta))
+        Self::create_then(lock, latent, |d| write_meta(d, meta))
     }
 
-    /// Creates a new run folder: in a new or empty folder, or over a run that never committed
-    /// a block; refuses one that holds a run or other files.
-    pub fn create(dir: &Path) -> Result<Self, FileError> {
-        Self::create_then(dir, false, |_| Ok(()))
+    /// Creates a new run folder in the folder `lock` holds: a new or empty folder, or over a run
+    /// that never committed a block; refuses one that holds a run or other files.
+    pub fn create(lock: WriterLock) -> Result<Self, FileError> {
+        Self::create_then(lock, false, |_| Ok(()))
+    }
+
+    /// Gives the folder's lock back (the files closed), for what the writer does after the run
+    /// (its Zarr store) under the same lock.
+    pub fn into_lock(self) -> WriterLock {
+        self.lock
     }
 
     fn create_then(
-        dir: &Path,
+        lock: WriterLock,
         latent: bool,
         first: impl FnOnce(&Path) -> Result<(), FileError>,
     ) -> Result<Self, FileError> {
+        let dir = &lock.dir().to_path_buf();
         if check_creatable(dir)? {
             remove_run_files(dir, true)?;
         }
@@ -286,6 +299,7 @@ impl RunFolder {
         csv.write_all(header.as_bytes())
             .map_err(FileError::io(&csv_path))?;
         Ok(RunFolder {
+            lock,
             dir: dir.into(),
             npy,
             csv,
@@ -297,7 +311,8 @@ impl RunFolder {
 
     /// Reopens a run folder at its commit: checks both sample files against it, cuts off
     /// anything written after it, and refuses files shorter than what was committed.
-    pub fn reopen(dir: &Path, commit: &Commit) -> Result<Self, FileError> {
+    pub fn reopen(lock: WriterLock, commit: &Commit) -> Result<Self, FileError> {
+        let dir = &lock.dir().to_path_buf();
         let rows = commit.rows;
         let npy_path = dir.join("samples.npy");
         let have = npy_rows(&npy_path)?;
@@ -369,6 +384,7 @@ impl RunFolder {
             .map_err(FileError::io(&csv_path))?;
         remove_temporaries(&dir.join("checkpoint"));
         Ok(RunFolder {
+            lock,
             dir: dir.into(),
             npy,
             csv,
@@ -495,9 +511,30 @@ fn write_json(path: &Path, text: serde_json::Result<String>) -> Result<(), FileE
         .map_err(|e| FileError::invalid(path, e.to_string()))
 }
 
+/// Where a folder's commit is missing but its run.json records committed samples (run.json is
+/// written after each commit): what is wrong and how to recover, for a refusal. Starting such a
+/// run over would discard its samples.
+fn lost_commit(dir: &Path) -> Option<String> {
+    if dir.join("checkpoint").join(COMMIT_FILE).exists() {
+        return None;
+    }
+    let recorded = read_run_json(dir).ok()?["samples"].as_u64()?;
+    (recorded > 0).then(|| {
+        format!(
+            "run.json records {recorded} committed samples but checkpoint/commit.json is missing; \
+             pairlift will not start this run over, which would discard them. To continue it, \
+             restore checkpoint/commit.json from a copy of the folder; the samples still open \
+             in view, lift, eval and convert; or start a new run in another folder"
+        )
+    })
+}
+
 /// Reads a run folder's commit (see [`Commit`]).
 pub fn read_commit(dir: &Path) -> Result<Commit, FileError> {
     let p = dir.join("checkpoint").join(COMMIT_FILE);
+    if let Some(what) = lost_commit(dir) {
+        return Err(FileError::invalid(dir, what));
+    }
     if !p.exists() {
         return Err(FileError::invalid(
             dir,
@@ -944,14 +981,14 @@ mod tests {
     #[test]
     fn reopen_cuts_back_to_the_commit() {
         let dir = temp("cut");
-        let mut f = RunFolder::create(&dir).unwrap();
+        let mut f = RunFolder::create(crate::lock::WriterLock::acquire(&dir).unwrap()).unwrap();
         f.append(&[rec(0, 1), rec(1, 1)]).unwrap();
         f.commit(&[]).unwrap();
         // A block appended but never committed (the process was killed before its commit).
         f.append(&[rec(0, 2), rec(1, 2)]).unwrap();
         drop(f);
         assert!(
-            RunFolder::create(&dir).is_err(),
+            RunFolder::create(crate::lock::WriterLock::acquire(&dir).unwrap()).is_err(),
             "a run folder is not overwritten"
         );
         assert_eq!(npy_rows(&dir.join("samples.npy")).unwrap(), 4);
@@ -960,7 +997,7 @@ mod tests {
             (c.rows, c.npy_bytes),
             (2, NPY_HEADER as u64 + 2 * ROW_BYTES)
         );
-        let f = RunFolder::reopen(&dir, &c).unwrap();
+        let f = RunFolder::reopen(crate::lock::WriterLock::acquire(&dir).unwrap(), &c).unwrap();
         assert_eq!(f.rows(), 2);
         drop(f);
         let mut seen = vec![];
@@ -979,7 +1016,7 @@ mod tests {
     #[test]
     fn files_shorter_than_the_commit_are_refused() {
         let dir = temp("short");
-        let mut f = RunFolder::create(&dir).unwrap();
+        let mut f = RunFolder::create(crate::lock::WriterLock::acquire(&dir).unwrap()).unwrap();
         f.append(&[rec(0, 1), rec(1, 1), rec(0, 2), rec(1, 2)])
             .unwrap();
         f.commit(&[]).unwrap();
@@ -989,7 +1026,10 @@ mod tests {
         let npy = dir.join("samples.npy");
         let full = std::fs::read(&npy).unwrap();
         std::fs::write(&npy, &full[..full.len() - 100]).unwrap();
-        let e = RunFolder::reopen(&dir, &c).err().unwrap().to_string();
+        let e = RunFolder::reopen(crate::lock::WriterLock::acquire(&dir).unwrap(), &c)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("holds 3 complete ones"), "{e}");
         assert!(npy_rows(&npy).is_err());
         std::fs::write(&npy, &full).unwrap();
@@ -997,10 +1037,18 @@ mod tests {
         let csv = dir.join("samples.csv");
         let text = std::fs::read_to_string(&csv).unwrap();
         std::fs::write(&csv, &text[..text.len() - 10]).unwrap();
-        let e = RunFolder::reopen(&dir, &c).err().unwrap().to_string();
+        let e = RunFolder::reopen(crate::lock::WriterLock::acquire(&dir).unwrap(), &c)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("fewer than the 4 complete rows"), "{e}");
         std::fs::write(&csv, &text).unwrap();
-        assert_eq!(RunFolder::reopen(&dir, &c).unwrap().rows(), 4);
+        assert_eq!(
+            RunFolder::reopen(crate::lock::WriterLock::acquire(&dir).unwrap(), &c)
+                .unwrap()
+                .rows(),
+            4
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 
@@ -1011,7 +1059,7 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         assert!(matches!(inspect(&dir).unwrap(), Found::Nothing));
         // A run that wrote its run.json and died before its first commit.
-        let f = RunFolder::create(&dir).unwrap();
+        let f = RunFolder::create(crate::lock::WriterLock::acquire(&dir).unwrap()).unwrap();
         f.write_run_json(&serde_json::json!({"format": "pairlift.run"}))
             .unwrap();
         drop(f);
@@ -1019,7 +1067,7 @@ mod tests {
         let e = read_commit(&dir).err().unwrap().to_string();
         assert!(e.contains("committed no samples yet"), "{e}");
         // It can be started over.
-        let mut f = RunFolder::create(&dir).unwrap();
+        let mut f = RunFolder::create(crate::lock::WriterLock::acquire(&dir).unwrap()).unwrap();
         f.append(&[rec(0, 1)]).unwrap();
         f.commit(&[]).unwrap();
         drop(f);
@@ -1029,7 +1077,10 @@ mod tests {
         std::fs::create_dir_all(&other).unwrap();
         std::fs::write(other.join("notes.txt"), "mine").unwrap();
         assert!(matches!(inspect(&other).unwrap(), Found::Other(_)));
-        let e = RunFolder::create(&other).err().unwrap().to_string();
+        let e = RunFolder::create(crate::lock::WriterLock::acquire(&other).unwrap())
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("not empty"), "{e}");
         assert_eq!(
             std::fs::read_to_string(other.join("notes.txt")).unwrap(),

@@ -292,20 +292,27 @@ pub fn is_store(dir: &Path) -> bool {
 
 /// A temporary folder beside `dest` for a store to be built in (hidden, named by the process).
 pub fn temporary_beside(dest: &Path) -> PathBuf {
-    let name = dest
+    dest.with_file_name(format!(".{}.tmp-{}", short_name(dest), std::process::id()))
+}
+
+/// `dest`'s file name cut to 200 bytes (on a character boundary), so that a hidden name made
+/// from it stays within the 255 bytes file systems allow.
+fn short_name(dest: &Path) -> String {
+    let mut name = dest
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_else(|| "store".into());
-    dest.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+    let mut cut = name.len().min(200);
+    while !name.is_char_boundary(cut) {
+        cut -= 1;
+    }
+    name.truncate(cut);
+    name
 }
 
 /// Where a store at `dest` is renamed to before it is deleted (hidden, named by the process).
 fn aside_of(dest: &Path) -> PathBuf {
-    let name = dest
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    dest.with_file_name(format!(".{name}.old-{}", std::process::id()))
+    dest.with_file_name(format!(".{}.old-{}", short_name(dest), std::process::id()))
 }
 
 /// Moves the finished store `built` to `dest`: a rename, so `dest` holds either no store, the
@@ -337,6 +344,13 @@ pub fn publish(built: &Path, dest: &Path) -> Result<(), FileError> {
 /// aside, then deleted), and the temporaries of earlier processes beside it
 /// (`.NAME.tmp-*`, `.NAME.old-*`).
 pub fn remove(dest: &Path) -> Result<(), FileError> {
+    if dest.exists() && !is_store(dest) {
+        return Err(FileError::invalid(
+            dest,
+            "is not a Zarr store, so pairlift leaves it alone; move it away (a run writes its \
+             own run.zarr here with --zarr)",
+        ));
+    }
     if dest.exists() {
         let aside = aside_of(dest);
         std::fs::rename(dest, &aside).map_err(FileError::io(dest))?;
@@ -355,7 +369,8 @@ pub fn remove_temporaries(dest: &Path) -> Result<(), FileError> {
     } else {
         dir
     };
-    let name = name.to_string_lossy();
+    let _ = name;
+    let name = short_name(dest);
     let Ok(rd) = std::fs::read_dir(dir) else {
         return Ok(());
     };

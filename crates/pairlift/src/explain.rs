@@ -38,6 +38,16 @@ pub fn build_index(run: &Path, settings: &BuildSettings) -> Result<(Database, f6
             run.join("samples.npy").display()
         );
     }
+    // An entry a distinct sample and view: its interaction coordinates and list (about 300
+    // bytes; the bound of `lift bench`).
+    crate::commands::cli::memory::check(
+        &format!(
+            "an index of {} samples x --views {}",
+            samples.len(),
+            settings.views.count
+        ),
+        samples.len() as f64 * settings.views.count as f64 * 300.0,
+    )?;
     let t = std::time::Instant::now();
     let index = Index::build(&samples, settings)
         .with_context(|| format!("{}: building the index", run.display()))?;

@@ -30,7 +30,28 @@ enum Command {
     Complete(complete::Args),
 }
 
+/// An argument that is not UTF-8 text, in words: pairlift records its command line and the
+/// paths it reads in JSON (run.json, the outputs' provenance), which holds text only, so such
+/// a name is refused before anything is read or written.
+fn non_utf8_argument() -> Option<String> {
+    std::env::args_os()
+        .enumerate()
+        .skip(1)
+        .find(|(_, a)| a.to_str().is_none())
+        .map(|(i, a)| {
+            format!(
+                "argument {i} ({:?}) is not UTF-8 text; pairlift records its command line and \
+                 paths in JSON files, which hold text only: rename that file or folder",
+                a.to_string_lossy()
+            )
+        })
+}
+
 fn main() -> ExitCode {
+    if let Some(why) = non_utf8_argument() {
+        eprintln!("error: {why}");
+        return ExitCode::from(2);
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Demo(a) => demo::run(a),

@@ -17,6 +17,7 @@ use pairlift_core::sampler::run::{
 };
 use pairlift_core::skeleton::{NJ, joint};
 use pairlift_core::view::{SIGMA_V, ViewKde};
+use pairlift_io::lock::WriterLock;
 use pairlift_io::run::{
     ChainStats, Commit, Diagnostics, Found, Inputs, LikelihoodMeta, PriorMeta, RUN_FORMAT_VERSION,
     RunFolder, RunMeta, Status, SummaryDiagnostics, Travel, check_creatable, for_each_sample,
@@ -224,7 +225,8 @@ pub fn continuation(dir: &Path) -> Result<Start> {
             dir.display()
         ),
         Found::Earlier => anyhow::bail!(
-            "{}: a run folder of an earlier pairlift, which this version cannot continue",
+            "{}: a run folder of an earlier pairlift, which this version cannot continue; its \
+             samples still open in view, lift and eval: start a new run to sample further",
             dir.display()
         ),
         Found::Other(what) => anyhow::bail!("{}: {what}", dir.display()),
@@ -247,6 +249,9 @@ pub struct Job {
     pub annotations: PathBuf,
     /// Stop after this many blocks as Ctrl-C would (for tests of interruption).
     pub interrupt_after_blocks: Option<u64>,
+    /// The run folder's writer lock where the job's maker took it before deciding how the job
+    /// begins (`pairlift sample`); else the run takes it before it writes anything.
+    pub lock: Option<WriterLock>,
 }
 
 /// The run.json skeleton of a new run.
@@ -260,7 +265,9 @@ pub fn new_meta(
         format: "pairlift.run".into(),
         version: RUN_FORMAT_VERSION,
         pairlift: env!("CARGO_PKG_VERSION").into(),
-        command: std::env::args().collect(),
+        command: std::env::args_os()
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect(),
         inputs: Inputs {
             annotations: annotations.to_path_buf(),
             sequences: Vec::new(),
@@ -433,6 +440,9 @@ pub struct Outcome {
     pub complete: bool,
     /// What each chain travelled, a line each ([`travel_lines`]).
     pub travel: Vec<String>,
+    /// The run folder's writer lock, still held for what follows the run (its Zarr store);
+    /// dropping it releases the folder.
+    pub lock: Option<WriterLock>,
 }
 
 /// Chains the end-of-run summary describes one by one; the rest are in run.json.
@@ -559,6 +569,7 @@ fn run_loaded<D: Dissimilarity>(
         seeds,
         annotations: _,
         interrupt_after_blocks,
+        lock,
     } = job;
     // A new run writes its seeds in the gauge of its samples (person A's root frame), with the
     // skeleton each keeps; a resumed run reads them back and takes the same path to theta.
@@ -577,6 +588,41 @@ fn run_loaded<D: Dissimilarity>(
     let akhter = meta.prior.akhter_black.clone();
     let prior = crate::prior_with(akhter.as_deref())?;
     let range = chain_range(&meta);
+    let n_ann = lik.knowledge().len();
+    if matches!(start, Start::New)
+        && (settings.jump.lifted_starts || settings.jump.every > 0)
+        && settings.jump.pool > n_ann
+    {
+        bail!(
+            "--jump-pool {} is more than the {n_ann} annotations of {}: give at most {n_ann}",
+            settings.jump.pool,
+            meta.inputs.annotations.display()
+        );
+    }
+    let lock = match lock {
+        Some(l) => l,
+        None => WriterLock::acquire(&dir)?,
+    };
+    let store = dir.join(crate::arviz::RUN_ZARR);
+    if store.exists() && !pairlift_io::zarr::is_store(&store) {
+        bail!(
+            "{}: is not a Zarr store; a run writes its own run.zarr in its folder (--zarr): \
+             move that file away first",
+            store.display()
+        );
+    }
+    // Under the lock, the commit is read again: another writer may have committed since the
+    // job was made (a new run's folder is checked again as it is created).
+    let start = match start {
+        Start::Resume(_) => match inspect(&dir)? {
+            Found::Committed(c) => Start::Resume(c),
+            _ => bail!(
+                "{}: the run's commit (checkpoint/commit.json) went while this resume started",
+                dir.display()
+            ),
+        },
+        s => s,
+    };
     let resume: Option<Vec<Checkpoint>> = match &start {
         Start::Resume(c) => {
             check_commit(&dir, c, &settings, &range)?;
@@ -589,13 +635,20 @@ fn run_loaded<D: Dissimilarity>(
         meta.inputs.sequences = lik.knowledge().sequence_names().to_vec();
     }
     let folder = match &start {
-        Start::Resume(c) => RunFolder::reopen(&dir, c)?,
-        _ => RunFolder::create_with(&dir, &meta)?,
+        Start::Resume(c) => RunFolder::reopen(lock, c)?,
+        _ => RunFolder::create_with(lock, &meta)?,
     };
     // A store exported at the end of an earlier session would disagree with samples.npy from
     // this session's first commit on: it goes now (renamed aside, then removed), with what
     // killed writers left beside it; `sample --zarr` writes it afresh when this session ends.
-    pairlift_io::zarr::remove(&dir.join(crate::arviz::RUN_ZARR))?;
+    if store.exists() {
+        eprintln!(
+            "{}: removed, as its draws would disagree with this session's samples (--zarr \
+             writes it again when the session ends)",
+            store.display()
+        );
+    }
+    pairlift_io::zarr::remove(&store)?;
     let mut sink = FolderSink {
         folder,
         meta,
@@ -667,15 +720,17 @@ fn run_loaded<D: Dissimilarity>(
         ..sink.meta_with(status, &cps)
     };
     sink.folder.write_meta(&m)?;
+    let samples = sink.folder.rows();
     Ok(Outcome {
         dir,
         warnings,
         steps: steps_done,
         accepted,
-        samples: sink.folder.rows(),
+        samples,
         elapsed_s: elapsed,
         complete,
         travel: travel_lines(&m),
+        lock: Some(sink.folder.into_lock()),
     })
 }
 

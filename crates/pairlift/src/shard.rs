@@ -10,6 +10,7 @@ use anyhow::{Context, Result, bail};
 use pairlift_core::knowledge::Sequence;
 use pairlift_core::sampler::pair::{Checkpoint, Record};
 use pairlift_core::sampler::run::{ChainSummary, Progress};
+use pairlift_io::lock::WriterLock;
 use pairlift_io::run::{
     ChainStats, Found, NPY_HEADER, ROW_BYTES, RunFolder, RunMeta, Status, inspect, read_commit,
     read_meta,
@@ -127,6 +128,7 @@ pub fn run_shard(
         start,
         seeds,
         interrupt_after_blocks: None,
+        lock: None,
     };
     match seqs {
         Some(s) => crate::run::run_job_on(job, s, stop, progress),
@@ -303,6 +305,13 @@ pub fn merge(
     if next != n {
         bail!("chains {next}..{n} are in no shard (the run has {n} chains)");
     }
+    // The whole run's folder is locked as any run's, and each shard while it is read, so that
+    // a shard still being written (a resume of it) is never merged.
+    let _shard_locks = parts
+        .iter()
+        .map(|p| WriterLock::acquire(&p.dir))
+        .collect::<std::result::Result<Vec<_>, _>>()?;
+    let lock = WriterLock::acquire(out)?;
     crate::run::check_new_dir(out)?;
     let settings = first.meta.settings.clone();
     let seeds = first.meta.seeds();
@@ -323,7 +332,7 @@ pub fn merge(
         warnings: Vec::new(),
         ..first.meta.clone()
     };
-    let mut folder = RunFolder::create_with(out, &meta)?;
+    let mut folder = RunFolder::create_with(lock, &meta)?;
     // Nothing is committed until every row is written: a merge killed half-way leaves a folder
     // that committed nothing, which a new merge (or `sample`) starts over.
     let mut buf = vec![0u8; ROW_BYTES as usize];
@@ -417,6 +426,7 @@ pub fn merge(
         elapsed_s: elapsed,
         complete: true,
         travel: crate::run::travel_lines(&meta),
+        lock: Some(folder.into_lock()),
     })
 }
 
@@ -488,6 +498,7 @@ mod tests {
             meta: meta.clone(),
             start: Start::New,
             interrupt_after_blocks: None,
+            lock: None,
         };
         assert!(run_job_with(job, &stop, &mut |_| {}).unwrap().complete);
         let parts: Vec<PathBuf> = split(3, 2)

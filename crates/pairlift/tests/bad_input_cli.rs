@@ -228,7 +228,7 @@ fn every_audit_row_is_a_clear_error() {
         ("sbvh-frame-only", sample(&["--frame", "3"]), vec!["without --bvh they do nothing"]),
         ("sbvh-mapping-only", sample(&["--mapping", "salsa"]), vec!["without --bvh they do nothing"]),
         ("sbvh-mapping-typo", sample(&["--bvh", "a.bvh", "b.bvh", "--frame", "0", "--mapping", "Salsa"]), vec!["did you mean salsa", "pairlift, salsa"]),
-        ("covrofs", cov(&["--at", "10", "--json", "/proc/pairlift-cov.json"]), vec!["--json", "cannot write in /proc"]),
+        ("covrofs", cov(&["--at", "10", "--json", "/proc/pairlift-cov.json"]), vec!["--json", "cannot create a file in /proc"]),
         ("cov-json-exists", cov(&["--at", "10", "--json", "exist.json"]), vec!["exists already", "--force"]),
         ("cov-at[0]", cov(&["--at", "0"]), vec!["--at", "at least 1"]),
         ("cov-at[5000]", cov(&["--at", "5000"]), vec!["--at 5000", "has 20 samples"]),

@@ -48,7 +48,8 @@ fn records(n: usize, from: usize) -> Vec<Record> {
 /// A run of the demo couple's frames and the demo's annotations of the same couple.
 fn demo_run(dir: &Path) -> (PathBuf, PathBuf) {
     let run_dir = dir.join("run");
-    let mut f = RunFolder::create(&run_dir).unwrap();
+    let mut f =
+        RunFolder::create(pairlift_io::lock::WriterLock::acquire(&run_dir).unwrap()).unwrap();
     f.append(&records(240, 0)).unwrap();
     f.commit(&[]).unwrap();
     drop(f);
@@ -145,7 +146,11 @@ fn lift_explains_every_frame_and_keeps_its_index() {
     );
     // More samples in the run: refused until rebuilt.
     let commit = pairlift_io::run::read_commit(&run_dir).unwrap();
-    let mut f = RunFolder::reopen(&run_dir, &commit).unwrap();
+    let mut f = RunFolder::reopen(
+        pairlift_io::lock::WriterLock::acquire(&run_dir).unwrap(),
+        &commit,
+    )
+    .unwrap();
     f.append(&records(10, 240)).unwrap();
     drop(f);
     let (ok, msg) = lift_to(&[]);
@@ -183,7 +188,7 @@ fn lift_refuses_bad_input_by_name() {
         "{msg}"
     );
     let empty_run = dir.join("empty");
-    drop(RunFolder::create(&empty_run).unwrap());
+    drop(RunFolder::create(pairlift_io::lock::WriterLock::acquire(&empty_run).unwrap()).unwrap());
     let (ok, msg) = lift(&empty_run, &ann, &[]);
     assert!(!ok && msg.contains("no samples"), "{msg}");
     let empty = dir.join("empty.json");

@@ -552,6 +552,27 @@ fn a_run_that_committed_nothing_starts_over_and_cut_files_are_refused() {
     assert_eq!(commit_of(&full), commit_of(&dead));
     // A new run into such a folder starts over too (nothing in it to lose) ...
     std::fs::remove_file(dead.join("checkpoint/commit.json")).unwrap();
+    let mut rj: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dead.join("run.json")).unwrap()).unwrap();
+    rj["samples"] = 0.into();
+    std::fs::write(dead.join("run.json"), rj.to_string()).unwrap();
+    // But a run whose commit is lost while run.json records its samples (run.json is written
+    // after each commit) is never started over: that would discard them (issue 30).
+    let lost = tmp("lost");
+    let _ = std::fs::remove_dir_all(&lost);
+    std::fs::create_dir_all(lost.join("checkpoint")).unwrap();
+    for f in ["run.json", "samples.npy", "samples.csv"] {
+        std::fs::copy(full.join(f), lost.join(f)).unwrap();
+    }
+    let before = files(&lost);
+    let (code, err) = resume_with(&lost, &[]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(
+        err.contains("commit.json is missing") && err.contains("restore"),
+        "{err}"
+    );
+    assert_eq!(files(&lost), before, "a refused resume writes nothing");
+    let _ = std::fs::remove_dir_all(&lost);
     let (ok, err) = sample(&ann, &data, &dead, &[]);
     assert!(ok && err.contains("starting over"), "{err}");
     assert_eq!(files(&full), files(&dead));

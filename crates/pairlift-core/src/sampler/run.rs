@@ -610,7 +610,14 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
                     RunError::SeedDensityZero {
                         seed: k,
                         chain: k,
-                        why: seed_density_why(&make_target(k, None).evaluate(&starts[k], &[])),
+                        // One view: the latent target has exactly one, and the reason is
+                        // the prior's or the frame's, not the view's.
+                        why: seed_density_why(
+                            &make_target(k, None).evaluate(
+                                &starts[k],
+                                &[View::new(0.0, std::f64::consts::FRAC_PI_2)],
+                            ),
+                        ),
                     }
                 })?,
             );

@@ -634,6 +634,10 @@ fn print_table(r: &Value) {
     }
 }
 
+/// Memory the bench takes per annotation of its knowledge base, bytes (2.4 GB at 600,000,
+/// rounded up).
+const BYTES_PER_ANNOTATION: f64 = 4000.0;
+
 pub fn run_cmd(a: Args) -> Result<()> {
     if let Some(p) = &a.json {
         crate::commands::cli::output::check_report("--json", p)?;
@@ -644,6 +648,14 @@ pub fn run_cmd(a: Args) -> Result<()> {
             "no cmu-salsa folder: give --data, or set PAIRLIFT_DATA to the folder that holds cmu-salsa",
         )?,
     };
+    if let Some(&s) = a.scale.iter().max() {
+        // Resident memory measured at 600,000 annotations (docs/performance.md): 2.4 GB.
+        let annotations = 6000.0 * s as f64;
+        crate::commands::cli::memory::check(
+            &format!("--scale {s} ({annotations:.0} annotations)"),
+            annotations * BYTES_PER_ANNOTATION,
+        )?;
+    }
     let takes = all_takes(&data)?;
     let mut scales = vec![1];
     scales.extend(a.scale.iter().copied().filter(|&s| s > 1));

@@ -368,6 +368,13 @@ pub fn run(a: Args) -> Result<()> {
     }
     match load(&a)? {
         Data::Pairs { pairs, frame_time } => {
+            if pairs.is_empty() {
+                bail!(
+                    "{}: no pose-pairs to convert (a run that has committed no samples yet?), so \
+                     nothing was written",
+                    a.inputs[0].display()
+                );
+            }
             crate::commands::cli::pair_check::check("the input pose-pairs", &pairs)?;
             let out = &a.out[0];
             match kind {
@@ -428,6 +435,19 @@ fn zarr(a: &Args, inputs: &[(&str, &Path)]) -> Result<()> {
             "{}: a Zarr store (ArviZ) is written from a run folder (run.json and samples.npy), \
              the samples of `pairlift sample`; give its folder",
             run.display()
+        );
+    }
+    if a.fps.is_some() {
+        bail!("--fps sets a BVH file's frame time; a Zarr store has none, so it does nothing here");
+    }
+    let version = pairlift_io::run::run_format_version(&pairlift_io::run::read_run_json(run)?);
+    if version > pairlift_io::run::RUN_FORMAT_VERSION {
+        bail!(
+            "{}: run format {version}, written by a later pairlift; this pairlift ({}) reads \
+             formats up to {}: update pairlift to export it",
+            run.join("run.json").display(),
+            env!("CARGO_PKG_VERSION"),
+            pairlift_io::run::RUN_FORMAT_VERSION
         );
     }
     crate::commands::cli::output::check_store("-o", out, inputs, a.force)?;

@@ -113,6 +113,7 @@ pub fn run(a: Args) -> Result<()> {
             seeds,
             annotations: ann_abs,
             interrupt_after_blocks: None,
+            lock: None,
         },
         Report::default(),
     )?;

@@ -11,6 +11,7 @@ use pairlift_core::sampler::gaussian::Widths;
 use pairlift_core::sampler::latent::LatentSettings;
 use pairlift_core::sampler::run::{ProposalKind, Reference, SampleSettings, ViewsMode};
 use pairlift_core::sampler::velocity::DStar;
+use pairlift_io::lock::WriterLock;
 use pairlift_io::run::{RUN_FORMAT_VERSION, Status, read_meta, read_run_json, run_format_version};
 use serde_json::{Value, json};
 use std::io::IsTerminal;
@@ -53,7 +54,7 @@ pub struct Args {
     #[arg(long, num_args = 2, value_names = ["A_BVH", "B_BVH"])]
     bvh: Vec<PathBuf>,
     /// The frame of the BVH takes to seed from.
-    #[arg(long, requires = "bvh")]
+    #[arg(long, requires = "bvh", allow_negative_numbers = true, value_parser = crate::commands::cli::args::index)]
     frame: Option<usize>,
     /// Joint mapping for --bvh: `pairlift` (the names `pairlift convert` writes, centimetres),
     /// `salsa` (SPEC 9), or a mapping file (.toml or .json). Default: `pairlift` for files
@@ -364,12 +365,36 @@ fn run_bytes(a: &Args, steps: u64) -> f64 {
     a.chains as f64 * (CHAIN_BYTES + a.views as f64 * VIEW_BYTES + per_block as f64 * record)
 }
 
+/// The largest --reference-margin taken: d_I lies between 0 and about 2, so a margin beyond
+/// this is a typo (1e308 overflowed the level to -infinity).
+const MAX_REFERENCE_MARGIN: f64 = 100.0;
+
 /// What a new run is refused for before anything is read or written: options that do nothing,
 /// --thin above --steps, a request that does not fit in memory, a place it cannot be written.
 fn check_new_run(a: &Args, steps: u64, out: &std::path::Path, ann: &std::path::Path) -> Result<()> {
     if a.bvh.is_empty() && (a.frame.is_some() || a.mapping.is_some()) {
         bail!(
             "--frame and --mapping choose the seed of --bvh A.bvh B.bvh; without --bvh they do nothing"
+        );
+    }
+    if a.jump_pool != DEFAULTS.jump.pool && !a.lifted_starts && a.jump_every == 0 {
+        bail!(
+            "--jump-pool sizes the pool of lifted annotations of --jump-every and \
+             --lifted-starts; without either it does nothing"
+        );
+    }
+    let margin_default = pairlift_core::sampler::run::REFERENCE_MARGIN;
+    if a.reference_margin != margin_default && a.reference == Reference::ChainViews {
+        bail!(
+            "--reference-margin widens --reference best-view's level; with --reference \
+             chain-views it does nothing"
+        );
+    }
+    if a.reference_margin > MAX_REFERENCE_MARGIN {
+        bail!(
+            "--reference-margin {:e} is a difference of d_I, which lies between 0 and about 2: \
+             give at most {MAX_REFERENCE_MARGIN}",
+            a.reference_margin
         );
     }
     if a.thin > steps {
@@ -408,6 +433,7 @@ pub fn run_cmd(a: Args) -> Result<()> {
             .context("setting up threads")?;
     }
     let job = job_of(&a)?;
+    let skeleton = a.skeleton.clone();
     run_job(
         job,
         Report {
@@ -415,6 +441,15 @@ pub fn run_cmd(a: Args) -> Result<()> {
             progress_every_s: a.progress_every,
         },
     )
+    .map_err(|e| match (&skeleton, e.downcast_ref::<pairlift_core::sampler::run::RunError>()) {
+        (Some(sk), Some(pairlift_core::sampler::run::RunError::SeedDensityZero { .. })) => e.context(format!(
+            "with --skeleton {}: the seeds are refit to its bone lengths, and a skeleton of other \
+             proportions (a child's, another unit) can put their joints beyond their limits; check \
+             its bones are an adult's in metres, or drop --skeleton",
+            sk.display()
+        )),
+        _ => e,
+    })
     .and_then(|o| {
         if a.zarr {
             export_zarr(&o)?;
@@ -440,11 +475,26 @@ pub fn wants_zarr(a: &Args) -> bool {
 /// The job `pairlift sample` runs for these arguments, after every check it makes before any
 /// work (a new run's seeds read and its run.json drafted; a resumed run's read back).
 pub fn job_of(a: &Args) -> Result<Job> {
+    // One writer per run folder: the lock comes before the folder is looked at, so that what
+    // it holds cannot change between the look and the writing.
+    let mut lock = None;
     let (dir, meta, settings, start, seeds, ann_path) = match &a.resume {
         Some(dir) => {
+            if dir.is_dir() {
+                lock = Some(WriterLock::acquire(dir)?);
+            }
             let start = continuation(dir)?;
             let run_json = dir.join("run.json");
             let version = run_format_version(&read_run_json(dir)?);
+            if version > RUN_FORMAT_VERSION {
+                bail!(
+                    "{}: this run folder is of run format {version}, written by a later pairlift; \
+                     this pairlift ({}) writes format {RUN_FORMAT_VERSION} and cannot continue it: \
+                     update pairlift to continue the run",
+                    run_json.display(),
+                    env!("CARGO_PKG_VERSION")
+                );
+            }
             if version != RUN_FORMAT_VERSION {
                 bail!(
                     "{}: this run folder is of run format {version} (an earlier pairlift); this \
@@ -501,6 +551,7 @@ pub fn job_of(a: &Args) -> Result<Job> {
             let ann = a.annotations.clone().expect("clap requires --annotations");
             let steps = a.steps.unwrap_or(DEFAULT_STEPS);
             check_new_run(a, steps, &out, &ann)?;
+            lock = Some(WriterLock::acquire(&out)?);
             crate::run::check_new_dir(&out)?;
             let (mut seeds, seed_src) = load_seeds(a)?;
             if let Some(p) = &a.skeleton {
@@ -605,6 +656,7 @@ pub fn job_of(a: &Args) -> Result<Job> {
         seeds,
         annotations: ann_path,
         interrupt_after_blocks: a.interrupt_after_blocks,
+        lock,
     })
 }
 

@@ -47,7 +47,7 @@ fn parse_view(s: &str) -> std::result::Result<View, String> {
             .ok_or_else(|| format!("{t:?} is not a finite number"))
     };
     Ok(View::new(
-        num(a)?,
+        crate::commands::cli::args::check_psi(num(a)?)?,
         crate::commands::cli::args::check_phi(num(b)?)?,
     ))
 }

@@ -15,6 +15,27 @@ pub fn count<T: TryFrom<u64>>(s: &str) -> Result<T, String> {
     T::try_from(n).map_err(|_| format!("{n} is too large"))
 }
 
+/// An index of a frame or an item: a whole number, 0 or more.
+pub fn index(s: &str) -> Result<usize, String> {
+    let t = s.trim();
+    if t.starts_with('-') && t[1..].chars().all(|c| c.is_ascii_digit()) && t.len() > 1 {
+        return Err(format!("{s} is negative: frames are numbered from 0"));
+    }
+    t.parse()
+        .map_err(|_| format!("{s:?} is not a whole number (frames are numbered from 0)"))
+}
+
+/// psi, the view's azimuth in radians: finite and within [-2 pi, 2 pi] (any angle reduces to
+/// that range; a larger one is a typo, or degrees).
+pub fn check_psi(psi: f64) -> Result<f64, String> {
+    if !(psi.is_finite() && psi.abs() <= 2.0 * std::f64::consts::PI) {
+        return Err(format!(
+            "psi {psi} is outside [-2 pi, 2 pi]: give the azimuth in radians"
+        ));
+    }
+    Ok(psi)
+}
+
 fn real(s: &str) -> Result<f64, String> {
     f64::from_str(s.trim()).map_err(|_| format!("{s:?} is not a number"))
 }

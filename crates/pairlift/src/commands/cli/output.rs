@@ -2,7 +2,7 @@
 //! is never one of the command's inputs, an existing file is replaced only with `--force`, a run
 //! folder is never written into, and the place must be writable, all before any work is done.
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use std::path::{Path, PathBuf};
 
 /// Whether `dir` is a sample run folder (it holds run.json and samples.npy).
@@ -23,6 +23,34 @@ pub fn resolved(p: &Path) -> Option<PathBuf> {
     Some(std::fs::canonicalize(parent).ok()?.join(p.file_name()?))
 }
 
+/// The run folder `out` would be written in, at any depth and by any path (its folders resolved
+/// through links): no command's output goes inside a run folder.
+pub fn inside_run(out: &Path) -> Option<PathBuf> {
+    let mut up = parent_of(out).to_path_buf();
+    // The nearest folder that exists, resolved through links.
+    while !up.exists() {
+        up = parent_of(&up).to_path_buf();
+    }
+    let real = std::fs::canonicalize(&up).ok()?;
+    real.ancestors()
+        .find(|a| is_run_folder(a))
+        .map(Path::to_path_buf)
+}
+
+/// Whether `a` and `b` are one file by any name (a hard link included): the same device and
+/// inode where the platform has them.
+fn same_file(a: &Path, b: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        if let (Ok(x), Ok(y)) = (std::fs::metadata(a), std::fs::metadata(b)) {
+            return x.dev() == y.dev() && x.ino() == y.ino();
+        }
+    }
+    let _ = (a, b);
+    false
+}
+
 /// The folder an output file goes into.
 fn parent_of(p: &Path) -> &Path {
     match p.parent() {
@@ -38,9 +66,9 @@ fn parent_of(p: &Path) -> &Path {
 pub fn check(flag: &str, out: &Path, inputs: &[(&str, &Path)], force: bool) -> Result<()> {
     let target = resolved(out);
     for (name, input) in inputs {
-        if let (Some(t), Ok(i)) = (&target, std::fs::canonicalize(input))
-            && *t == i
-        {
+        let same_path =
+            matches!((&target, std::fs::canonicalize(input)), (Some(t), Ok(i)) if *t == i);
+        if same_path || same_file(out, input) {
             bail!(
                 "{flag} {}: this is the command's input ({name} {}); writing it would destroy \
                  the input: choose another {flag}",
@@ -52,13 +80,15 @@ pub fn check(flag: &str, out: &Path, inputs: &[(&str, &Path)], force: bool) -> R
     if out.is_dir() {
         bail!("{flag} {}: is a folder; give a file name", out.display());
     }
+    plain_only(flag, out)?;
     let dir = parent_of(out);
-    if is_run_folder(dir) {
+    if let Some(run) = inside_run(out) {
         bail!(
-            "{flag} {}: inside the run folder {}; pairlift does not write into run folders: \
-             choose a place outside it",
+            "{flag} {}: inside the run folder {}; pairlift does not write into run folders \
+             (only the run's own writer does, and `pairlift lift index` its index/): choose a \
+             place outside it",
             out.display(),
-            dir.display()
+            run.display()
         );
     }
     if out.exists() && !force {
@@ -76,12 +106,12 @@ pub fn check(flag: &str, out: &Path, inputs: &[(&str, &Path)], force: bool) -> R
 /// are not pairlift's to remove).
 pub fn check_store(flag: &str, out: &Path, inputs: &[(&str, &Path)], force: bool) -> Result<()> {
     let dir = parent_of(out);
-    if is_run_folder(dir) {
+    if let Some(run) = inside_run(out) {
         bail!(
             "{flag} {}: inside the run folder {}; pairlift does not write into run folders (a \
              run writes its own run.zarr with `pairlift sample --zarr`): choose a place outside it",
             out.display(),
-            dir.display()
+            run.display()
         );
     }
     let target = resolved(out);
@@ -116,6 +146,19 @@ pub fn check_store(flag: &str, out: &Path, inputs: &[(&str, &Path)], force: bool
     writable(flag, dir)
 }
 
+/// Refuses an output that exists and is not a plain file (a FIFO, socket, device or symbolic
+/// link), whatever `--force` says.
+fn plain_only(flag: &str, out: &Path) -> Result<()> {
+    if let Some(what) = pairlift_io::not_plain(out) {
+        bail!(
+            "{flag} {}: is {what}; pairlift replaces plain files only, not even with --force: \
+             choose a file name",
+            out.display()
+        );
+    }
+    Ok(())
+}
+
 /// Checks a report or measurement file (`--report` of the evaluations, `bench --json`) before
 /// the long computation. These are rewritten in place by design (the README's recipes
 /// regenerate docs/results/*.md), so no `--force`; but never inside a run folder, and writable
@@ -124,12 +167,13 @@ pub fn check_report(flag: &str, out: &Path) -> Result<()> {
     if out.is_dir() {
         bail!("{flag} {}: is a folder; give a file name", out.display());
     }
+    plain_only(flag, out)?;
     let dir = parent_of(out);
-    if is_run_folder(dir) {
+    if let Some(run) = inside_run(out) {
         bail!(
             "{flag} {}: inside the run folder {}; choose a place outside it",
             out.display(),
-            dir.display()
+            run.display()
         );
     }
     if dir.is_dir() {
@@ -153,11 +197,23 @@ pub fn check_dir(flag: &str, out: &Path, names: &[&str], force: bool) -> Result<
         );
     }
     if out.is_dir() {
+        if let Some(run) = inside_run(&out.join("_")) {
+            bail!(
+                "{flag} {}: inside the run folder {}; choose a place outside it",
+                out.display(),
+                run.display()
+            );
+        }
         let there: Vec<&str> = names
             .iter()
             .copied()
             .filter(|n| out.join(n).exists())
             .collect();
+        for n in &there {
+            if !out.join(n).is_dir() {
+                plain_only(flag, &out.join(n))?;
+            }
+        }
         if !there.is_empty() && !force {
             bail!(
                 "{flag} {}: holds {} already; pass --force to replace them, or choose another {flag}",
@@ -171,11 +227,11 @@ pub fn check_dir(flag: &str, out: &Path, names: &[&str], force: bool) -> Result<
     while !up.exists() {
         up = parent_of(up);
     }
-    if is_run_folder(up) {
+    if let Some(run) = inside_run(&out.join("_")) {
         bail!(
             "{flag} {}: inside the run folder {}; choose a place outside it",
             out.display(),
-            up.display()
+            run.display()
         );
     }
     writable(flag, up)
@@ -191,8 +247,21 @@ fn writable(flag: &str, dir: &Path) -> Result<()> {
         );
     }
     let probe = dir.join(format!(".pairlift-write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"")
-        .with_context(|| format!("{flag}: cannot write in {}", dir.display()))?;
+    if let Err(e) = std::fs::write(&probe, b"") {
+        // A folder that exists but where creating a file says "not found" is a virtual file
+        // system (/proc, /sys) that has no room for new files.
+        let why = if e.kind() == std::io::ErrorKind::NotFound {
+            "its file system does not allow new files there (a virtual file system such as /proc \
+             or /sys)"
+                .to_string()
+        } else {
+            e.to_string()
+        };
+        bail!(
+            "{flag}: cannot create a file in {}: {why}; choose a folder you can write",
+            dir.display()
+        );
+    }
     let _ = std::fs::remove_file(&probe);
     Ok(())
 }

@@ -39,9 +39,27 @@ pub fn problem(p: &PosePair) -> Option<String> {
     if (p.0[0] - p.0[NJ]).length() < SAME_M {
         return Some("the two pelvises coincide".into());
     }
+    problem_seen(p, &[true; 2 * NJ])
+}
+
+/// [`problem`] for a pose-pair with missing joints: only the joints `seen` count (coordinates,
+/// and bones with both ends seen).
+pub fn problem_seen(p: &PosePair, seen: &[bool; 2 * NJ]) -> Option<String> {
+    let far = (0..2 * NJ)
+        .filter(|&j| seen[j])
+        .map(|j| p.0[j].abs().max_element())
+        .fold(0.0, f64::max);
+    if !far.is_finite() || far > FAR_M {
+        return Some(format!(
+            "a coordinate of {far:.3e} m: not a pose in metres (more than {FAR_M} m from the origin)"
+        ));
+    }
     for k in 0..2 {
         for (j, parent) in PARENT.iter().enumerate() {
-            if let Some(q) = parent {
+            if let Some(q) = parent
+                && seen[k * NJ + j]
+                && seen[k * NJ + q]
+            {
                 let len = (p.0[k * NJ + j] - p.0[k * NJ + q]).length();
                 if len > LONGEST_BONE_M {
                     return Some(format!(

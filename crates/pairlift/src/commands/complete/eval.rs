@@ -22,6 +22,9 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 /// The held-out completion table (docs/results/completion.md).
+/// --frames by default (all of a smaller TRUTH; a larger --frames than TRUTH holds is refused).
+const DEFAULT_FRAMES: usize = 200;
+
 #[derive(clap::Args)]
 #[command(after_help = "Example (the table of docs/results/completion.md):
   pairlift complete eval --run held-out-run --prior-run prior-run \\
@@ -41,7 +44,7 @@ pub struct Args {
     #[arg(long)]
     truth: PathBuf,
     /// Pose-pairs taken from TRUTH, evenly spread.
-    #[arg(long, default_value_t = 200, value_parser = crate::commands::cli::args::count::<usize>)]
+    #[arg(long, default_value_t = DEFAULT_FRAMES, value_parser = crate::commands::cli::args::count::<usize>)]
     frames: usize,
     /// Seed of the views and the random occlusions.
     #[arg(long, default_value_t = 1)]
@@ -58,6 +61,9 @@ pub struct Args {
     /// Write every error as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Replace an existing --json file (--report is rewritten in place, as every report).
+    #[arg(long)]
+    force: bool,
 }
 
 /// The occlusion kinds of the table.
@@ -183,9 +189,53 @@ fn from_run(
 }
 
 pub fn run(a: Args) -> Result<()> {
+    // Every output place is checked before the evaluation's minutes of work.
+    use crate::commands::cli::output;
+    let mut inputs: Vec<(&str, &std::path::Path)> = vec![("--truth", &a.truth), ("--run", &a.run)];
+    if let Some(p) = &a.prior_run {
+        inputs.push(("--prior-run", p));
+    }
+    if let Some(p) = &a.report {
+        output::check_report("--report", p)?;
+        if output::resolved(p) == output::resolved(&a.truth) {
+            bail!(
+                "--report {}: this is the command's input (--truth): choose another --report",
+                p.display()
+            );
+        }
+    }
+    if let Some(p) = &a.json {
+        output::check("--json", p, &inputs, a.force)?;
+        if let Some(r) = &a.report
+            && output::resolved(p) == output::resolved(r)
+        {
+            bail!("--json and --report are the same file: give them different names");
+        }
+    }
+    if let Some(p) = &a.prior_run {
+        let m = pairlift_io::run::read_meta(p)
+            .map_err(|e| anyhow::anyhow!("--prior-run {}: not a run folder: {e}", p.display()))?;
+        if !m.settings.prior_only {
+            bail!(
+                "--prior-run {}: a run of the likelihood, not of the prior alone; the prior-only \
+                 row needs a run of `pairlift sample --prior-only`",
+                p.display()
+            );
+        }
+    }
     let truth = read_posepairs(&a.truth)?;
     if truth.is_empty() {
         bail!("{}: no pose-pairs", a.truth.display());
+    }
+    crate::commands::cli::pair_check::check(&a.truth.display().to_string(), &truth)?;
+    if a.frames > truth.len() && a.frames != DEFAULT_FRAMES {
+        bail!(
+            "--frames {} is more than the {} pose-pairs of {}: give at most {}",
+            a.frames,
+            truth.len(),
+            a.truth.display(),
+            truth.len()
+        );
     }
     let n = a.frames.min(truth.len());
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(a.seed);

@@ -48,12 +48,13 @@ enum Action {
 }
 
 #[derive(clap::Args)]
+#[command(group(clap::ArgGroup::new("input").args(["annotations", "pairs"]).required(true)))]
 struct JobArgs {
     /// The run folder whose samples complete the input.
     #[arg(long, required = true)]
     run: Option<PathBuf>,
     /// 2D annotations with hidden joints (pairlift.annotations2d, version 2).
-    #[arg(long, required_unless_present = "pairs", conflicts_with = "pairs")]
+    #[arg(long, conflicts_with = "pairs")]
     annotations: Option<PathBuf>,
     /// 3D pose-pairs with missing joints (pairlift.posepairs3d, version 2).
     #[arg(long)]
@@ -68,7 +69,7 @@ struct JobArgs {
     #[arg(long, default_value_t = pairlift_core::completion::NEAREST, value_parser = crate::commands::cli::args::count::<usize>)]
     nearest: usize,
     /// Width of the blending Gaussian, metres.
-    #[arg(long, default_value_t = pairlift_core::completion::BLEND_SIGMA, value_parser = crate::commands::cli::args::positive)]
+    #[arg(long, default_value_t = pairlift_core::completion::BLEND_SIGMA, allow_negative_numbers = true, value_parser = crate::commands::cli::args::positive)]
     blend_sigma: f64,
     /// Replace existing output files.
     #[arg(long)]
@@ -124,6 +125,8 @@ fn run_job(a: JobArgs) -> Result<()> {
     }
     let ann = a.annotations.expect("one of the two");
     let seqs = read_annotations(&ann)?;
+    pairlift_core::knowledge::check_all_persons(&seqs)
+        .with_context(|| ann.display().to_string())?;
     let frames: Vec<(&Sequence, &Frame)> = seqs
         .iter()
         .flat_map(|s| s.frames.iter().map(move |f| (s, f)))
@@ -143,12 +146,25 @@ fn run_job(a: JobArgs) -> Result<()> {
         .iter()
         .filter(|r| !**r)
         .count();
-    if a.nearest > distinct * db.index.views().len() {
+    // The median is over distinct samples (each at its best view), so there are at most
+    // `distinct` of them to take it over.
+    if a.nearest > distinct {
         bail!(
-            "--nearest {} is more than the run's {} distinct samples x {} views",
+            "{}: --nearest {} is more than the run's {distinct} distinct samples ({} rows; a \
+             rejected step repeats an earlier sample and counts once); ask for at most {distinct}",
+            run.join("samples.npy").display(),
             a.nearest,
-            distinct,
-            db.index.views().len()
+            db.samples.len(),
+        );
+    }
+    let default_views = pairlift_core::retrieval::ViewSetSpec::default();
+    if db.index.parts().views != default_views {
+        eprintln!(
+            "note: {} was built over other views than the default ({:?}); the completion uses \
+             it as it is (rebuild it with `pairlift lift index {}` for the default)",
+            pairlift_io::index::index_path(&run).display(),
+            db.index.parts().views,
+            run.display()
         );
     }
     let settings = CompleteSettings {

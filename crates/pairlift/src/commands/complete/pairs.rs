@@ -37,6 +37,11 @@ pub fn run(job: &PairsJob) -> Result<()> {
     if observed.is_empty() {
         bail!("{}: no pairs to complete", job.pairs.display());
     }
+    for (k, (p, seen)) in observed.iter().enumerate() {
+        if let Some(why) = crate::commands::cli::pair_check::problem_seen(p, seen) {
+            bail!("{}: pair #{k}: {why}", job.pairs.display());
+        }
+    }
     let (samples, _) = pairlift_io::index::read_samples(job.run)?;
     let candidates = Candidates::new(&samples);
     let npy = job.run.join("samples.npy");

@@ -39,7 +39,7 @@ pub struct GapArgs {
     #[arg(long, value_delimiter = ',', default_value = "1000,10000,100000", value_parser = crate::commands::cli::args::count::<usize>)]
     at: Vec<usize>,
     /// Bootstrap replicates (0: no interval).
-    #[arg(long, default_value_t = REPLICATES)]
+    #[arg(long, default_value_t = REPLICATES, value_parser = bootstrap_replicates)]
     bootstrap: usize,
     /// Also write the figures here as JSON.
     #[arg(long)]
@@ -73,6 +73,25 @@ impl MetricArg {
 }
 
 /// The seed pose-pairs a run started from (run.json's `seed_pairs`).
+/// The most bootstrap replicates taken: beyond a million the interval's own Monte Carlo error
+/// is far below its width, and each replicate costs memory and time (1e12 aborted).
+const MAX_REPLICATES: usize = 1_000_000;
+
+fn bootstrap_replicates(s: &str) -> std::result::Result<usize, String> {
+    let n: usize = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{s:?} is not a whole number"))?;
+    if n > MAX_REPLICATES {
+        return Err(format!(
+            "{n} replicates would need about {:.1} GB and hours; at most {MAX_REPLICATES} (the \
+             default {REPLICATES} already gives the interval to about 1 %)",
+            8.0 * n as f64 / 1e9
+        ));
+    }
+    Ok(n)
+}
+
 fn run_seeds(dir: &Path) -> Result<Vec<PosePair>> {
     let file = dir.join("run.json");
     let meta = pairlift_io::run::read_meta(dir).with_context(|| {
@@ -119,6 +138,27 @@ pub fn run(a: GapArgs) -> Result<()> {
         );
     }
     let seeds = run_seeds(&a.run)?;
+    // O is the true pose-pair behind each annotation the run was sampled from, one each.
+    let ann = pairlift_io::run::read_meta(&a.run)?.inputs.annotations;
+    if let Ok(seqs) = pairlift_io::json::read_annotations(&ann) {
+        let n: usize = seqs.iter().map(|s| s.frames.len()).sum();
+        if oracle.len() != n {
+            bail!(
+                "{}: {} oracle pairs, but the run was sampled from the {n} annotations of {}: \
+                 the oracle set is the true pose-pair behind each of them, one each (the \
+                 oracle.json `pairlift prepare salsa` writes beside those annotations)",
+                a.oracle.display(),
+                oracle.len(),
+                ann.display()
+            );
+        }
+    } else {
+        eprintln!(
+            "note: the run's annotations ({}) cannot be read, so the oracle's size is not \
+             checked against them",
+            ann.display()
+        );
+    }
     let max_n = a.at.iter().copied().max().unwrap_or(0);
     let samples = read_samples(&a.run, max_n)?;
     if samples.is_empty() {

@@ -253,7 +253,11 @@ pub fn run(a: SalsaArgs) -> Result<()> {
     let revision = report::revision();
     // The command as a user types it (the program's own path replaced by its name).
     let command = std::iter::once("pairlift".to_string())
-        .chain(std::env::args().skip(1))
+        .chain(
+            std::env::args_os()
+                .skip(1)
+                .map(|a| a.to_string_lossy().into_owned()),
+        )
         .collect::<Vec<_>>()
         .join(" ");
     if let Some(t) = a.threads {
@@ -557,6 +561,7 @@ fn sample_once(
             seeds: vec![*seed],
             annotations: ann_abs,
             interrupt_after_blocks: None,
+            lock: None,
         },
         stop,
         Report::default(),

@@ -213,7 +213,10 @@ fn compare(got: Option<&Hit>, best: Option<&Hit>) -> (bool, f64) {
 /// The machine, the revision and the command, for a report's head (read as `eval salsa` reads
 /// them).
 fn provenance() -> String {
-    let args: Vec<String> = std::env::args().skip(1).collect();
+    let args: Vec<String> = std::env::args_os()
+        .skip(1)
+        .map(|a| a.to_string_lossy().into_owned())
+        .collect();
     format!(
         "Command: `pairlift {}`\n\nMachine: {}; git revision {}.\n",
         args.join(" "),
@@ -551,7 +554,7 @@ fn write_run_folder(run_dir: &Path, sink: &VecSink, run_json: &serde_json::Value
         std::fs::remove_dir_all(run_dir)
             .with_context(|| format!("removing the old {}", run_dir.display()))?;
     }
-    let mut folder = RunFolder::create(run_dir)?;
+    let mut folder = RunFolder::create(pairlift_io::lock::WriterLock::acquire(run_dir)?)?;
     folder.append(&sink.records)?;
     folder.commit(&[])?;
     folder.write_run_json(run_json)?;
@@ -912,6 +915,13 @@ pub fn run_bench(a: BenchArgs) -> Result<()> {
     if let Some(p) = &a.report {
         crate::commands::cli::output::check_report("--report", p)?;
     }
+    // A sample and its joints (about 1 kB), and an index entry a sample and view (its
+    // interaction coordinates and list assignment, about 300 bytes).
+    let (n, m) = (a.samples as f64, a.views as f64);
+    crate::commands::cli::memory::check(
+        &format!("--samples {} with --views {}", a.samples, a.views),
+        n * 1000.0 + n * m * 300.0,
+    )?;
     let takes = takes(&a.split.data, &a.split.kb_takes, &a.split.test_takes)?;
     let base = close_frames(&takes, &a.split.kb_takes, a.samples);
     let mut rng = ChaCha8Rng::seed_from_u64(a.split.seed);

@@ -203,6 +203,8 @@ fn run_lift(a: LiftArgs) -> Result<()> {
         crate::commands::cli::output::check_dir("--bvh-out", dir, &[], a.force)?;
     }
     let seqs = read_annotations(&ann)?;
+    pairlift_core::knowledge::check_all_persons(&seqs)
+        .with_context(|| ann.display().to_string())?;
     let frames: Vec<Query> =
         seqs.iter()
             .flat_map(|s| s.frames.iter().map(move |f| (s, f)))

@@ -205,6 +205,7 @@ fn prepare(root: &Path, from: &From<'_>) -> Result<Job> {
         seeds: vec![seed],
         annotations: ann,
         interrupt_after_blocks: None,
+        lock: None,
     })
 }
 
