@@ -341,6 +341,8 @@ fn every_second_audit_row_is_a_clear_error() {
         ("j-ann-frame1e20", sample(&[]).into_iter().map(|a| if a == "ann.json" { "ann_frame1e20.json" } else { a }).collect(), vec!["ann_frame1e20.json", "whole number from"]),
         ("j-ann-1e300-score", vec!["score", "--annotations", "ann_1e300.json", "--pairs", "seed.json", "--view", "0.1,1.5"], vec!["ann_1e300.json", "not an image coordinate"]),
         ("j-score-view-1e308", vec!["score", "--annotations", "ann.json", "--pairs", "seed.json", "--view", "1e308,1.5"], vec!["psi", "radians"]),
+        ("(not an audit row) demo-chainshuge", vec!["demo", "--out", "dm", "--chains", "100000000", "--steps", "1"], vec!["--chains 100000000", "needs about"]),
+        ("(not an audit row) seed-best-huge", vec!["seed", "--annotations", "gap.json", "--best", "100000000", "--out", "s.json"], vec!["--best 100000000", "is more than the 3 annotations"]),
         ("j-bvh-frame-neg", vec!["sample", "--annotations", "ann.json", "--bvh", "a.bvh", "b.bvh", "--frame=-1", "--chains", "1", "--steps", "5", "--out", "o"], vec!["--frame", "negative"]),
     ];
     // Index the run first (complete and lift build it on first use), so that the listings

@@ -45,6 +45,11 @@ pub fn run(a: Args) -> Result<()> {
     let t0 = Instant::now();
     // A sample run folder is never a demo's place, not even with --force.
     crate::commands::cli::output::check_dir("--out", &a.out, &[], true)?;
+    let probe = SampleSettings::default();
+    crate::commands::cli::memory::check(
+        &format!("--chains {}", a.chains),
+        crate::commands::sample::run_memory(a.chains, probe.views, probe.block),
+    )?;
     if a.out.join("run").exists() {
         if !a.force {
             bail!(

@@ -360,9 +360,14 @@ const VIEW_BYTES: f64 = 2_400.0;
 /// The memory a new run of `a` needs: its chains with their view samples, and one block of
 /// records in memory before it is written.
 fn run_bytes(a: &Args, steps: u64) -> f64 {
-    let per_block = a.block.min(steps) / a.thin + 1;
+    run_memory(a.chains, a.views, a.block.min(steps) / a.thin)
+}
+
+/// The memory a run of `chains` chains with `views` view samples each takes, bytes, with
+/// `records` records a chain held per block (measured: 11 kB a chain and 2.4 kB a view).
+pub fn run_memory(chains: usize, views: usize, records: u64) -> f64 {
     let record = std::mem::size_of::<pairlift_core::sampler::pair::Record>() as f64;
-    a.chains as f64 * (CHAIN_BYTES + a.views as f64 * VIEW_BYTES + per_block as f64 * record)
+    chains as f64 * (CHAIN_BYTES + views as f64 * VIEW_BYTES + (records + 1) as f64 * record)
 }
 
 /// The largest --reference-margin taken: d_I lies between 0 and about 2, so a margin beyond

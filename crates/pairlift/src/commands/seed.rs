@@ -84,6 +84,12 @@ pub fn lift_to_file(a: &Args) -> Result<serde_json::Value> {
                 })?;
             vec![k]
         }
+        (_, _, Some(n)) if n > all.len() => bail!(
+            "--best {n} is more than the {} annotations of {}: give at most {}",
+            all.len(),
+            a.annotations.display(),
+            all.len()
+        ),
         (_, _, Some(n)) => (0..n.min(all.len()))
             .map(|k| k * all.len() / n.min(all.len()))
             .collect(),
