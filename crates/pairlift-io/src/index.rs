@@ -4,7 +4,7 @@
 //! refused, never silently used.
 
 use crate::json::write_atomic;
-use crate::run::{NPY_HEADER, npy_rows};
+use crate::run::NPY_HEADER;
 use pairlift_core::retrieval::{DIM, Encoder, Index, IndexParts, Sample, ViewSetSpec};
 use pairlift_core::skeleton::NJ2;
 use std::path::{Path, PathBuf};
@@ -91,7 +91,7 @@ pub fn read_samples(run: &Path) -> Result<(Vec<Sample>, u64), IndexFileError> {
     if !path.is_file() {
         return Err(not_run("it has no samples.npy"));
     }
-    let rows = npy_rows(&path)? as usize;
+    let rows = crate::run::committed_rows(run)? as usize;
     let bytes = std::fs::read(&path).map_err(|err| {
         IndexFileError::File(crate::FileError::Io {
             path: path.clone(),

@@ -529,6 +529,29 @@ fn lost_commit(dir: &Path) -> Option<String> {
     })
 }
 
+/// The rows a reader may take from a run folder: those its commit counts (a writer may be
+/// appending a block after them, or a kill may have left one there, which a resume cuts off);
+/// without a commit (earlier formats, a lost commit), samples.npy's header count. Readers take
+/// no lock, so they read these only.
+pub fn committed_rows(dir: &Path) -> Result<u64, FileError> {
+    let npy = dir.join("samples.npy");
+    let have = npy_rows(&npy)?;
+    if !dir.join("checkpoint").join(COMMIT_FILE).exists() {
+        return Ok(have);
+    }
+    let rows = read_commit(dir)?.rows;
+    if have < rows {
+        return Err(FileError::invalid(
+            &npy,
+            format!(
+                "holds {have} samples but the run committed {rows}: the file was changed after \
+                 the run wrote it (restore it from a copy)"
+            ),
+        ));
+    }
+    Ok(rows)
+}
+
 /// Reads a run folder's commit (see [`Commit`]).
 pub fn read_commit(dir: &Path) -> Result<Commit, FileError> {
     let p = dir.join("checkpoint").join(COMMIT_FILE);
@@ -909,7 +932,7 @@ pub fn for_each_sample(
     mut f: impl FnMut(usize, &[[f32; 3]; NJ2]),
 ) -> Result<u64, FileError> {
     let npy_path = dir.join("samples.npy");
-    let rows = npy_rows(&npy_path)?;
+    let rows = committed_rows(dir)?;
     let mut npy = BufReader::new(File::open(&npy_path).map_err(FileError::io(&npy_path))?);
     npy.seek(SeekFrom::Start(NPY_HEADER as u64))
         .map_err(FileError::io(&npy_path))?;
@@ -1010,6 +1033,24 @@ mod tests {
         assert_eq!(csv.len() as u64, c.csv_bytes);
         assert_eq!(csv.lines().count(), 3);
         assert!(csv.contains("0,1,0,-1.5,-inf,-3.25"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Readers take the committed rows only: a block appended after the commit (a writer at
+    /// work, or killed mid-block) is not read.
+    #[test]
+    fn readers_read_committed_rows_only() {
+        let dir = temp("readers");
+        let mut f = RunFolder::create(crate::lock::WriterLock::acquire(&dir).unwrap()).unwrap();
+        f.append(&[rec(0, 1), rec(1, 1)]).unwrap();
+        f.commit(&[]).unwrap();
+        f.append(&[rec(0, 2), rec(1, 2)]).unwrap();
+        drop(f);
+        assert_eq!(npy_rows(&dir.join("samples.npy")).unwrap(), 4);
+        assert_eq!(committed_rows(&dir).unwrap(), 2);
+        assert_eq!(for_each_sample(&dir, |_, _| {}).unwrap(), 2);
+        let (samples, _) = crate::index::read_samples(&dir).unwrap();
+        assert_eq!(samples.len(), 2);
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -15,9 +15,7 @@ use glam::DVec3;
 use pairlift_core::align::d_c;
 use pairlift_core::posterior::Truncation;
 use pairlift_core::skeleton::{NAMES, NJ2, PosePair};
-use pairlift_io::run::{
-    COMMIT_FILE, NPY_HEADER, ROW_BYTES, npy_rows, read_checkpoints, read_commit, read_meta,
-};
+use pairlift_io::run::{NPY_HEADER, ROW_BYTES, read_checkpoints, read_meta};
 use pairlift_io::zarr::{ArraySpec, Dtype, StoreWriter, encode_strings, publish, temporary_beside};
 use serde_json::{Value, json};
 use std::io::{BufRead, BufReader, Read, Seek, SeekFrom};
@@ -82,20 +80,7 @@ fn group_attrs(created_at: &str) -> serde_json::Map<String, Value> {
 
 /// The rows a run folder has committed (its commit; for earlier formats, samples.npy's count).
 fn committed_rows(dir: &Path) -> Result<u64> {
-    let npy = dir.join("samples.npy");
-    let have = npy_rows(&npy)?;
-    if !dir.join("checkpoint").join(COMMIT_FILE).exists() {
-        return Ok(have);
-    }
-    let rows = read_commit(dir)?.rows;
-    if have < rows {
-        bail!(
-            "{}: holds {have} samples but the run committed {rows}: the file was changed after \
-             the run wrote it (restore it from a copy)",
-            npy.display()
-        );
-    }
-    Ok(rows)
+    Ok(pairlift_io::run::committed_rows(dir)?)
 }
 
 /// One (chain, draw) variable being gathered a band of draws at a time.

@@ -152,6 +152,10 @@ fn lift_explains_every_frame_and_keeps_its_index() {
     )
     .unwrap();
     f.append(&records(10, 240)).unwrap();
+    // Readers see committed rows only: rows appended but not committed change nothing.
+    let (ok, msg) = lift_to(&[]);
+    assert!(ok, "uncommitted rows are not read: {msg}");
+    f.commit(&commit.chains).unwrap();
     drop(f);
     let (ok, msg) = lift_to(&[]);
     assert!(

@@ -260,7 +260,12 @@ fn load(a: &Args) -> Result<Data> {
         match kind {
             InFormat::Posepairs => add_pairs(read_posepairs(p)?)?,
             InFormat::Npy => add_pairs(npy::read_pairs_npy(p)?)?,
-            InFormat::Run => add_pairs(npy::read_pairs_npy(&p.join("samples.npy"))?)?,
+            InFormat::Run => {
+                // Committed rows only: the run may be writing its next block after them.
+                let mut v = npy::read_pairs_npy(&p.join("samples.npy"))?;
+                v.truncate(pairlift_io::run::committed_rows(p)? as usize);
+                add_pairs(v)?
+            }
             InFormat::Npz => add_pairs(npy::read_pairs_npz(p)?)?,
             InFormat::Bvh => {
                 let (ps, ft) = crate::commands::cli::mapping::bvh_persons(

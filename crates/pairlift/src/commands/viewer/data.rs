@@ -9,9 +9,7 @@ use pairlift_core::knowledge::KnowledgeBase;
 use pairlift_core::likelihood::{InteractionCoordinates, Likelihood};
 use pairlift_core::skeleton::NJ2;
 use pairlift_core::view::View;
-use pairlift_io::run::{
-    NPY_HEADER, RunMeta, Status, npy_rows, read_checkpoints, read_meta, read_run_json,
-};
+use pairlift_io::run::{NPY_HEADER, RunMeta, Status, read_checkpoints, read_meta, read_run_json};
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -99,7 +97,8 @@ impl Source {
         }
         let meta = read_meta(dir)?;
         let npy = dir.join("samples.npy");
-        let n = npy_rows(&npy)?;
+        // Committed rows only: the run may be writing its next block after them.
+        let n = pairlift_io::run::committed_rows(dir)?;
         let len = std::fs::metadata(&npy)
             .with_context(|| npy.display().to_string())?
             .len();
@@ -351,7 +350,7 @@ impl Sources {
         cache.clock += 1;
         let now = cache.clock;
         if let Some((s, used)) = cache.map.get_mut(&id) {
-            let rows = npy_rows(&dir.join("samples.npy")).ok();
+            let rows = pairlift_io::run::committed_rows(&dir).ok();
             let fresh = rows == Some(s.rows.len() as u64)
                 && (s.status() == "complete"
                     || read_meta(&dir).is_ok_and(|m| m.status == s.meta.status));
