@@ -340,10 +340,9 @@ pub fn publish(built: &Path, dest: &Path) -> Result<(), FileError> {
     Ok(())
 }
 
-/// Removes the store at `dest` without ever leaving part of it under that name (renamed
-/// aside, then deleted), and the temporaries of earlier processes beside it
-/// (`.NAME.tmp-*`, `.NAME.old-*`).
-pub fn remove(dest: &Path) -> Result<(), FileError> {
+/// Refuses `dest` where something that is not a Zarr store is there: [`remove`] leaves what is
+/// not pairlift's alone, and a writer checks this before it writes anything.
+pub fn check_removable(dest: &Path) -> Result<(), FileError> {
     if dest.exists() && !is_store(dest) {
         return Err(FileError::invalid(
             dest,
@@ -351,6 +350,14 @@ pub fn remove(dest: &Path) -> Result<(), FileError> {
              own run.zarr here with --zarr)",
         ));
     }
+    Ok(())
+}
+
+/// Removes the store at `dest` without ever leaving part of it under that name (renamed
+/// aside, then deleted), and the temporaries of earlier processes beside it
+/// (`.NAME.tmp-*`, `.NAME.old-*`).
+pub fn remove(dest: &Path) -> Result<(), FileError> {
+    check_removable(dest)?;
     if dest.exists() {
         let aside = aside_of(dest);
         std::fs::rename(dest, &aside).map_err(FileError::io(dest))?;

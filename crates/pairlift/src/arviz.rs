@@ -11,7 +11,6 @@
 //! it, so it never disagrees with samples.npy's committed rows.
 
 use anyhow::{Context, Result, bail};
-use glam::DVec3;
 use pairlift_core::align::d_c;
 use pairlift_core::posterior::Truncation;
 use pairlift_core::skeleton::{NAMES, NJ2, PosePair};
@@ -78,11 +77,6 @@ fn group_attrs(created_at: &str) -> serde_json::Map<String, Value> {
     m
 }
 
-/// The rows a run folder has committed (its commit; for earlier formats, samples.npy's count).
-fn committed_rows(dir: &Path) -> Result<u64> {
-    Ok(pairlift_io::run::committed_rows(dir)?)
-}
-
 /// One (chain, draw) variable being gathered a band of draws at a time.
 struct Scalar {
     path: String,
@@ -96,7 +90,7 @@ struct Scalar {
 pub fn write_store(dir: &Path, dest: &Path) -> Result<Export> {
     let meta = read_meta(dir)?;
     let k = meta.settings.chains;
-    let rows = committed_rows(dir)?;
+    let rows = pairlift_io::run::committed_rows(dir)?;
     if rows == 0 {
         bail!(
             "{}: the run has committed no samples yet, so there is nothing to export",
@@ -312,11 +306,7 @@ fn write_into(
                       seed: how far the chain has travelled"}),
         band: Vec::new(),
     });
-    let seeds: Vec<PosePair> = meta
-        .seed_pairs
-        .iter()
-        .map(|s| PosePair(std::array::from_fn(|k| DVec3::from_array(s[k]))))
-        .collect();
+    let seeds = meta.seeds();
     if seeds.is_empty() || meta.seed_pairs.iter().any(|s| s.len() != NJ2) {
         bail!(
             "{}: seed_pairs must hold {NJ2} joints a seed",

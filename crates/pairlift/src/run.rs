@@ -233,6 +233,20 @@ pub fn continuation(dir: &Path) -> Result<Start> {
     })
 }
 
+/// How a job begins, decided again under the folder's lock: a resume takes the commit there now.
+fn reread(dir: &Path, start: Start) -> Result<Start> {
+    Ok(match start {
+        Start::Resume(_) => match inspect(dir)? {
+            Found::Committed(c) => Start::Resume(c),
+            _ => bail!(
+                "{}: the run's commit (checkpoint/commit.json) went while this resume started",
+                dir.display()
+            ),
+        },
+        s => s,
+    })
+}
+
 /// A sampling run to start or continue, however it was asked for (CLI, demo).
 pub struct Job {
     /// The run folder.
@@ -599,30 +613,15 @@ fn run_loaded<D: Dissimilarity>(
             meta.inputs.annotations.display()
         );
     }
-    let lock = match lock {
-        Some(l) => l,
-        None => WriterLock::acquire(&dir)?,
+    // Where the job's maker decided how it begins without the lock, the commit is read again
+    // under it: another writer may have committed since (a new run's folder is checked again
+    // as it is created).
+    let (lock, start) = match (lock, start) {
+        (Some(l), s) => (l, s),
+        (None, s) => (WriterLock::acquire(&dir)?, reread(&dir, s)?),
     };
     let store = dir.join(crate::arviz::RUN_ZARR);
-    if store.exists() && !pairlift_io::zarr::is_store(&store) {
-        bail!(
-            "{}: is not a Zarr store; a run writes its own run.zarr in its folder (--zarr): \
-             move that file away first",
-            store.display()
-        );
-    }
-    // Under the lock, the commit is read again: another writer may have committed since the
-    // job was made (a new run's folder is checked again as it is created).
-    let start = match start {
-        Start::Resume(_) => match inspect(&dir)? {
-            Found::Committed(c) => Start::Resume(c),
-            _ => bail!(
-                "{}: the run's commit (checkpoint/commit.json) went while this resume started",
-                dir.display()
-            ),
-        },
-        s => s,
-    };
+    pairlift_io::zarr::check_removable(&store)?;
     let resume: Option<Vec<Checkpoint>> = match &start {
         Start::Resume(c) => {
             check_commit(&dir, c, &settings, &range)?;

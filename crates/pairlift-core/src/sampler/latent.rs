@@ -780,10 +780,10 @@ impl<M: LatentModel> Kernel<M> for AnnotationJump {
             v.phi + (to.view.phi - from.view.phi),
         );
         let e = model.evaluate_at(&theta, &[w], *a2);
-        let before = fk(&model.plain(&s.theta));
+        let from_theta = s.theta;
         let accepted = decide(model, s, (theta, Some(vec![w]), e), 0.0, u, &mut counts[0]);
         if accepted {
-            count_far(model, &before, s, &mut counts[0]);
+            count_far(model, &fk(&model.plain(&from_theta)), s, &mut counts[0]);
         }
         accepted
     }

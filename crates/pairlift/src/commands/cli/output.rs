@@ -196,14 +196,14 @@ pub fn check_dir(flag: &str, out: &Path, names: &[&str], force: bool) -> Result<
             out.display()
         );
     }
+    if let Some(run) = inside_run(&out.join("_")) {
+        bail!(
+            "{flag} {}: inside the run folder {}; choose a place outside it",
+            out.display(),
+            run.display()
+        );
+    }
     if out.is_dir() {
-        if let Some(run) = inside_run(&out.join("_")) {
-            bail!(
-                "{flag} {}: inside the run folder {}; choose a place outside it",
-                out.display(),
-                run.display()
-            );
-        }
         let there: Vec<&str> = names
             .iter()
             .copied()
@@ -226,13 +226,6 @@ pub fn check_dir(flag: &str, out: &Path, names: &[&str], force: bool) -> Result<
     let mut up = parent_of(out);
     while !up.exists() {
         up = parent_of(up);
-    }
-    if let Some(run) = inside_run(&out.join("_")) {
-        bail!(
-            "{flag} {}: inside the run folder {}; choose a place outside it",
-            out.display(),
-            run.display()
-        );
     }
     writable(flag, up)
 }
