@@ -154,7 +154,7 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         near: Option<&PairEval>,
     ) -> PairEval {
         if self.latent() {
-            return self.evaluate_latent(theta, views, near.map(PairEval::annotation));
+            return self.evaluate_latent_near(theta, views, near.map(PairEval::annotation), near);
         }
         let plain = self.chart.to_params(theta);
         let pair = fk(&plain);
@@ -260,7 +260,7 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         floor: f64,
     ) -> Option<PairEval> {
         if self.latent() {
-            return Some(self.latent_view(theta, e.pair, e.prior, v, e.annotation()));
+            return Some(self.latent_view(theta, e.pair, e.prior, v, e.annotation(), Some(e)));
         }
         let mut matches = e.matches.clone();
         let old = matches[i];
@@ -324,24 +324,37 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
     /// annotation `a` alone. With `a` `None` (a chain's start), a is the view's best annotation
     /// over the whole knowledge base (the one search of the run that reads every annotation).
     pub fn evaluate_latent(&self, theta: &Params, views: &[View], a: Option<usize>) -> PairEval {
+        self.evaluate_latent_near(theta, views, a, None)
+    }
+
+    /// [`PairPosterior::evaluate_latent`], reusing `near`'s view density where its view is v
+    /// (the same number: log p(v) reads every annotation's view, so most moves skip it).
+    pub fn evaluate_latent_near(
+        &self,
+        theta: &Params,
+        views: &[View],
+        a: Option<usize>,
+        near: Option<&PairEval>,
+    ) -> PairEval {
         assert_eq!(views.len(), 1, "the latent target has one view sample");
         let plain = self.chart.to_params(theta);
         let pair = fk(&plain);
         let prior = self.prior.evaluate(&pair, &plain);
         match a {
-            Some(a) => self.latent_view(theta, pair, prior, views[0], a),
+            Some(a) => self.latent_view(theta, pair, prior, views[0], a, near),
             None => {
                 let best = LocalFrame::of(&pair).ok().map(|frame| {
                     let q =
                         interaction::Query::new(Likelihood::<D>::project(&pair, &frame, views[0]));
                     self.likelihood.best_match_from(&q, views[0], None).best
                 });
-                self.latent_view(theta, pair, prior, views[0], best.unwrap_or(0))
+                self.latent_view(theta, pair, prior, views[0], best.unwrap_or(0), near)
             }
         }
     }
 
-    /// The latent target at (theta, [v], a) with theta's pair and prior already evaluated.
+    /// The latent target at (theta, [v], a) with theta's pair and prior already evaluated;
+    /// log p(v) is taken from `near` where that evaluation's view is v.
     pub fn latent_view(
         &self,
         theta: &Params,
@@ -349,6 +362,7 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
         prior: PriorEval,
         v: View,
         a: usize,
+        near: Option<&PairEval>,
     ) -> PairEval {
         let s2 = 2.0 * self.likelihood.sigma_l() * self.likelihood.sigma_l();
         let d = match LocalFrame::of(&pair) {
@@ -378,9 +392,24 @@ impl<L: JointLimits, D: Dissimilarity> PairPosterior<'_, L, D> {
             pair,
             prior,
             l,
-            vec![self.kde.log_density(v)],
+            vec![self.view_log_density_near(v, near)],
             vec![m],
         )
+    }
+
+    /// log p(v), the KDE's, or `near`'s where it was evaluated at this very view (one view).
+    fn view_log_density_near(&self, v: View, near: Option<&PairEval>) -> f64 {
+        match near {
+            Some(e)
+                if e.view_log_density.len() == 1
+                    && e.matches.len() == 1
+                    && e.matches[0].view.psi.to_bits() == v.psi.to_bits()
+                    && e.matches[0].view.phi.to_bits() == v.phi.to_bits() =>
+            {
+                e.view_log_density[0]
+            }
+            _ => self.kde.log_density(v),
+        }
     }
 
     fn finish(
@@ -566,6 +595,72 @@ pub const BEST_VIEW_TOLERANCE: f64 = 2e-4;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn latent_evaluation_lends_the_view_density_only_at_the_same_view() {
+        use crate::knowledge::{Frame, KnowledgeBase, Sequence};
+        use crate::prior::anatomical::Anatomical;
+        use crate::prior::capsules::{Capsules, SelfPairs};
+        use crate::skeleton::NJ;
+        use crate::view::{Camera, SIGMA_V};
+        use glam::DVec2;
+        let pair = crate::testutil::facing_pair();
+        let f = LocalFrame::of(&pair).unwrap();
+        let frames: Vec<Frame> = (0..12)
+            .map(|k| {
+                let cam = Camera::new(&f, View::new(-3.0 + 0.5 * k as f64, 1.3));
+                let px = |j: usize| {
+                    let p = cam.project(pair.0[j]);
+                    DVec2::new(640.0 + 300.0 * p.x, 700.0 - 300.0 * p.y)
+                };
+                Frame::new(
+                    k,
+                    [std::array::from_fn(px), std::array::from_fn(|j| px(NJ + j))],
+                )
+            })
+            .collect();
+        let kb = KnowledgeBase::new(&[Sequence {
+            name: "ring".into(),
+            frames,
+        }])
+        .unwrap();
+        let prior = PhysicalPrior::new(
+            Anatomical::built_in(),
+            Capsules::new(SelfPairs::OneBoneApart),
+        );
+        let lik = Likelihood::new(&kb, crate::likelihood::Candidates::Exact);
+        let kde = ViewKde::new(kb.views(), SIGMA_V).unwrap();
+        let theta = crate::pose::gauge_params(&pair);
+        let (chart, x) = Chart::start(&theta);
+        let post = PairPosterior {
+            prior: &prior,
+            likelihood: &lik,
+            kde: &kde,
+            use_likelihood: true,
+            truncation: None,
+            bones: None,
+            chart,
+            resolve: crate::likelihood::Resolve::Every,
+            target: Target::Latent,
+        };
+        let (v, w) = (View::new(0.4, 1.2), View::new(0.9, 1.0));
+        let near = post.evaluate_latent(&x, &[v], Some(3));
+        let mut y = x;
+        y.0[10] += 0.01;
+        for (view, a) in [(v, 3), (v, 5), (w, 3)] {
+            let lent = post.evaluate_latent_near(&y, &[view], Some(a), Some(&near));
+            let fresh = post.evaluate_latent(&y, &[view], Some(a));
+            assert_eq!(
+                lent.view_log_density[0].to_bits(),
+                fresh.view_log_density[0].to_bits()
+            );
+            assert_eq!(lent.log_target.to_bits(), fresh.log_target.to_bits());
+            assert_eq!(
+                lent.view_log_density[0].to_bits(),
+                kde.log_density(view).to_bits()
+            );
+        }
+    }
 
     #[test]
     fn truncation_clamps_and_cuts() {

@@ -798,6 +798,78 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
         self.view_match(view, best, [scored, scored, 0])
     }
 
+    /// The `k` annotations of least dissimilarity to projection `q` (ties by index), best
+    /// first, every annotation a candidate: the set scoring each in full gives
+    /// ([`Likelihood::top_annotations_brute_force`]), found with the search's exact pruning
+    /// (an annotation or a group is skipped only where provably above the k-th best so far).
+    pub fn top_annotations(&self, q: &interaction::Query, k: usize) -> Vec<(f64, usize)> {
+        let entries = self.kb.entries();
+        let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
+        if k == 0 {
+            return best;
+        }
+        let qa = self.dissim.prepare_query(q);
+        let mut masked = MaskedQueries::new(self.kb.masks().len(), 1);
+        let bound = |best: &Vec<(f64, usize)>| {
+            if best.len() < k {
+                f64::INFINITY
+            } else {
+                best[k - 1].0
+            }
+        };
+        let mut visit = |a: usize, best: &mut Vec<(f64, usize)>| {
+            let b = bound(best);
+            let d = match entries[a].mask {
+                Some(m) => self.masked_within(&mut masked, (a, m, 0), q, b),
+                None => self
+                    .dissim
+                    .dissimilarity_within(&entries[a], &self.prepared[a], q, &qa, b),
+            };
+            let Some(d) = d else { return };
+            let key = (d, a);
+            if best.len() < k || key < best[k - 1] {
+                let at = best.partition_point(|x| *x < key);
+                best.insert(at, key);
+                best.truncate(k);
+            }
+        };
+        match &self.groups {
+            None => (0..entries.len()).for_each(|a| visit(a, &mut best)),
+            Some(g) => {
+                let mut gm = MaskedQueries::new(self.kb.masks().len(), 1);
+                let lower: Vec<f64> = g
+                    .list
+                    .iter()
+                    .map(|grp| self.group_lower_of(grp, &mut gm, 0, q))
+                    .collect();
+                let mut order = Vec::new();
+                groups::visiting_order(&lower, &mut order);
+                for &gi in &order {
+                    if interaction::group_pruned(lower[gi as usize], bound(&best)) {
+                        break;
+                    }
+                    let grp = &g.list[gi as usize];
+                    (grp.start..grp.end).for_each(|a| visit(a, &mut best));
+                }
+            }
+        }
+        best
+    }
+
+    /// [`Likelihood::top_annotations`] by scoring every annotation in full: the reference.
+    pub fn top_annotations_brute_force(
+        &self,
+        q: &interaction::Query,
+        k: usize,
+    ) -> Vec<(f64, usize)> {
+        let mut all: Vec<(f64, usize)> = (0..self.kb.len())
+            .map(|a| (self.dissimilarity_to(a, q), a))
+            .collect();
+        all.sort_by(|x, y| x.partial_cmp(y).expect("finite dissimilarities"));
+        all.truncate(k);
+        all
+    }
+
     /// The dissimilarity of projection `q` to annotation `k` alone, scored in full (calibrated
     /// over the seen points where `k` has hidden joints): the term of eq. 7 that a view's best
     /// match minimises, so its l bounds that view's l from below.
@@ -1563,6 +1635,57 @@ mod tests {
             grouped > 0,
             "the masked groups' bounds set candidates aside"
         );
+    }
+
+    #[test]
+    fn top_annotations_equal_brute_force_with_ties_masks_and_the_index() {
+        // A ring of views, each frame twice (exact ties), with and without a hidden-joint
+        // pattern on half of them, with and without the index: the pruned top k is the
+        // brute-force top k, bit for bit, ties broken by index.
+        let pair = facing_pair();
+        let f = LocalFrame::of(&pair).unwrap();
+        for hidden in [false, true] {
+            let mut frames: Vec<Frame> = (0..60)
+                .map(|k| annotation_of(&pair, View::new(-3.0 + 0.1 * (k / 2) as f64, 1.3), k))
+                .collect();
+            if hidden {
+                for fr in frames.iter_mut().skip(30) {
+                    for (p, j) in [(0, 3), (1, 13)] {
+                        fr.seen[p][j] = false;
+                        fr.persons[p][j] = DVec2::splat(-7.0);
+                    }
+                }
+            }
+            let kb = KnowledgeBase::new(&[Sequence {
+                name: "doubled ring".into(),
+                frames,
+            }])
+            .unwrap();
+            for lik in [
+                Likelihood::new(&kb, Candidates::Exact).without_index(),
+                Likelihood::new(&kb, Candidates::Exact).with_index(0.3, 8),
+            ] {
+                for k in 0..9 {
+                    let v = View::new(-2.95 + 0.37 * k as f64, 1.2 + 0.05 * k as f64);
+                    let q = interaction::Query::new(Likelihood::<InteractionCoordinates>::project(
+                        &pair, &f, v,
+                    ));
+                    for n in [1, 2, 3, 8, 61, 100] {
+                        let fast = lik.top_annotations(&q, n);
+                        let brute = lik.top_annotations_brute_force(&q, n);
+                        let bits = |v: &[(f64, usize)]| -> Vec<(u64, usize)> {
+                            v.iter().map(|(d, a)| (d.to_bits(), *a)).collect()
+                        };
+                        assert_eq!(
+                            bits(&fast),
+                            bits(&brute),
+                            "hidden {hidden}, view {k}, k {n}"
+                        );
+                        assert_eq!(fast.len(), n.min(60));
+                    }
+                }
+            }
+        }
     }
 
     #[test]

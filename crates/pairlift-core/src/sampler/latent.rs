@@ -38,8 +38,15 @@ use std::sync::Arc;
 pub trait LatentModel: Model {
     /// The annotation the state evaluated as `e` explains.
     fn annotation(&self, e: &Self::Eval) -> usize;
-    /// The evaluation at (theta, views) explaining annotation `a`.
-    fn evaluate_at(&self, theta: &Params, views: &[View], a: usize) -> Self::Eval;
+    /// The evaluation at (theta, views) explaining annotation `a`; `near` (the current state's)
+    /// may lend what does not change, such as the view density where the view is the same.
+    fn evaluate_at(
+        &self,
+        theta: &Params,
+        views: &[View],
+        a: usize,
+        near: &Self::Eval,
+    ) -> Self::Eval;
     /// The state evaluated as `e` (at theta) with annotation `a` instead: only the annotation's
     /// term is new (theta's pose and prior are reused).
     fn with_annotation(&self, theta: &Params, e: &Self::Eval, a: usize) -> Self::Eval;
@@ -49,20 +56,27 @@ pub trait LatentModel: Model {
     /// Which joints of a person break their limits (the reflections' eligibility).
     fn invalid_joints(&self, person: &Person) -> [bool; NJ];
     /// The `k` annotations that explain the state's pose under its view best (least
-    /// dissimilarity, ties by index): a function of (theta, v) alone, never of a.
-    fn top_annotations(&self, theta: &Params, e: &Self::Eval, k: usize) -> Vec<usize>;
+    /// dissimilarity, ties by index): among every annotation, or among the `pool` nearest to
+    /// its projection by descriptor in `index`; a function of (theta, v) alone, never of a.
+    fn top_annotations(
+        &self,
+        theta: &Params,
+        e: &Self::Eval,
+        k: usize,
+        index: Option<(&DescriptorIndex, usize)>,
+    ) -> Vec<usize>;
 }
 
 impl<L: JointLimits, D: Dissimilarity> LatentModel for PairPosterior<'_, L, D> {
     fn annotation(&self, e: &PairEval) -> usize {
         e.annotation()
     }
-    fn evaluate_at(&self, theta: &Params, views: &[View], a: usize) -> PairEval {
-        self.evaluate_latent(theta, views, Some(a))
+    fn evaluate_at(&self, theta: &Params, views: &[View], a: usize, near: &PairEval) -> PairEval {
+        self.evaluate_latent_near(theta, views, Some(a), Some(near))
     }
     fn with_annotation(&self, theta: &Params, e: &PairEval, a: usize) -> PairEval {
         let v = e.matches.first().map_or(View::new(0.0, 1.5), |m| m.view);
-        self.latent_view(theta, e.pair, e.prior, v, a)
+        self.latent_view(theta, e.pair, e.prior, v, a, Some(e))
     }
     fn plain(&self, theta: &Params) -> Params {
         self.chart.to_params(theta)
@@ -70,7 +84,13 @@ impl<L: JointLimits, D: Dissimilarity> LatentModel for PairPosterior<'_, L, D> {
     fn invalid_joints(&self, person: &Person) -> [bool; NJ] {
         self.prior.limits.invalid_joints(person)
     }
-    fn top_annotations(&self, _theta: &Params, e: &PairEval, k: usize) -> Vec<usize> {
+    fn top_annotations(
+        &self,
+        _theta: &Params,
+        e: &PairEval,
+        k: usize,
+        index: Option<(&DescriptorIndex, usize)>,
+    ) -> Vec<usize> {
         let Some(v) = e.matches.first().map(|m| m.view) else {
             return Vec::new();
         };
@@ -80,16 +100,23 @@ impl<L: JointLimits, D: Dissimilarity> LatentModel for PairPosterior<'_, L, D> {
         let q = crate::interaction::Query::new(crate::likelihood::Likelihood::<D>::project(
             &e.pair, &frame, v,
         ));
-        let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
-        for a in 0..self.likelihood.knowledge().len() {
-            let d = self.likelihood.dissimilarity_to(a, &q);
-            if best.len() < k || d < best[best.len() - 1].0 {
-                let at = best.partition_point(|&(b, _)| b <= d);
-                best.insert(at, (d, a));
-                best.truncate(k);
+        let lik = &self.likelihood;
+        match index {
+            None => lik
+                .top_annotations(&q, k)
+                .into_iter()
+                .map(|(_, a)| a)
+                .collect(),
+            Some((index, pool)) => {
+                let mut scored: Vec<(f64, usize)> = index
+                    .nearest(&index.encode(&q.ic.pts), pool.max(k))
+                    .into_iter()
+                    .map(|a| (lik.dissimilarity_to(a, &q), a))
+                    .collect();
+                scored.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
+                scored.into_iter().take(k).map(|(_, a)| a).collect()
             }
         }
-        best.into_iter().map(|(_, a)| a).collect()
     }
 }
 
@@ -114,6 +141,10 @@ pub struct LatentSettings {
     /// How many best annotations a re-anchoring chooses among.
     #[serde(default = "default_reanchor_candidates")]
     pub reanchor_candidates: usize,
+    /// How many annotations nearest the state's projection by descriptor a re-anchoring scores
+    /// by d_I for its candidates (0: every annotation, as runs written before it did).
+    #[serde(default)]
+    pub reanchor_pool: usize,
     /// Steps between jumps to another annotation's lift (0: none).
     #[serde(default)]
     pub jump_every: u64,
@@ -143,6 +174,9 @@ impl Default for LatentSettings {
             slide_width: 0.05,
             reanchor_every: 20,
             reanchor_candidates: default_reanchor_candidates(),
+            // Scoring 64 of them keeps a re-anchoring's cost flat in the knowledge base's size
+            // (docs/sampler.md).
+            reanchor_pool: 64,
             // Off: on salsa no jump between lifts was accepted (docs/sampler.md, sampler v3),
             // and their lifts cost a minute of start-up at 1,500 annotations.
             jump_every: 0,
@@ -183,6 +217,11 @@ impl NeighbourGraph {
     /// for d_I); made symmetric, then its components linked in a chain so that it is connected.
     /// Deterministic: the same graph for the same knowledge base.
     pub fn build(kb: &KnowledgeBase, k: usize) -> NeighbourGraph {
+        Self::build_with(kb, k, &DescriptorIndex::build(kb))
+    }
+
+    /// [`NeighbourGraph::build`] with the knowledge base's descriptor index made already.
+    pub fn build_with(kb: &KnowledgeBase, k: usize, index: &DescriptorIndex) -> NeighbourGraph {
         let n = kb.len();
         let mut edges: Vec<(u32, u32)> = Vec::new();
         for (i, e) in kb.entries().iter().enumerate() {
@@ -191,7 +230,7 @@ impl NeighbourGraph {
             }
         }
         if k > 0 && n > 1 {
-            for (i, nb) in nearest_annotations(kb, k).into_iter().enumerate() {
+            for (i, nb) in index.neighbours(k).into_iter().enumerate() {
                 for j in nb {
                     edges.push((i as u32, j));
                 }
@@ -273,66 +312,116 @@ impl NeighbourGraph {
     }
 }
 
-/// Each annotation's `k` nearest others by descriptor: exact up to [`EXACT_NEIGHBOURS_UP_TO`]
-/// annotations, else among the members of the four k-means lists nearest to it.
-fn nearest_annotations(kb: &KnowledgeBase, k: usize) -> Vec<Vec<u32>> {
-    let pts: Vec<[DVec2; crate::skeleton::NJ2]> = kb.entries().iter().map(|e| e.ic.pts).collect();
-    let stride = pts.len().div_ceil(EXACT_NEIGHBOURS_UP_TO).max(1);
-    let train: Vec<[DVec2; crate::skeleton::NJ2]> = pts.iter().step_by(stride).copied().collect();
-    let Some(enc) = Encoder::fit(&train) else {
-        return vec![Vec::new(); pts.len()];
-    };
-    let desc: Vec<[f32; DIM]> = kb
-        .entries()
-        .par_iter()
-        .map(|e| enc.encode_seen(&e.ic.pts, &e.seen))
-        .collect();
-    let n = desc.len();
-    let top = |i: usize, cands: &mut dyn Iterator<Item = usize>| -> Vec<u32> {
-        let mut best: Vec<(f32, u32)> = Vec::with_capacity(k + 1);
-        for j in cands {
-            if j == i {
-                continue;
-            }
-            let d = kmeans::dist2(&desc[i], &desc[j]);
-            if best.len() < k || d < best[best.len() - 1].0 {
-                let at = best.partition_point(|&(b, bj)| (b, bj) < (d, j as u32));
-                best.insert(at, (d, j as u32));
-                best.truncate(k);
+/// The knowledge base's annotations by retrieval descriptor (the normalised points turned onto
+/// a reference and reduced to [`DIM`] principal axes: a cheap stand-in for d_I), for nearest
+/// searches: scanned whole up to [`EXACT_NEIGHBOURS_UP_TO`] annotations, else through k-means
+/// lists (the four nearest a query probed). Deterministic: built from the knowledge base alone.
+#[derive(Clone, Debug)]
+pub struct DescriptorIndex {
+    enc: Option<Encoder>,
+    desc: Vec<[f32; DIM]>,
+    centroids: Vec<[f32; DIM]>,
+    members: Vec<Vec<u32>>,
+}
+
+/// The k-means lists a query of a large [`DescriptorIndex`] probes.
+const PROBES: usize = 4;
+
+impl DescriptorIndex {
+    /// The index of a knowledge base.
+    pub fn build(kb: &KnowledgeBase) -> DescriptorIndex {
+        let pts: Vec<[DVec2; crate::skeleton::NJ2]> =
+            kb.entries().iter().map(|e| e.ic.pts).collect();
+        let stride = pts.len().div_ceil(EXACT_NEIGHBOURS_UP_TO).max(1);
+        let train: Vec<[DVec2; crate::skeleton::NJ2]> =
+            pts.iter().step_by(stride).copied().collect();
+        let enc = Encoder::fit(&train);
+        let desc: Vec<[f32; DIM]> = match &enc {
+            Some(enc) => kb
+                .entries()
+                .par_iter()
+                .map(|e| enc.encode_seen(&e.ic.pts, &e.seen))
+                .collect(),
+            None => Vec::new(),
+        };
+        let n = desc.len();
+        let (mut centroids, mut members) = (Vec::new(), Vec::new());
+        if n > EXACT_NEIGHBOURS_UP_TO {
+            let lists = ((n as f64).sqrt() as usize).max(1);
+            let train_desc: Vec<[f32; DIM]> = desc.iter().step_by(stride).copied().collect();
+            centroids = kmeans::kmeans(&train_desc, lists, 0x6e65_6967);
+            let assign: Vec<usize> = desc
+                .par_iter()
+                .map(|x| kmeans::nearest(&centroids, x))
+                .collect();
+            members = vec![Vec::new(); centroids.len()];
+            for (i, &c) in assign.iter().enumerate() {
+                members[c].push(i as u32);
             }
         }
-        best.into_iter().map(|(_, j)| j).collect()
-    };
-    if n <= EXACT_NEIGHBOURS_UP_TO {
-        return (0..n)
-            .into_par_iter()
-            .map(|i| top(i, &mut (0..n)))
-            .collect();
+        DescriptorIndex {
+            enc,
+            desc,
+            centroids,
+            members,
+        }
     }
-    let lists = ((n as f64).sqrt() as usize).max(1);
-    let train_desc: Vec<[f32; DIM]> = desc.iter().step_by(stride).copied().collect();
-    let cent = kmeans::kmeans(&train_desc, lists, 0x6e65_6967);
-    let assign: Vec<usize> = desc.par_iter().map(|x| kmeans::nearest(&cent, x)).collect();
-    let mut members: Vec<Vec<usize>> = vec![Vec::new(); cent.len()];
-    for (i, &c) in assign.iter().enumerate() {
-        members[c].push(i);
+
+    /// The descriptor of normalised points (all seen); zeros where the index has no encoder.
+    pub fn encode(&self, pts: &[DVec2; crate::skeleton::NJ2]) -> [f32; DIM] {
+        self.enc.as_ref().map_or([0.0; DIM], |e| e.encode(pts))
     }
-    (0..n)
-        .into_par_iter()
-        .map(|i| {
-            let mut by: Vec<(f32, usize)> = cent
+
+    /// The `k` annotations nearest descriptor `x` (ties by index), nearest first, `skip` left
+    /// out; among the members of the [`PROBES`] nearest lists where the index has lists.
+    pub fn nearest_except(&self, x: &[f32; DIM], k: usize, skip: Option<usize>) -> Vec<usize> {
+        let mut best: Vec<(f32, u32)> = Vec::with_capacity(k + 1);
+        let mut visit = |j: u32| {
+            if Some(j as usize) == skip || k == 0 {
+                return;
+            }
+            let key = (kmeans::dist2(x, &self.desc[j as usize]), j);
+            // Strictly nearer than the k-th to enter (the graph of runs before this index).
+            if best.len() < k || key.0 < best[best.len() - 1].0 {
+                let at = best.partition_point(|b| *b < key);
+                best.insert(at, key);
+                best.truncate(k);
+            }
+        };
+        if self.centroids.is_empty() {
+            (0..self.desc.len() as u32).for_each(&mut visit);
+        } else {
+            let mut by: Vec<(f32, usize)> = self
+                .centroids
                 .iter()
                 .enumerate()
-                .map(|(c, y)| (kmeans::dist2(&desc[i], y), c))
+                .map(|(c, y)| (kmeans::dist2(x, y), c))
                 .collect();
             by.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
-            let mut cands = by
-                .iter()
-                .take(4)
-                .flat_map(|&(_, c)| members[c].iter().copied());
-            top(i, &mut cands)
-        })
-        .collect()
+            for &(_, c) in by.iter().take(PROBES) {
+                self.members[c].iter().copied().for_each(&mut visit);
+            }
+        }
+        best.into_iter().map(|(_, j)| j as usize).collect()
+    }
+
+    /// [`DescriptorIndex::nearest_except`] leaving none out.
+    pub fn nearest(&self, x: &[f32; DIM], k: usize) -> Vec<usize> {
+        self.nearest_except(x, k, None)
+    }
+
+    /// Each annotation's `k` nearest others.
+    fn neighbours(&self, k: usize) -> Vec<Vec<u32>> {
+        (0..self.desc.len())
+            .into_par_iter()
+            .map(|i| {
+                self.nearest_except(&self.desc[i], k, Some(i))
+                    .into_iter()
+                    .map(|j| j as u32)
+                    .collect()
+            })
+            .collect()
+    }
 }
 
 /// The Metropolis-Hastings decision of a proposal evaluated as `e` at (`theta`, `views`) with
@@ -491,11 +580,30 @@ impl Reflections {
         plain: &Params,
         d: DVec3,
     ) -> Vec<(usize, [f64; NP], f64)> {
-        let masks: [[bool; NJ]; 2] =
-            std::array::from_fn(|p| model.invalid_joints(&fk_person(plain.person(p))));
+        self.eligible_of(model, plain, d, [true, true])
+    }
+
+    /// [`Reflections::eligible`] over the moves of the persons `which` marks only: a person's
+    /// eligible moves depend on its own parameters and d alone, so a reflection of one person
+    /// leaves the other's as they were.
+    fn eligible_of<M: LatentModel>(
+        &self,
+        model: &M,
+        plain: &Params,
+        d: DVec3,
+        which: [bool; 2],
+    ) -> Vec<(usize, [f64; NP], f64)> {
+        let masks: [[bool; NJ]; 2] = std::array::from_fn(|p| {
+            if which[p] {
+                model.invalid_joints(&fk_person(plain.person(p)))
+            } else {
+                [false; NJ]
+            }
+        });
         self.moves
             .iter()
             .enumerate()
+            .filter(|(_, r)| which[r.person])
             .filter_map(|(k, r)| {
                 let (q, lj) = reflection::reflect(plain.person(r.person), r.bone, r.chain, d)?;
                 let sub = reflection::subtree(r.bone);
@@ -571,21 +679,27 @@ impl<M: LatentModel> Kernel<M> for Reflections {
         let Some(y) = self.apply_one(model, s, k, &q, d) else {
             return false;
         };
-        let e = model.evaluate_at(&y.theta, &y.views, model.annotation(&s.eval));
+        let e = model.evaluate_at(&y.theta, &y.views, model.annotation(&s.eval), &s.eval);
         if model.log_target(&e) == f64::NEG_INFINITY {
             return false;
         }
         // The reverse move must be eligible there (it is, by the symmetric rule, up to rounding).
-        let there = self.eligible(model, &model.plain(&y.theta), d);
-        if !there.iter().any(|t| t.0 == k) {
+        // Only the reflected person's moves can have changed (d is the same by construction).
+        let p = self.moves[k].person;
+        let mut which = [false; 2];
+        which[p] = true;
+        let mine = self.eligible_of(model, &model.plain(&y.theta), d, which);
+        if !mine.iter().any(|t| t.0 == k) {
             return false;
         }
+        let others = here.iter().filter(|t| self.moves[t.0].person != p).count();
+        let there_len = others + mine.len();
         let mut log_h = 0.0;
         if self.jacobian {
             log_h += lj + y.log_jacobian;
         }
         if self.eligibility {
-            log_h += (here.len() as f64).ln() - (there.len() as f64).ln();
+            log_h += (here.len() as f64).ln() - (there_len as f64).ln();
         }
         let proposal = (y.theta, Some(y.views), e);
         let accepted = decide(model, s, proposal, log_h, u, &mut counts[kind]);
@@ -604,14 +718,27 @@ pub struct ReAnchor {
     /// |C|, the candidates' number.
     pub candidates: usize,
     require_member: bool,
+    /// Where C is sought: the descriptor index and how many of its nearest are scored (`None`:
+    /// every annotation).
+    index: Option<(Arc<DescriptorIndex>, usize)>,
 }
 
 impl ReAnchor {
-    /// Re-anchoring among the best `candidates` annotations.
+    /// Re-anchoring among the best `candidates` annotations of all.
     pub fn new(candidates: usize) -> Self {
         ReAnchor {
             candidates,
             require_member: true,
+            index: None,
+        }
+    }
+
+    /// Re-anchoring among the best `candidates` of the `pool` annotations nearest the state's
+    /// projection in `index` (still a function of (theta, v) alone).
+    pub fn among(candidates: usize, index: Arc<DescriptorIndex>, pool: usize) -> Self {
+        ReAnchor {
+            index: Some((index, pool)),
+            ..Self::new(candidates)
         }
     }
 }
@@ -631,7 +758,8 @@ impl<M: LatentModel> Kernel<M> for ReAnchor {
     ) -> bool {
         let u: f64 = rng.random();
         let a = model.annotation(&s.eval);
-        let cands = model.top_annotations(&s.theta, &s.eval, self.candidates);
+        let index = self.index.as_ref().map(|(i, p)| (&**i, *p));
+        let cands = model.top_annotations(&s.theta, &s.eval, self.candidates, index);
         if cands.is_empty() || (self.require_member && !cands.contains(&a)) {
             return false;
         }
@@ -779,7 +907,7 @@ impl<M: LatentModel> Kernel<M> for AnnotationJump {
             wrap(v.psi + (to.view.psi - from.view.psi)),
             v.phi + (to.view.phi - from.view.phi),
         );
-        let e = model.evaluate_at(&theta, &[w], *a2);
+        let e = model.evaluate_at(&theta, &[w], *a2, &s.eval);
         let from_theta = s.theta;
         let accepted = decide(model, s, (theta, Some(vec![w]), e), 0.0, u, &mut counts[0]);
         if accepted {
@@ -847,7 +975,7 @@ impl<M: LatentModel> Kernel<M> for DepthSlide {
         };
         let mut views = s.views.clone();
         views[0] = w;
-        let e = model.evaluate_at(&theta, &views, model.annotation(&s.eval));
+        let e = model.evaluate_at(&theta, &views, model.annotation(&s.eval), &s.eval);
         let log_h = if self.hastings { lj } else { 0.0 };
         decide(model, s, (theta, Some(views), e), log_h, u, &mut counts[0])
     }

@@ -9,8 +9,8 @@ use super::jump::{
 };
 use super::kernel::{Cycle, DiagonalMove, MoveCount, State, ViewMoves};
 use super::latent::{
-    AnnotationJump, AnnotationWalk, DepthSlide, GraphStats, LatentSettings, Lifts, NeighbourGraph,
-    ReAnchor, Reflections,
+    AnnotationJump, AnnotationWalk, DepthSlide, DescriptorIndex, GraphStats, LatentSettings, Lifts,
+    NeighbourGraph, ReAnchor, Reflections,
 };
 use super::pair::{Checkpoint, Record, Walker, chain_rng};
 use super::velocity::{VelocityBiased, VelocitySettings};
@@ -222,6 +222,18 @@ impl Default for SampleSettings {
     }
 }
 
+impl SampleSettings {
+    /// The settings `pairlift sample` runs with when given no flags: sampler v3 (the latent
+    /// target of SPEC 6b, its one view and its moves), otherwise [`SampleSettings::default`].
+    pub fn latent_target() -> Self {
+        SampleSettings {
+            views: 1,
+            target: Target::Latent,
+            ..SampleSettings::default()
+        }
+    }
+}
+
 /// What a run reports after each block.
 #[derive(Clone, Debug)]
 pub struct Progress {
@@ -372,13 +384,13 @@ fn seed_density_why(e: &PairEval) -> String {
 pub fn kernel_for<'k, 'a, L: JointLimits, D: Dissimilarity>(
     settings: &SampleSettings,
     pool: Vec<PoolEntry>,
-    latent: Option<(Arc<NeighbourGraph>, Arc<Lifts>)>,
+    latent: Option<(Arc<NeighbourGraph>, Arc<DescriptorIndex>, Arc<Lifts>)>,
 ) -> Cycle<'k, PairPosterior<'a, L, D>>
 where
     'a: 'k,
 {
-    if let Some((graph, lifts)) = latent {
-        return latent_kernel(settings, graph, lifts);
+    if let Some((graph, index, lifts)) = latent {
+        return latent_kernel(settings, graph, index, lifts);
     }
     let free = free_mask(settings.bone_tolerance.is_some());
     let cycle = match (settings.proposal, settings.prior_only) {
@@ -412,12 +424,13 @@ where
 
 /// Sampler v3's kernel on the latent target (SPEC 6b): the theta move every step (its D* the
 /// state's annotation), the view moves on the one view, then the annotation walk over `graph`,
-/// the re-anchoring, the jumps between `lifts`, the depth reflections and the depth slide, each
-/// every so many steps as [`SampleSettings::latent`] says (0: never). The clip and jump moves
-/// of the max target are not part of it.
+/// the re-anchoring (its candidates sought in `index`), the jumps between `lifts`, the depth
+/// reflections and the depth slide, each every so many steps as the settings' `latent` field
+/// says (0: never). The clip and jump moves of the max target are not part of it.
 pub fn latent_kernel<'k, 'a, L: JointLimits, D: Dissimilarity>(
     settings: &SampleSettings,
     graph: Arc<NeighbourGraph>,
+    index: Arc<DescriptorIndex>,
     lifts: Arc<Lifts>,
 ) -> Cycle<'k, PairPosterior<'a, L, D>>
 where
@@ -444,7 +457,10 @@ where
             every(l.annotation_every),
         )
         .with(
-            ReAnchor::new(l.reanchor_candidates),
+            match l.reanchor_pool {
+                0 => ReAnchor::new(l.reanchor_candidates),
+                pool => ReAnchor::among(l.reanchor_candidates, index, pool),
+            },
             every(l.reanchor_every),
         )
         .with(
@@ -625,10 +641,10 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
     }
     // The latent target's annotation graph, once for every chain.
     let graph = latent.then(|| {
-        Arc::new(NeighbourGraph::build(
-            likelihood.knowledge(),
-            settings.latent.neighbours,
-        ))
+        let index = DescriptorIndex::build(likelihood.knowledge());
+        let graph =
+            NeighbourGraph::build_with(likelihood.knowledge(), settings.latent.neighbours, &index);
+        (Arc::new(graph), Arc::new(index))
     });
     // One kernel a seed (the jump pool is the seed's: its skeleton, chart and window).
     let mut pool_sizes = vec![0; seeds.len()];
@@ -685,7 +701,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
                         .chain(lifts.entries().iter().map(|e| Some(e.0)))
                         .collect();
                 }
-                (g.clone(), Arc::new(lifts))
+                (g.0.clone(), g.1.clone(), Arc::new(lifts))
             });
             kernel_for::<L, D>(settings, pool, latent)
         })
@@ -883,7 +899,7 @@ pub fn run_chains<L: JointLimits, D: Dissimilarity>(
             seed_index: seed_of(c.walker.index),
             moves: c.walker.counts.clone(),
             jump_pool: pool_sizes[c.seed_index],
-            annotation_graph: graph.as_ref().map(|g| g.stats()),
+            annotation_graph: graph.as_ref().map(|g| g.0.stats()),
         })
         .collect())
 }

@@ -15,10 +15,10 @@ use super::kernel::Widths as ProposalWidths;
 use crate::frame::LocalFrame;
 use crate::interaction;
 use crate::likelihood::Dissimilarity;
-use crate::pose::{NP2, Params, fk};
+use crate::pose::{NP, NP2, Params, fk, fk_person};
 use crate::posterior::{PairEval, PairPosterior};
 use crate::prior::JointLimits;
-use crate::skeleton::{NJ2, PosePair};
+use crate::skeleton::{NJ, NJ2, Person, PosePair};
 use crate::view::{Camera, View};
 use glam::DVec2;
 use nalgebra::{DMatrix, DVector};
@@ -98,10 +98,12 @@ fn project(pair: &PosePair, view: View) -> Option<[DVec2; NJ2]> {
 }
 
 /// FK of the pair at `theta` (chain coordinates) and of each one-parameter perturbation of
-/// a free parameter (`None` for fixed ones): what [`lift_motion`] differentiates.
+/// a free parameter (`None` for fixed ones): what [`lift_motion`] differentiates. A parameter
+/// moves one person only (the chart touches B's root alone), so each perturbation keeps the
+/// person it moves: the other's joints are the base's, bit for bit as a whole pair's FK.
 pub struct Perturbed {
     base: PosePair,
-    perturbed: Vec<Option<PosePair>>,
+    perturbed: Vec<Option<Person>>,
 }
 
 impl Perturbed {
@@ -112,7 +114,7 @@ impl Perturbed {
                 free[k].then(|| {
                     let mut t = *theta;
                     t.0[k] += H;
-                    fk(&chart.to_params(&t))
+                    fk_person(chart.to_params(&t).person(k / NP))
                 })
             })
             .collect();
@@ -120,6 +122,14 @@ impl Perturbed {
             base: fk(&chart.to_params(theta)),
             perturbed,
         }
+    }
+
+    /// The pair of perturbation `k` (of a free parameter).
+    fn pair(&self, k: usize, moved: &Person) -> PosePair {
+        let mut p = self.base;
+        let o = (k / NP) * NJ;
+        p.0[o..o + NJ].copy_from_slice(moved);
+        p
     }
 }
 
@@ -159,7 +169,7 @@ pub fn lift_motion(
     let mut j = DMatrix::<f64>::zeros(2 * NJ2, NP2);
     for (k, p) in at.perturbed.iter().enumerate() {
         let Some(p) = p else { continue };
-        let qk = project(p, view)?;
+        let qk = project(&at.pair(k, p), view)?;
         // A hidden joint's row stays zero: its motion is not asked for.
         for r in (0..NJ2).filter(|&r| e.seen[r]) {
             j[(2 * r, k)] = (qk[r].x - q[r].x) / H;

@@ -498,16 +498,7 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     }
     // Bulk ESS of the run's four summaries (the diagnostics of `sample`), over the whole run's
     // wall time, start-up and warm-up included.
-    let mut series = vec![vec![Vec::new(); 2]; crate::run::SUMMARY_NAMES.len()];
-    for rec in &lazy_sink.records {
-        for (sr, v) in series.iter_mut().zip(crate::run::summaries(&rec.joints)) {
-            sr[rec.chain].push(v);
-        }
-    }
-    let ess_per_s: Vec<f64> = series
-        .iter()
-        .map(|s| pairlift_core::sampler::diagnostics::bulk_ess(s) / lazy_s)
-        .collect();
+    let ess_per_s = ess_per_s(&lazy_sink.records, lazy_s);
     r["decisions"] = json!({
         "identical_records": full.map(|_| lazy_sink.records.len()),
         "draws_per_chain": draws, "warmup": warmup, "elapsed_s": lazy_s,
@@ -517,11 +508,74 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
         "view_proposals": view_proposed, "view_proposals_settled_by_bound": view_settled,
         "views_bounded_per_state": bounded_vel,
     });
+    r["latent"] = latent_run(&density, &seed, draws, warmup)?;
     r["checked_against_brute_force"] = json!(checked + 1);
     r["step_s"] = json!({"velocity": step_vel, "gaussian": step_gau});
     r["acceptance"] = json!({"velocity": acc_vel, "gaussian": acc_gau});
     r["runs"] = json!(runs);
     Ok(r)
+}
+
+/// `pairlift sample`'s default cycle (sampler v3: the latent target and its moves), 2 chains
+/// on the bench's threads: draws/s over the whole run and while sampling, and the bulk ESS/s
+/// of the four summaries.
+fn latent_run(
+    density: &Density<'_, Anatomical, InteractionCoordinates>,
+    seed: &Params,
+    draws: u64,
+    warmup: u64,
+) -> Result<Value> {
+    let s = SampleSettings {
+        chains: 2,
+        steps: draws,
+        warmup,
+        block: (draws / 10).max(1),
+        ..SampleSettings::latent_target()
+    };
+    let mut sink = Timed::default();
+    let t0 = Instant::now();
+    run_once(density, seed, &s, &mut sink)?;
+    let el = t0.elapsed().as_secs_f64();
+    let ess_per_s = ess_per_s(&sink.kept.records, el);
+    Ok(json!({
+        "draws_per_chain": draws, "warmup": warmup, "elapsed_s": el,
+        "draws_per_s": (2 * draws) as f64 / el,
+        "sampling_draws_per_s": sink.sampling_rate(), "ess_per_s": ess_per_s,
+    }))
+}
+
+/// The bulk ESS a second of wall time `el` of the four summaries of `sample`, over the
+/// records of a 2-chain run.
+fn ess_per_s(records: &[pairlift_core::sampler::pair::Record], el: f64) -> Vec<f64> {
+    let mut series = vec![vec![Vec::new(); 2]; crate::run::SUMMARY_NAMES.len()];
+    for rec in records {
+        for (sr, v) in series.iter_mut().zip(crate::run::summaries(&rec.joints)) {
+            sr[rec.chain].push(v);
+        }
+    }
+    series
+        .iter()
+        .map(|s| pairlift_core::sampler::diagnostics::bulk_ess(s) / el)
+        .collect()
+}
+
+/// The lowest and highest finite figure of a list, as "lo-hi".
+fn range_of(v: &Value) -> String {
+    let xs: Vec<f64> = v
+        .as_array()
+        .map(|v| v.iter().filter_map(Value::as_f64).collect())
+        .unwrap_or_default();
+    let (lo, hi) = xs
+        .iter()
+        .filter(|x| x.is_finite())
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
+            (l.min(x), h.max(x))
+        });
+    if lo <= hi {
+        format!("{lo:.3}-{hi:.3}")
+    } else {
+        "n/a (too few draws)".to_string()
+    }
 }
 
 fn us(x: &Value) -> String {
@@ -576,21 +630,7 @@ fn print_table(r: &Value) {
     );
     let d = &r["decisions"];
     let f = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
-    let ess: Vec<f64> = d["ess_per_s"]
-        .as_array()
-        .map(|v| v.iter().map(f).collect())
-        .unwrap_or_default();
-    let (lo, hi) = ess
-        .iter()
-        .filter(|x| x.is_finite())
-        .fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), &x| {
-            (l.min(x), h.max(x))
-        });
-    let ess = if lo <= hi {
-        format!("{lo:.3}-{hi:.3}")
-    } else {
-        "n/a (too few draws)".to_string()
-    };
+    let ess = range_of(&d["ess_per_s"]);
     println!(
         "  default run, 2 chains x {} draws after {} warm-up: {:.1} draws/s ({:.1} s, start-up and warm-up included; {:.1} draws/s while sampling), bulk ESS/s {ess}",
         d["draws_per_chain"],
@@ -598,6 +638,16 @@ fn print_table(r: &Value) {
         f(&d["draws_per_s"]),
         f(&d["elapsed_s"]),
         f(&d["sampling_draws_per_s"])
+    );
+    let l = &r["latent"];
+    println!(
+        "  sampler v3 (sample's default), 2 chains x {} draws after {} warm-up: {:.1} draws/s ({:.1} s, start-up and warm-up included; {:.1} draws/s while sampling), bulk ESS/s {}",
+        l["draws_per_chain"],
+        l["warmup"],
+        f(&l["draws_per_s"]),
+        f(&l["elapsed_s"]),
+        f(&l["sampling_draws_per_s"]),
+        range_of(&l["ess_per_s"])
     );
     match d["identical_records"].as_u64() {
         Some(n) => println!(

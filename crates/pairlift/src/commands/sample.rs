@@ -140,12 +140,16 @@ pub struct Args {
     #[arg(long, default_value_t = DEFAULTS.latent.slide_every)]
     slide_every: u64,
     /// Latent target: re-anchor the annotation every N steps among the --reanchor-candidates
-    /// that explain the state best (0: none; each reads every annotation).
+    /// that explain the state best (0: none).
     #[arg(long, default_value_t = DEFAULTS.latent.reanchor_every)]
     reanchor_every: u64,
     /// Latent target: how many best annotations a re-anchoring chooses among.
     #[arg(long, default_value_t = DEFAULTS.latent.reanchor_candidates, value_parser = crate::commands::cli::args::count::<usize>)]
     reanchor_candidates: usize,
+    /// Latent target: a re-anchoring scores by d_I the N annotations nearest the state's
+    /// projection by descriptor (0: every annotation, a cost that grows with the knowledge base).
+    #[arg(long, default_value_t = DEFAULTS.latent.reanchor_pool)]
+    reanchor_pool: usize,
     /// Latent target: a jump to another annotation's lift every N steps (0: none).
     #[arg(long, default_value_t = DEFAULTS.latent.jump_every)]
     annotation_jump_every: u64,
@@ -611,6 +615,7 @@ pub fn job_of(a: &Args) -> Result<Job> {
                 slide_width: a.slide_width,
                 reanchor_every: a.reanchor_every,
                 reanchor_candidates: a.reanchor_candidates,
+                reanchor_pool: a.reanchor_pool,
                 jump_every: a.annotation_jump_every,
                 jump_lifts: a.jump_lifts,
             };
@@ -619,6 +624,21 @@ pub fn job_of(a: &Args) -> Result<Job> {
                     "--reanchor-candidates {} is more than the 256 a re-anchoring weighs (8 by \
                      default)",
                     a.reanchor_candidates
+                );
+            }
+            if a.reanchor_pool > 0 && a.reanchor_pool < a.reanchor_candidates {
+                bail!(
+                    "--reanchor-pool {} is below --reanchor-candidates {}: the pool is what the \
+                     candidates are chosen from (0 for every annotation)",
+                    a.reanchor_pool,
+                    a.reanchor_candidates
+                );
+            }
+            if a.reanchor_pool > 100_000 {
+                bail!(
+                    "--reanchor-pool {} is more than 100000 (64 by default; 0 scores every \
+                     annotation)",
+                    a.reanchor_pool
                 );
             }
             if a.neighbours > 256 {

@@ -52,7 +52,7 @@ impl LatentModel for ToyAnno {
     fn annotation(&self, e: &AnnoEval) -> usize {
         e.a
     }
-    fn evaluate_at(&self, theta: &Params, _: &[View], a: usize) -> AnnoEval {
+    fn evaluate_at(&self, theta: &Params, _: &[View], a: usize, _: &AnnoEval) -> AnnoEval {
         AnnoEval { x: theta.0[6], a }
     }
     fn with_annotation(&self, _: &Params, e: &AnnoEval, a: usize) -> AnnoEval {
@@ -64,7 +64,13 @@ impl LatentModel for ToyAnno {
     fn invalid_joints(&self, _: &Person) -> [bool; NJ] {
         [false; NJ]
     }
-    fn top_annotations(&self, _: &Params, e: &AnnoEval, k: usize) -> Vec<usize> {
+    fn top_annotations(
+        &self,
+        _: &Params,
+        e: &AnnoEval,
+        k: usize,
+        _: Option<(&DescriptorIndex, usize)>,
+    ) -> Vec<usize> {
         let mut by: Vec<(f64, usize)> = self
             .c
             .iter()
@@ -326,7 +332,7 @@ impl LatentModel for ToyPose {
     fn annotation(&self, _: &PoseEval) -> usize {
         0
     }
-    fn evaluate_at(&self, theta: &Params, views: &[View], _: usize) -> PoseEval {
+    fn evaluate_at(&self, theta: &Params, views: &[View], _: usize, _: &PoseEval) -> PoseEval {
         self.evaluate(theta, views, None)
     }
     fn with_annotation(&self, _: &Params, e: &PoseEval, _: usize) -> PoseEval {
@@ -335,7 +341,13 @@ impl LatentModel for ToyPose {
     fn plain(&self, theta: &Params) -> Params {
         *theta
     }
-    fn top_annotations(&self, _: &Params, _: &PoseEval, _: usize) -> Vec<usize> {
+    fn top_annotations(
+        &self,
+        _: &Params,
+        _: &PoseEval,
+        _: usize,
+        _: Option<(&DescriptorIndex, usize)>,
+    ) -> Vec<usize> {
         vec![0]
     }
     fn invalid_joints(&self, person: &Person) -> [bool; NJ] {
@@ -715,4 +727,57 @@ fn re_expressing_in_the_same_frame_is_the_identity_on_every_branch() {
         );
         assert!(lj.abs() < 1e-12);
     }
+}
+
+#[test]
+fn descriptor_index_finds_the_nearest_and_the_graph_is_symmetric_and_connected() {
+    use crate::knowledge::{Frame, Sequence};
+    use crate::view::Camera;
+    let pair = facing_pair();
+    let f = LocalFrame::of(&pair).unwrap();
+    let clip = |name: &str, phi: f64| Sequence {
+        name: name.into(),
+        frames: (0..20)
+            .map(|k| {
+                let cam = Camera::new(&f, View::new(-3.0 + 0.3 * k as f64, phi));
+                let px = |j: usize| {
+                    let p = cam.project(pair.0[j]);
+                    DVec2::new(640.0 + 300.0 * p.x, 700.0 - 300.0 * p.y)
+                };
+                Frame::new(
+                    k,
+                    [std::array::from_fn(px), std::array::from_fn(|j| px(NJ + j))],
+                )
+            })
+            .collect(),
+    };
+    let kb = KnowledgeBase::new(&[clip("a", 1.3), clip("b", 1.0)]).unwrap();
+    let index = DescriptorIndex::build(&kb);
+    for (i, e) in kb.entries().iter().enumerate().step_by(7) {
+        let x = index.encode(&e.ic.pts);
+        let mut brute: Vec<(f32, usize)> = (0..kb.len())
+            .map(|j| (kmeans::dist2(&x, &index.desc[j]), j))
+            .collect();
+        brute.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        let want: Vec<usize> = brute.iter().map(|b| b.1).take(5).collect();
+        assert_eq!(index.nearest(&x, 5), want, "annotation {i}");
+        assert_eq!(want[0], i, "an annotation is nearest itself");
+        let without: Vec<usize> = want.iter().copied().filter(|&j| j != i).take(4).collect();
+        assert_eq!(index.nearest_except(&x, 4, Some(i)), without);
+    }
+    let g = NeighbourGraph::build_with(&kb, 3, &index);
+    assert_eq!(g, NeighbourGraph::build(&kb, 3), "deterministic");
+    for a in 0..g.len() {
+        for &b in g.neighbours(a) {
+            assert!(g.neighbours(b as usize).contains(&(a as u32)), "symmetric");
+        }
+    }
+    let mut seen = vec![false; g.len()];
+    let mut todo = vec![0usize];
+    while let Some(a) = todo.pop() {
+        if !std::mem::replace(&mut seen[a], true) {
+            todo.extend(g.neighbours(a).iter().map(|&b| b as usize));
+        }
+    }
+    assert!(seen.iter().all(|s| *s), "connected");
 }
