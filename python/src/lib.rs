@@ -477,7 +477,7 @@ fn demo_data<'py>(py: Python<'py>, path: PathBuf, seed: u64) -> PyResult<Bound<'
         )
     })
     .map_err(|e| err(e.into()))?;
-    Ok(pairs_bytes(py, &[pairlift_core::demo::couple(4.0)]))
+    Ok(pairs_bytes(py, &[pairlift_core::demo::seed()]))
 }
 
 /// Writes RUN/run.zarr, the run's committed samples as a Zarr store for ArviZ (what `pairlift

@@ -24,10 +24,12 @@ DATA = Path(os.environ.get("PAIRLIFT_DATA", Path(__file__).resolve().parents[2] 
 def test_annotations_read_as_numpy(demo):
     ann, seed = demo
     a = pairlift.load_annotations(ann)
-    assert len(a) == 240 and len(a.sequences) == 8
+    assert len(a) == 300 and len(a.sequences) == 10
     s = a.sequences[0]
     assert s.points.shape == (30, 2, 17, 2) and s.points.dtype == np.float64
-    assert s.seen.shape == (30, 2, 17) and s.seen.all()
+    # The demo's detector misses an extremity for 3 to 8 frames a clip: NaN where hidden.
+    assert s.seen.shape == (30, 2, 17) and 3 <= (~s.seen).sum() <= 8
+    assert np.isnan(s.points[~s.seen]).all() and np.isfinite(s.points[s.seen]).all()
     assert seed.shape == (34, 3)
 
 
@@ -231,7 +233,7 @@ def test_lift_by_retrieval_equals_the_cli(demo, tmp_path):
     ann, seed = demo
     run = pairlift.sample(ann, out=tmp_path / "run", seeds=seed, chains=2, steps=200, views=2, warmup=0)
     got = pairlift.lift(run.path, ann, tmp_path / "py.json", views=16)
-    assert got.shape == (240, 34, 3)
+    assert got.shape == (300, 34, 3)
     r = subprocess.run([cli_binary(), "lift", "--run", str(run.path), "--annotations", str(ann),
                         "--out", str(tmp_path / "cli.json"), "--views", "16"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr

@@ -22,7 +22,7 @@ cleanup() {
 }
 trap cleanup EXIT
 
-"$BIN" demo --out "$TMP/demo" --steps 1000
+"$BIN" demo --out "$TMP/demo" --steps 1000 --chains 2
 "$BIN" view "$TMP/demo/run" --port 0 >"$TMP/view.log" 2>&1 &
 server=$!
 URL=""

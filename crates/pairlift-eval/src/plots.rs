@@ -98,7 +98,7 @@ fn tick_label(v: f64) -> String {
     let v = if v.abs() < 1e-9 { 0.0 } else { v };
     if v >= 1000.0 && (v / 1000.0).fract() == 0.0 {
         format!("{}k", v / 1000.0)
-    } else if v.abs() >= 100.0 {
+    } else if v.abs() >= 100.0 || (v.abs() >= 1.0 && v.fract().abs() < 1e-9) {
         format!("{v:.0}")
     } else if v.abs() >= 1.0 {
         format!("{v:.2}")
@@ -107,11 +107,11 @@ fn tick_label(v: f64) -> String {
     }
 }
 
-/// The label of a tick on a log axis: decades only (100, 1k, 10k), the ticks between unlabelled.
-fn decade_label(v: f64) -> String {
-    let e = v.log10();
+/// The label of a tick at log10 value `e` of a log axis: decades only (100, 1k, 10k), the ticks
+/// between unlabelled.
+fn decade_label(e: f64) -> String {
     if (e - e.round()).abs() < 1e-9 {
-        tick_label(v)
+        tick_label(10f64.powf(e.round()))
     } else {
         String::new()
     }
@@ -156,33 +156,61 @@ fn save(
 /// Coverage against the number of samples (log axis), one panel a metric, each with its y
 /// axis's label and unit and a legend. Lower is better coverage.
 pub fn write_coverage(path: &Path, panels: &[Panel], x_label: &str) -> Result<(), PlotError> {
+    write_lines(path, panels, x_label, true)
+}
+
+/// Line charts side by side, one a panel, each with its y axis's label and a legend; x on a
+/// log axis (decades labelled) where `log_x`, else linear. Points are marked where a line has
+/// few of them (50 or fewer).
+pub fn write_lines(
+    path: &Path,
+    panels: &[Panel],
+    x_label: &str,
+    log_x: bool,
+) -> Result<(), PlotError> {
+    // A log axis is drawn as a linear one over log10 x, its ticks labelled at the decades.
+    let tx = |x: f64| if log_x { x.log10() } else { x };
     save(path, panels.len().max(1), |areas| {
         let e = |e: DrawingAreaErrorKind<_>| e.to_string();
         for (area, p) in areas.iter().zip(panels) {
             let pts = p.series.iter().flat_map(|s| s.points.iter());
             let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
-            for (x, y) in pts.filter(|(x, y)| x.is_finite() && *x > 0.0 && y.is_finite()) {
-                (x0, x1, y0, y1) = (x0.min(*x), x1.max(*x), y0.min(*y), y1.max(*y));
+            for (x, y) in
+                pts.filter(|(x, y)| x.is_finite() && (!log_x || *x > 0.0) && y.is_finite())
+            {
+                let x = tx(*x);
+                (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(*y), y1.max(*y));
             }
             if x0 > x1 {
-                (x0, x1, y0, y1) = (1.0, 10.0, 0.0, 1.0);
+                (x0, x1, y0, y1) = (0.0, 1.0, 0.0, 1.0);
             }
             if x1 <= x0 {
-                x1 = x0 * 10.0;
+                x1 = x0 + 1.0;
             }
             let pad = ((y1 - y0) * 0.08).max(1e-6);
             let mut chart = chart_builder(area, &p.title)
-                .build_cartesian_2d((x0..x1).log_scale(), (y0 - pad)..(y1 + pad))
+                .build_cartesian_2d(x0..x1, (y0 - pad)..(y1 + pad))
                 .map_err(e)?;
+            let x_fmt = |v: &f64| {
+                if log_x {
+                    decade_label(*v)
+                } else {
+                    tick_label(*v)
+                }
+            };
             chart
                 .configure_mesh()
                 .disable_mesh()
                 .axis_style(INK)
                 .label_style(font(13, INK))
                 .axis_desc_style(font(13, INK))
-                .x_labels(10)
+                .x_labels(if log_x {
+                    2 * (x1 - x0).ceil() as usize + 1
+                } else {
+                    8
+                })
                 .y_labels(6)
-                .x_label_formatter(&|v| decade_label(*v))
+                .x_label_formatter(&x_fmt)
                 .y_label_formatter(&|v| tick_label(*v))
                 .x_desc(x_label)
                 .y_desc(&p.y_label)
@@ -191,27 +219,36 @@ pub fn write_coverage(path: &Path, panels: &[Panel], x_label: &str) -> Result<()
             for s in &p.series {
                 let c = rgb(s.colour);
                 let style = c.stroke_width(2);
-                let line = s.points.iter().copied();
+                let line: Vec<(f64, f64)> = s
+                    .points
+                    .iter()
+                    .filter(|(x, _)| !log_x || *x > 0.0)
+                    .map(|(x, y)| (tx(*x), *y))
+                    .collect();
                 let drawn = if s.dashed {
                     chart
-                        .draw_series(std::iter::once(DashedPathElement::new(line, 6, 4, style)))
+                        .draw_series(std::iter::once(DashedPathElement::new(
+                            line.clone(),
+                            6,
+                            4,
+                            style,
+                        )))
                         .map_err(e)?
                         .legend(move |(x, y)| {
                             DashedPathElement::new([(x, y), (x + 20, y)], 6, 4, style)
                         })
                 } else {
                     chart
-                        .draw_series(std::iter::once(PathElement::new(
-                            line.collect::<Vec<_>>(),
-                            style,
-                        )))
+                        .draw_series(std::iter::once(PathElement::new(line.clone(), style)))
                         .map_err(e)?
                         .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], style))
                 };
                 drawn.label(&s.label);
-                chart
-                    .draw_series(s.points.iter().map(|p| Circle::new(*p, 3, c.filled())))
-                    .map_err(e)?;
+                if line.len() <= 50 {
+                    chart
+                        .draw_series(line.iter().map(|p| Circle::new(*p, 3, c.filled())))
+                        .map_err(e)?;
+                }
             }
             if !p.series.is_empty() {
                 chart
@@ -380,9 +417,11 @@ pub(crate) mod tests {
     fn tick_labels_are_short() {
         assert_eq!(tick_label(10000.0), "10k");
         assert_eq!(tick_label(0.1523), "0.152");
+        assert_eq!(tick_label(50.0), "50");
+        assert_eq!(tick_label(2.5), "2.50");
         assert_eq!(tick_label(-1e-17), "0.000");
-        assert_eq!(decade_label(1000.0), "1k");
-        assert_eq!(decade_label(100.0), "100");
-        assert_eq!(decade_label(200.0), "");
+        assert_eq!(decade_label(3.0), "1k");
+        assert_eq!(decade_label(2.0), "100");
+        assert_eq!(decade_label(200f64.log10()), "");
     }
 }

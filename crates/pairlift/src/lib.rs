@@ -21,7 +21,7 @@
 //! // A seed pose-pair (here the built-in demo couple; `pairlift::io::json::read_posepairs`
 //! // or `pairlift::io::bvh::load_pair` read yours) as the 108 parameters, in person A's root
 //! // frame (the gauge the chains and their samples use); its bone lengths stay for the run.
-//! let seed = gauge_params(&pairlift::core::demo::couple(4.0));
+//! let seed = gauge_params(&pairlift::core::demo::seed());
 //!
 //! // Two chains of 50 steps, the posterior of eqs. 1-11 with the anatomical prior; each chain's
 //! // 4 view samples move with it (SPEC 6).
@@ -68,29 +68,60 @@ pub fn default_prior() -> PhysicalPrior<Anatomical> {
     )
 }
 
-/// The demo's 2D annotations: the built-in couple in 8 clips of 30 frames from random views.
+/// The built-in demo's annotations: the procedural couple's routine
+/// ([`pairlift_core::demo::couple`], 10 s) cut into [`DEMO_CLIPS`] clips of [`DEMO_CLIP_LEN`]
+/// frames that cover it end to end, each seen by its own camera at a random realistic view,
+/// with a keypoint detector's faults: Gaussian noise of [`DEMO_NOISE_PX`] pixels on every
+/// point, and now and then a wrist or an ankle missed for a few frames (hidden, SPEC 5a).
+/// Deterministic in `seed`.
 pub fn demo_annotations(seed: u64) -> Vec<Sequence> {
-    const CLIPS: usize = 8;
-    const LEN: usize = 30;
-    let frames = pairlift_core::demo::animation(8.0);
+    use rand::RngExt;
+    use rand_distr::{Distribution, Normal};
+    let frames = pairlift_core::demo::animation(pairlift_core::demo::SECONDS);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    (0..CLIPS)
+    let noise = Normal::new(0.0, DEMO_NOISE_PX).expect("a positive width");
+    use pairlift_core::skeleton::joint::{L_ANKLE, L_WRIST, R_ANKLE, R_WRIST};
+    let extremities = [L_WRIST, R_WRIST, L_ANKLE, R_ANKLE];
+    (0..DEMO_CLIPS)
         .map(|c| {
-            let start = c * (frames.len() - LEN) / (CLIPS - 1);
+            let start = c * (frames.len() - DEMO_CLIP_LEN) / (DEMO_CLIPS - 1);
             let clip = render_clip(
-                &frames[start..start + LEN],
+                &frames[start..start + DEMO_CLIP_LEN],
                 realistic_view(&mut rng),
                 Pixels::default(),
                 start as i64,
             )
             .expect("the demo couple always has a local frame");
+            let mut frames = clip.frames;
+            for f in &mut frames {
+                for p in f.persons.iter_mut().flatten() {
+                    *p += glam::DVec2::new(noise.sample(&mut rng), noise.sample(&mut rng));
+                }
+            }
+            // One missed extremity a clip, for 3 to 8 frames.
+            let (who, joint) = (
+                rng.random_range(0..2usize),
+                extremities[rng.random_range(0..extremities.len())],
+            );
+            let len = rng.random_range(3..=8usize);
+            let from = rng.random_range(0..DEMO_CLIP_LEN - len);
+            for f in &mut frames[from..from + len] {
+                f.seen[who][joint] = false;
+            }
             Sequence {
                 name: format!("demo-clip-{c}"),
-                frames: clip.frames,
+                frames,
             }
         })
         .collect()
 }
+
+/// The demo's clips.
+pub const DEMO_CLIPS: usize = 10;
+/// Frames in each demo clip (1 s at 30 fps).
+pub const DEMO_CLIP_LEN: usize = 30;
+/// The demo detector's noise, pixels (standard deviation; 400 pixels a metre).
+pub const DEMO_NOISE_PX: f64 = 2.0;
 
 /// The prior with the anatomical limits, or with Akhter & Black's model read from a user's
 /// `jointAngleModel_v2.mat` (research-only licence: pairlift never ships it).

@@ -32,6 +32,13 @@ fn hidden_annotations(dir: &Path) -> (PathBuf, PathBuf, usize) {
             }
         }
     }
+    assert!(hidden > 100, "{hidden} hidden here");
+    // The demo's own missed joints count too.
+    let hidden = seqs
+        .iter()
+        .flat_map(|s| &s.frames)
+        .map(|f| f.hidden())
+        .sum();
     let ann = dir.join("hidden.json");
     std::fs::write(&ann, pairlift_io::json::annotations_json(&seqs)).unwrap();
     (ann, seed, hidden)

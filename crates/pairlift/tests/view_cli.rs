@@ -24,7 +24,15 @@ fn tmp(name: &str) -> PathBuf {
 fn demo(name: &str) -> PathBuf {
     let out = tmp(name);
     let o = Command::new(BIN)
-        .args(["demo", "--out", out.to_str().unwrap(), "--steps", "200"])
+        .args([
+            "demo",
+            "--out",
+            out.to_str().unwrap(),
+            "--steps",
+            "200",
+            "--chains",
+            "2",
+        ])
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -161,7 +169,7 @@ fn serves_the_page_and_the_runs_samples_on_loopback_only() {
     assert_eq!(src["samples"], 400);
     assert_eq!(src["chains"].as_array().unwrap().len(), 2);
     assert_eq!(run["bones"].as_array().unwrap().len(), 16);
-    assert_eq!(run["annotations_count"], 240);
+    assert_eq!(run["annotations_count"], 300);
 
     let (code, page) = v.json("GET", "/api/samples?src=0&chain=1&from=3&to=5");
     assert_eq!(code, 200, "{page}");
