@@ -350,7 +350,10 @@ fn write_travel_png(path: &Path, seed: &PosePair, draws: &[Draw], chains: usize)
     let every = per_chain.div_ceil(400).max(1) as u64;
     let mut dist: Vec<Vec<(f64, f64)>> = vec![Vec::new(); chains];
     let mut when: Vec<Vec<(f64, f64)>> = vec![Vec::new(); chains];
-    for d in draws.iter().filter(|d| d.step.is_multiple_of(every) || d.step == 1) {
+    for d in draws
+        .iter()
+        .filter(|d| d.step.is_multiple_of(every) || d.step == 1)
+    {
         if let (Some(x), Some(y)) = (dist.get_mut(d.chain), when.get_mut(d.chain)) {
             x.push((d.step as f64, d_c(seed, &d.pair)));
             y.push((d.step as f64, d.frame as f64 / pairlift_core::demo::FPS));
