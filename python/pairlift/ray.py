@@ -29,7 +29,16 @@ from typing import Any, Callable
 
 import numpy as np
 
-from . import PathLike, Run, _native, _sample_words, _seed_source
+from . import (
+    AnnotationsLike,
+    PathLike,
+    Run,
+    _annotations_file,
+    _check_options,
+    _native,
+    _sample_words,
+    _seed_source,
+)
 
 __all__ = ["sample", "shard_dirs"]
 
@@ -60,7 +69,7 @@ def shard_dirs(out: PathLike, shards: list[tuple[int, int]]) -> list[Path]:
 
 
 def sample(
-    annotations: PathLike | None = None,
+    annotations: AnnotationsLike | None = None,
     *,
     out: PathLike,
     seeds: PathLike | np.ndarray | None = None,
@@ -86,11 +95,19 @@ def sample(
     put in Ray's object store once and shared by every task. ``progress(dict(shards=, done=,
     samples=, samples_total=, elapsed_s=))`` is called as shards finish and every
     ``progress_every`` seconds (``samples``: what the shards have committed). The shards are
-    removed after the merge unless ``keep_shards``.
+    removed after the merge unless ``keep_shards``. ``annotations`` as for
+    :func:`pairlift.sample` (an array or :class:`pairlift.Annotations` is written beside the
+    run folder, as ``OUT.annotations/annotations.json``).
     """
     import ray
 
+    _check_options("sample", options)
     started = time.perf_counter()
+    if annotations is not None and not isinstance(annotations, (str, os.PathLike)):
+        # In memory: written once beside the run folder, which names it (as pairlift.sample).
+        keep = Path(os.fspath(out) + ".annotations")
+        keep.mkdir(parents=True, exist_ok=True)
+        annotations = _annotations_file(annotations, keep)
     with tempfile.TemporaryDirectory(prefix="pairlift-") as tmp:
         words = _sample_words(annotations, out, seeds, bvh, frame, chains, steps, seed, views,
                               None, None, False, options, Path(tmp))

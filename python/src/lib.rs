@@ -50,6 +50,14 @@ fn parse<A: ClapArgs + FromArgMatches>(command: &'static str, argv: &[String]) -
     A::from_arg_matches(&m).map_err(|e| PairliftError::new_err(e.to_string()))
 }
 
+/// Little-endian f64 bytes from numpy as numbers (a trailing partial number is dropped).
+fn f64s(bytes: &[u8]) -> Vec<f64> {
+    bytes
+        .chunks_exact(8)
+        .map(|b| f64::from_le_bytes(b.try_into().expect("8 bytes")))
+        .collect()
+}
+
 /// f64s as little-endian bytes for numpy.
 fn f64_bytes<'py>(py: Python<'py>, xs: impl Iterator<Item = f64>) -> Bound<'py, PyBytes> {
     let v: Vec<u8> = xs.flat_map(f64::to_le_bytes).collect();
@@ -464,9 +472,10 @@ fn merge(
     Ok(outcome_json(&o))
 }
 
-/// Writes the built-in demo's 2D annotations (the demo couple in 8 clips of 30 frames, from
-/// random views drawn from `seed`) to `path`; returns the demo seed pose-pair's [34, 3] f64
-/// bytes (the couple at t = 4 s), the seed `pairlift demo` samples from.
+/// Writes the built-in demo's 2D annotations (the demo couple's routine in 10 clips of 30
+/// frames, from random views with a detector's noise, drawn from `seed`) to `path`; returns the
+/// demo seed pose-pair's [34, 3] f64 bytes (the couple at t = 1 s), the seed `pairlift demo`
+/// samples from.
 #[pyfunction]
 fn demo_data<'py>(py: Python<'py>, path: PathBuf, seed: u64) -> PyResult<Bound<'py, PyBytes>> {
     py.detach(|| {
@@ -478,6 +487,141 @@ fn demo_data<'py>(py: Python<'py>, path: PathBuf, seed: u64) -> PyResult<Bound<'
     })
     .map_err(|e| err(e.into()))?;
     Ok(pairs_bytes(py, &[pairlift_core::demo::seed()]))
+}
+
+/// Writes 2D annotations given as arrays to `path` (pairlift.annotations2d, whole or not at
+/// all), with the reader's checks: for each clip its name, frame numbers, points ([F, 2, 17, 2]
+/// f64 pixels, x right, y down) and seen flags ([F, 2, 17] u8; a point not seen is not read, a
+/// seen one must be finite). Errors name the clip, frame, person and joint.
+#[pyfunction]
+#[allow(clippy::type_complexity)]
+fn write_annotations(
+    py: Python<'_>,
+    path: PathBuf,
+    clips: Vec<(String, Vec<i64>, Vec<u8>, Vec<u8>)>,
+) -> PyResult<()> {
+    py.detach(|| -> anyhow::Result<()> {
+        let mut seqs = Vec::with_capacity(clips.len());
+        for (name, frames, points, seen) in clips {
+            let f = frames.len();
+            anyhow::ensure!(
+                points.len() == f * 2 * NJ * 2 * 8 && seen.len() == f * 2 * NJ,
+                "clip {name:?}: {f} frames, but points or seen flags of another size"
+            );
+            let pts = f64s(&points);
+            let mut out = Vec::with_capacity(f);
+            for (k, &frame) in frames.iter().enumerate() {
+                let mut fr =
+                    pairlift_core::knowledge::Frame::new(frame, [[Default::default(); NJ]; 2]);
+                for p in 0..2 {
+                    for j in 0..NJ {
+                        let at = ((k * 2 + p) * NJ + j) * 2;
+                        let is_seen = seen[(k * 2 + p) * NJ + j] != 0;
+                        fr.seen[p][j] = is_seen;
+                        if is_seen {
+                            let (x, y) = (pts[at], pts[at + 1]);
+                            anyhow::ensure!(
+                                x.is_finite() && y.is_finite(),
+                                "clip {name:?}, frame {frame}, person {}, joint {}: the point \
+                                 ({x}, {y}) is not finite (give NaN only where a joint is hidden, \
+                                 or seen=False)",
+                                ["A", "B"][p],
+                                pairlift_core::skeleton::NAMES[j]
+                            );
+                            fr.persons[p][j] = glam::DVec2::new(x, y);
+                        }
+                    }
+                }
+                out.push(fr);
+            }
+            seqs.push(pairlift_core::knowledge::Sequence { name, frames: out });
+        }
+        pairlift_core::knowledge::check_all_persons(&seqs)?;
+        pairlift_core::knowledge::KnowledgeBase::new(&seqs)?;
+        pairlift_io::json::write_atomic(
+            &path,
+            pairlift_io::json::annotations_json(&seqs).as_bytes(),
+        )?;
+        Ok(())
+    })
+    .map_err(err)
+}
+
+/// COCO-17 keypoints ([N, 2, 17, 3] f64: x, y, confidence, pixels) mapped to pairlift's 17
+/// joints as `pairlift convert` maps them: points [N, 2, 17, 2] f64 bytes (NaN where hidden) and
+/// seen flags [N, 2, 17] u8. A keypoint below `min_confidence` (or of confidence 0) is not
+/// usable; a torso keypoint that is not usable is an error naming the frame and person.
+#[pyfunction]
+fn coco_to_joints<'py>(
+    py: Python<'py>,
+    keypoints: Vec<u8>,
+    min_confidence: f64,
+) -> PyResult<(Bound<'py, PyBytes>, Bound<'py, PyBytes>)> {
+    let kp = f64s(&keypoints);
+    let per = 17 * 3;
+    if !kp.len().is_multiple_of(2 * per) {
+        return Err(PairliftError::new_err(format!(
+            "COCO keypoints must have shape [N, 2, 17, 3], got {} numbers",
+            kp.len()
+        )));
+    }
+    let (mut pts, mut seen) = (Vec::new(), Vec::new());
+    for (k, person) in kp.chunks_exact(per).enumerate() {
+        let arr: [[f64; 3]; 17] =
+            std::array::from_fn(|i| [person[3 * i], person[3 * i + 1], person[3 * i + 2]]);
+        let (p, s) = pairlift_io::keypoints::to_h36m(
+            &arr,
+            pairlift_io::keypoints::Layout::Coco,
+            min_confidence,
+            k % 2,
+        )
+        .map_err(|r| {
+            PairliftError::new_err(format!(
+                "frame {}, person {}: {r}",
+                k / 2,
+                ["A", "B"][k % 2]
+            ))
+        })?;
+        for j in 0..NJ {
+            pts.extend([p[j].x, p[j].y].map(|c| if s[j] { c } else { f64::NAN }));
+            seen.push(s[j] as u8);
+        }
+    }
+    Ok((f64_bytes(py, pts.into_iter()), PyBytes::new(py, &seen)))
+}
+
+/// One option: its flag without `--`, help, default, whether it takes a value.
+type OptionInfo = (String, String, Option<String>, bool);
+
+/// Each option of a command as the command line has it: (flag without `--`, help text, default
+/// or `None`, whether it takes a value). What Python checks keywords against and documents.
+#[pyfunction]
+fn options(name: &str) -> PyResult<Vec<OptionInfo>> {
+    let cmd = match name {
+        "sample" => sample_cmd::Args::augment_args(clap::Command::new("sample")),
+        "lift" => lift::Args::augment_args(clap::Command::new("lift")),
+        "convert" => convert::Args::augment_args(clap::Command::new("convert")),
+        "score" => score::Args::augment_args(clap::Command::new("score")),
+        "seed" => seed::Args::augment_args(clap::Command::new("seed")),
+        other => {
+            return Err(PairliftError::new_err(format!(
+                "no command {other:?} here (sample, lift, convert, score, seed)"
+            )));
+        }
+    };
+    Ok(cmd
+        .get_arguments()
+        .filter_map(|a| {
+            let long = a.get_long()?.to_string();
+            let help = a.get_help().map(|h| h.to_string()).unwrap_or_default();
+            let default = a
+                .get_default_values()
+                .first()
+                .map(|v| v.to_string_lossy().into_owned());
+            let takes = a.get_action().takes_values();
+            Some((long, help, default, takes))
+        })
+        .collect())
 }
 
 /// Writes RUN/run.zarr, the run's committed samples as a Zarr store for ArviZ (what `pairlift
@@ -507,5 +651,8 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(merge, m)?)?;
     m.add_function(wrap_pyfunction!(demo_data, m)?)?;
     m.add_function(wrap_pyfunction!(write_run_zarr, m)?)?;
+    m.add_function(wrap_pyfunction!(write_annotations, m)?)?;
+    m.add_function(wrap_pyfunction!(coco_to_joints, m)?)?;
+    m.add_function(wrap_pyfunction!(options, m)?)?;
     Ok(())
 }

@@ -7,6 +7,7 @@ import os
 import shutil
 import signal
 import subprocess
+import tempfile
 import sys
 import threading
 import time
@@ -140,8 +141,9 @@ def test_errors_carry_the_command_lines_messages(demo, tmp_path):
     with pytest.raises(pairlift.PairliftError, match=r"joint 3: a coordinate that is not a finite number"):
         pairlift.save_pairs(tmp_path / "nan.json", nan)
     assert not (tmp_path / "nan.json").exists(), "nothing half-written"
-    with pytest.raises(pairlift.PairliftError, match=r"unexpected argument '--no-such-option'"):
+    with pytest.raises(TypeError, match=r"unexpected keyword argument 'no_such_option'"):
         pairlift.sample(ann, out=tmp_path / "a", seeds=seed, no_such_option=1)
+    assert not (tmp_path / "a").exists(), "an unknown keyword is refused before anything runs"
 
 
 def cli_binary() -> str:
@@ -238,3 +240,94 @@ def test_lift_by_retrieval_equals_the_cli(demo, tmp_path):
                         "--out", str(tmp_path / "cli.json"), "--views", "16"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "py.json").read_bytes() == (tmp_path / "cli.json").read_bytes()
+
+
+def test_sample_from_numpy_into_a_temporary_run(demo, tmp_path, monkeypatch):
+    ann, seed = demo
+    monkeypatch.chdir(tmp_path)
+    before = set(tempfile_names())
+    points = pairlift.load_annotations(ann).sequences[0].points  # [30, 2, 17, 2], NaN where hidden
+    with pairlift.sample(points, seeds=seed, chains=2, steps=300, warmup=50) as run:
+        assert run.temporary and len(run.samples) == 600
+        assert run.meta["settings"]["target"] == "latent"
+        path = run.path
+        assert path.is_dir() and Path(tempfile.gettempdir()) in path.parents
+    assert not path.exists() and not path.parent.exists(), "closing the run removes its folder"
+    assert list(tmp_path.iterdir()) == [], "nothing written outside a temporary folder"
+    assert set(tempfile_names()) <= before | set(), "no temporary folder left behind"
+    # An unknown keyword is a TypeError naming it, with the nearest option.
+    with pytest.raises(TypeError, match=r"'chain'.*'chains'"):
+        pairlift.sample(points, seeds=seed, chain=2)
+    # With out=, the run stays; in-memory annotations are kept beside it for a resume.
+    run = pairlift.sample(points, out=tmp_path / "kept", seeds=seed, chains=1, steps=20, warmup=0)
+    assert not run.temporary and run.path.is_dir()
+    assert Path(run.meta["inputs"]["annotations"]).parent == tmp_path / "kept.annotations"
+    longer = pairlift.sample(resume=run.path, steps=40)
+    assert len(longer.samples) == 40
+
+
+def tempfile_names():
+    return [p.name for p in Path(tempfile.gettempdir()).iterdir() if p.name.startswith("pairlift-run-")]
+
+
+def test_annotations_from_numpy(demo, tmp_path):
+    ann, _ = demo
+    a = pairlift.load_annotations(ann)
+    pts = [s.points for s in a.sequences]
+    b = pairlift.Annotations.from_numpy(pts, names=[s.name for s in a.sequences])
+    assert b.path is None and len(b) == len(a)
+    for x, y in zip(a.sequences, b.sequences):
+        assert (x.seen == y.seen).all() and np.allclose(x.points[x.seen], y.points[y.seen])
+    # Round trip through a file: the same clips, bit for bit.
+    c = pairlift.load_annotations(b.write(tmp_path / "b.json"))
+    for x, y in zip(b.sequences, c.sequences):
+        assert (x.seen == y.seen).all() and (x.points[x.seen] == y.points[y.seen]).all()
+    # seen= and confidence= hide joints; a hidden torso is refused, naming where.
+    p = pts[0].copy()
+    seen = np.ones(p.shape[:3], dtype=bool)
+    seen[0, 1, 16] = False
+    conf = np.ones(p.shape[:3])
+    conf[1, 0, 13] = 0.0
+    d = pairlift.Annotations.from_numpy(p, seen=seen, confidence=conf)
+    assert not d.sequences[0].seen[0, 1, 16] and not d.sequences[0].seen[1, 0, 13]
+    assert np.isnan(d.sequences[0].points[0, 1, 16]).all()
+    seen[2, 0, 0] = False  # person A's pelvis, in frame 2
+    with pytest.raises(ValueError, match=r"frame 2.*pelvis"):
+        pairlift.Annotations.from_numpy(p, seen=seen)
+    with pytest.raises(ValueError, match=r"\[F, 2, 17, 2\]"):
+        pairlift.Annotations.from_numpy(p[:, 0])
+    # COCO-17 keypoints as a detector gives them: mapped as `pairlift convert` maps them.
+    coco = np.zeros((3, 2, 17, 3))
+    rng = np.random.default_rng(0)
+    coco[..., :2] = 500 + 100 * rng.standard_normal((3, 2, 17, 2))
+    coco[..., 2] = 0.9
+    coco[0, 1, 9, 2] = 0.0  # a left wrist not detected
+    e = pairlift.Annotations.from_numpy(coco, layout="coco")
+    s = e.sequences[0]
+    assert s.points.shape == (3, 2, 17, 2)
+    l_shoulder, r_shoulder, l_hip, r_hip = coco[..., 5, :2], coco[..., 6, :2], coco[..., 11, :2], coco[..., 12, :2]
+    assert np.allclose(s.points[:, :, 0], (l_hip + r_hip) / 2), "the pelvis is the hips' midpoint"
+    assert np.allclose(s.points[:, :, 8], (l_shoulder + r_shoulder) / 2), "the thorax the shoulders'"
+    assert not s.seen[0, 1, 13] and s.seen[1, 1, 13], "an undetected wrist is hidden"
+    coco[1, 0, 11, 2] = 0.0  # a hip missing: the torso must be seen
+    with pytest.raises(ValueError, match=r"frame 1, person A"):
+        pairlift.Annotations.from_numpy(coco, layout="coco")
+
+
+def test_stream_yields_the_runs_draws_as_they_are_committed(demo, tmp_path):
+    ann, seed = demo
+    opts = dict(chains=2, steps=300, warmup=50, block=50, seed=3)
+    batches = list(pairlift.stream(ann, seed, batch=128, **opts))
+    assert [len(b) for b in batches] == [128, 128, 128, 128, 88]
+    assert all(b.dtype == np.float32 and b.shape[1:] == (34, 3) for b in batches)
+    one = pairlift.sample(ann, out=tmp_path / "one", seeds=seed, **opts)
+    assert (np.concatenate(batches) == np.asarray(one.samples)).all(), "the same draws, in order"
+    # Closing it early stops the run and removes its folder.
+    it = pairlift.stream(ann, seed, batch=10, chains=1, steps=100000, block=20)
+    first = next(it)
+    assert first.shape == (10, 34, 3)
+    left = [p for p in Path(tempfile.gettempdir()).iterdir() if p.name.startswith("pairlift-stream-")]
+    it.close()
+    assert not any(p.exists() for p in left), "the stream's folder is removed when it is closed"
+    with pytest.raises(TypeError, match="'out'"):
+        next(pairlift.stream(ann, seed, out=tmp_path / "x"))

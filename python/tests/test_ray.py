@@ -123,3 +123,15 @@ def test_a_merge_refuses_what_is_not_one_run(cluster, demo, tmp_path):
         pairlift._native.merge([str(shards[0])], str(tmp_path / "m"), [], None)
     with pytest.raises(pairlift.PairliftError, match=r"holds a run already"):
         pairlift._native.merge([str(s) for s in shards], str(run.path), [], None)
+
+
+def test_ray_takes_annotations_in_memory(cluster, demo, tmp_path):
+    ann, seed = demo
+    clips = [s.points for s in pairlift.load_annotations(ann).sequences]
+    opts = dict(seeds=seed, chains=2, steps=100, seed=2, block=50)
+    one = pairlift.sample(clips, out=tmp_path / "one", **opts)
+    run = pray.sample(clips, out=tmp_path / "ray", shards=2, **opts)
+    assert (np.asarray(one.samples) == np.asarray(run.samples)).all()
+    assert Path(run.meta["inputs"]["annotations"]).parent == tmp_path / "ray.annotations"
+    with pytest.raises(TypeError, match="'chain'"):
+        pray.sample(clips, out=tmp_path / "bad", chain=2, seeds=seed)
