@@ -214,6 +214,18 @@ class Annotations:
 AnnotationsLike = Annotations | np.ndarray | Sequence[np.ndarray] | str | os.PathLike[str]
 
 
+def _kept_annotations(annotations: AnnotationsLike | None, owned: Path | None,
+                      out: PathLike | None) -> AnnotationsLike | None:
+    """Annotations for the run ``out``: a path (or none) as given, else written once where
+    it outlives the call, since the run folder names the file: in the run's own temporary
+    folder ``owned``, or beside the run folder as ``OUT.annotations/``."""
+    if annotations is None or isinstance(annotations, (str, os.PathLike)):
+        return annotations
+    directory = owned if owned is not None else Path(os.fspath(out) + ".annotations")
+    directory.mkdir(parents=True, exist_ok=True)
+    return _annotations_file(annotations, directory)
+
+
 def _annotations_file(annotations: AnnotationsLike, directory: Path) -> str:
     """A file of these annotations: a path as given, an :class:`Annotations` read from a file
     that file, else written to ``directory/annotations.json``."""
@@ -534,12 +546,7 @@ def sample(
         out = owned / "run"
     try:
         with tempfile.TemporaryDirectory(prefix="pairlift-") as tmp:
-            if annotations is not None and not isinstance(annotations, (str, os.PathLike)):
-                # The run folder names its annotations file: it must outlive this call, in
-                # the run's own temporary folder, or beside the run folder.
-                keep = owned if owned is not None else Path(os.fspath(out) + ".annotations")
-                keep.mkdir(parents=True, exist_ok=True)
-                annotations = _annotations_file(annotations, keep)
+            annotations = _kept_annotations(annotations, owned, out)
             words = _sample_words(annotations, out, seeds, bvh, frame, chains, steps, seed,
                                   views, threads, resume, zarr, options, Path(tmp))
             o = json.loads(_native.sample(words, progress, _seed_source(seeds)))

@@ -33,8 +33,9 @@ from . import (
     AnnotationsLike,
     PathLike,
     Run,
-    _annotations_file,
     _check_options,
+    _committed,
+    _kept_annotations,
     _native,
     _sample_words,
     _seed_source,
@@ -51,15 +52,9 @@ def _run_shard(meta: str, start: int, end: int, folder: str, annotations: bytes,
     return _native.run_shard(meta, start, end, folder, annotations, threads)
 
 
-def _committed(dirs: list[Path]) -> int:
-    """Samples the shards have committed so far (their run.json, read as they run)."""
-    total = 0
-    for d in dirs:
-        try:
-            total += int(json.loads((d / "run.json").read_text())["samples"])
-        except (OSError, ValueError, KeyError):
-            pass  # not started yet, or run.json being replaced this instant
-    return total
+def _committed_all(dirs: list[Path]) -> int:
+    """Samples the shards have committed so far (each one's commit, read as they run)."""
+    return sum(_committed(d) for d in dirs)
 
 
 def shard_dirs(out: PathLike, shards: list[tuple[int, int]]) -> list[Path]:
@@ -103,11 +98,8 @@ def sample(
 
     _check_options("sample", options)
     started = time.perf_counter()
-    if annotations is not None and not isinstance(annotations, (str, os.PathLike)):
-        # In memory: written once beside the run folder, which names it (as pairlift.sample).
-        keep = Path(os.fspath(out) + ".annotations")
-        keep.mkdir(parents=True, exist_ok=True)
-        annotations = _annotations_file(annotations, keep)
+    # In memory: written once beside the run folder, which names it (as pairlift.sample).
+    annotations = _kept_annotations(annotations, None, out)
     with tempfile.TemporaryDirectory(prefix="pairlift-") as tmp:
         words = _sample_words(annotations, out, seeds, bvh, frame, chains, steps, seed, views,
                               None, None, False, options, Path(tmp))
@@ -135,7 +127,7 @@ def sample(
                 pending.pop(r)
                 done += 1
             if progress is not None:
-                progress({"shards": len(dirs), "done": done, "samples": _committed(dirs),
+                progress({"shards": len(dirs), "done": done, "samples": _committed_all(dirs),
                           "samples_total": n * (int(m["settings"]["steps"]) // int(m["settings"]["thin"])),
                           "elapsed_s": time.perf_counter() - started})
     except BaseException:

@@ -601,22 +601,11 @@ mod tests {
         use crate::knowledge::{Frame, KnowledgeBase, Sequence};
         use crate::prior::anatomical::Anatomical;
         use crate::prior::capsules::{Capsules, SelfPairs};
-        use crate::skeleton::NJ;
-        use crate::view::{Camera, SIGMA_V};
-        use glam::DVec2;
+        use crate::view::SIGMA_V;
         let pair = crate::testutil::facing_pair();
-        let f = LocalFrame::of(&pair).unwrap();
         let frames: Vec<Frame> = (0..12)
             .map(|k| {
-                let cam = Camera::new(&f, View::new(-3.0 + 0.5 * k as f64, 1.3));
-                let px = |j: usize| {
-                    let p = cam.project(pair.0[j]);
-                    DVec2::new(640.0 + 300.0 * p.x, 700.0 - 300.0 * p.y)
-                };
-                Frame::new(
-                    k,
-                    [std::array::from_fn(px), std::array::from_fn(|j| px(NJ + j))],
-                )
+                crate::testutil::annotation_of(&pair, View::new(-3.0 + 0.5 * k as f64, 1.3), k)
             })
             .collect();
         let kb = KnowledgeBase::new(&[Sequence {

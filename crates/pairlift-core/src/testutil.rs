@@ -36,3 +36,22 @@ pub fn facing_pair() -> PosePair {
     let b = s.map(|p| b_rot * p + DVec3::new(0.7, 0.0, 0.05));
     PosePair::from_persons(&a, &b)
 }
+
+/// The annotation of `pair` seen under `view`: its projection in pixels (x right, y down, 300
+/// pixels a metre about (640, 700)), numbered `frame`.
+pub fn annotation_of(
+    pair: &PosePair,
+    view: crate::view::View,
+    frame: i64,
+) -> crate::knowledge::Frame {
+    let f = crate::frame::LocalFrame::of(pair).unwrap();
+    let cam = crate::view::Camera::new(&f, view);
+    let px = |k: usize| {
+        let p = cam.project(pair.0[k]);
+        glam::DVec2::new(640.0 + 300.0 * p.x, 700.0 - 300.0 * p.y)
+    };
+    crate::knowledge::Frame::new(
+        frame,
+        [std::array::from_fn(px), std::array::from_fn(|k| px(NJ + k))],
+    )
+}

@@ -397,6 +397,63 @@ impl<'a> Likelihood<'a, InteractionCoordinates> {
     }
 }
 
+/// One projection prepared for scoring annotations against it ([`Likelihood::scorer`]).
+struct Scorer<'s, 'a, D: Dissimilarity> {
+    lik: &'s Likelihood<'a, D>,
+    q: &'s interaction::Query,
+    qa: D::Query,
+    masked: MaskedQueries<D::Query>,
+}
+
+impl<D: Dissimilarity> Scorer<'_, '_, D> {
+    /// Annotation `a`'s dissimilarity, or `None` where it is provably above `bound`.
+    fn within(&mut self, a: usize, bound: f64) -> Option<f64> {
+        let l = self.lik;
+        let e = &l.kb.entries()[a];
+        match e.mask {
+            Some(m) => l.masked_within(&mut self.masked, (a, m, 0), self.q, bound),
+            None => l
+                .dissim
+                .dissimilarity_within(e, &l.prepared[a], self.q, &self.qa, bound),
+        }
+    }
+}
+
+/// The `k` least (dissimilarity, annotation) pairs offered so far, least first.
+struct TopK {
+    k: usize,
+    best: Vec<(f64, usize)>,
+}
+
+impl TopK {
+    fn new(k: usize) -> Self {
+        TopK {
+            k,
+            best: Vec::with_capacity(k + 1),
+        }
+    }
+
+    /// What an annotation must beat to enter: the k-th best so far (infinite until k).
+    fn bound(&self) -> f64 {
+        if self.best.len() < self.k {
+            f64::INFINITY
+        } else {
+            self.best[self.k - 1].0
+        }
+    }
+
+    /// Keeps (d, a) where it is among the k least (`None`: proved above the bound).
+    fn offer(&mut self, d: Option<f64>, a: usize) {
+        let Some(d) = d else { return };
+        let key = (d, a);
+        if self.k > 0 && (self.best.len() < self.k || key < self.best[self.k - 1]) {
+            let at = self.best.partition_point(|x| *x < key);
+            self.best.insert(at, key);
+            self.best.truncate(self.k);
+        }
+    }
+}
+
 impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     /// A view's match from its best (dissimilarity, annotation): l_i of eq. 7 is
     /// -d / (2 sigma_l^2).
@@ -803,57 +860,56 @@ impl<'a, D: Dissimilarity> Likelihood<'a, D> {
     /// ([`Likelihood::top_annotations_brute_force`]), found with the search's exact pruning
     /// (an annotation or a group is skipped only where provably above the k-th best so far).
     pub fn top_annotations(&self, q: &interaction::Query, k: usize) -> Vec<(f64, usize)> {
-        let entries = self.kb.entries();
-        let mut best: Vec<(f64, usize)> = Vec::with_capacity(k + 1);
-        if k == 0 {
-            return best;
-        }
-        let qa = self.dissim.prepare_query(q);
-        let mut masked = MaskedQueries::new(self.kb.masks().len(), 1);
-        let bound = |best: &Vec<(f64, usize)>| {
-            if best.len() < k {
-                f64::INFINITY
-            } else {
-                best[k - 1].0
-            }
+        let Some(g) = &self.groups else {
+            return self.top_annotations_among(q, k, 0..self.kb.len());
         };
-        let mut visit = |a: usize, best: &mut Vec<(f64, usize)>| {
-            let b = bound(best);
-            let d = match entries[a].mask {
-                Some(m) => self.masked_within(&mut masked, (a, m, 0), q, b),
-                None => self
-                    .dissim
-                    .dissimilarity_within(&entries[a], &self.prepared[a], q, &qa, b),
-            };
-            let Some(d) = d else { return };
-            let key = (d, a);
-            if best.len() < k || key < best[k - 1] {
-                let at = best.partition_point(|x| *x < key);
-                best.insert(at, key);
-                best.truncate(k);
+        let mut top = TopK::new(k);
+        let mut scorer = self.scorer(q);
+        let mut gm = MaskedQueries::new(self.kb.masks().len(), 1);
+        let lower: Vec<f64> = g
+            .list
+            .iter()
+            .map(|grp| self.group_lower_of(grp, &mut gm, 0, q))
+            .collect();
+        let mut order = Vec::new();
+        groups::visiting_order(&lower, &mut order);
+        for &gi in &order {
+            if k == 0 || interaction::group_pruned(lower[gi as usize], top.bound()) {
+                break;
             }
-        };
-        match &self.groups {
-            None => (0..entries.len()).for_each(|a| visit(a, &mut best)),
-            Some(g) => {
-                let mut gm = MaskedQueries::new(self.kb.masks().len(), 1);
-                let lower: Vec<f64> = g
-                    .list
-                    .iter()
-                    .map(|grp| self.group_lower_of(grp, &mut gm, 0, q))
-                    .collect();
-                let mut order = Vec::new();
-                groups::visiting_order(&lower, &mut order);
-                for &gi in &order {
-                    if interaction::group_pruned(lower[gi as usize], bound(&best)) {
-                        break;
-                    }
-                    let grp = &g.list[gi as usize];
-                    (grp.start..grp.end).for_each(|a| visit(a, &mut best));
-                }
+            let grp = &g.list[gi as usize];
+            for a in grp.start..grp.end {
+                top.offer(scorer.within(a, top.bound()), a);
             }
         }
-        best
+        top.best
+    }
+
+    /// [`Likelihood::top_annotations`] among the annotations `candidates` only (each once):
+    /// the `k` of them of least dissimilarity, ties by index, best first, with the same exact
+    /// pruning.
+    pub fn top_annotations_among(
+        &self,
+        q: &interaction::Query,
+        k: usize,
+        candidates: impl IntoIterator<Item = usize>,
+    ) -> Vec<(f64, usize)> {
+        let mut top = TopK::new(k);
+        let mut scorer = self.scorer(q);
+        for a in candidates.into_iter().take_while(|_| k > 0) {
+            top.offer(scorer.within(a, top.bound()), a);
+        }
+        top.best
+    }
+
+    /// Scores annotations against one prepared projection, each up to a bound.
+    fn scorer<'s>(&'s self, q: &'s interaction::Query) -> Scorer<'s, 'a, D> {
+        Scorer {
+            lik: self,
+            q,
+            qa: self.dissim.prepare_query(q),
+            masked: MaskedQueries::new(self.kb.masks().len(), 1),
+        }
     }
 
     /// [`Likelihood::top_annotations`] by scoring every annotation in full: the reference.
@@ -1208,7 +1264,7 @@ mod tests {
     use super::*;
     use crate::knowledge::{Frame, Sequence};
     use crate::skeleton::NJ;
-    use crate::testutil::facing_pair;
+    use crate::testutil::{annotation_of, facing_pair};
 
     /// What a search's result must not depend on (the visiting order changes only its counts
     /// of evaluated and set-aside candidates).
@@ -1306,19 +1362,6 @@ mod tests {
     }
 
     /// The pair projected under `view`, drawn as a pixel annotation (y down, scaled, moved).
-    fn annotation_of(pair: &PosePair, view: View, n: i64) -> Frame {
-        let f = LocalFrame::of(pair).unwrap();
-        let cam = Camera::new(&f, view);
-        let px = |k: usize| {
-            let p = cam.project(pair.0[k]);
-            DVec2::new(640.0 + 300.0 * p.x, 700.0 - 300.0 * p.y)
-        };
-        Frame::new(
-            n,
-            [std::array::from_fn(px), std::array::from_fn(|k| px(NJ + k))],
-        )
-    }
-
     #[test]
     fn a_pair_matches_its_own_projection_exactly() {
         let pair = facing_pair();
@@ -1670,6 +1713,7 @@ mod tests {
                     let q = interaction::Query::new(Likelihood::<InteractionCoordinates>::project(
                         &pair, &f, v,
                     ));
+                    let brute_all = lik.top_annotations_brute_force(&q, 60);
                     for n in [1, 2, 3, 8, 61, 100] {
                         let fast = lik.top_annotations(&q, n);
                         let brute = lik.top_annotations_brute_force(&q, n);
@@ -1682,6 +1726,16 @@ mod tests {
                             "hidden {hidden}, view {k}, k {n}"
                         );
                         assert_eq!(fast.len(), n.min(60));
+                        // Among a subset: the subset's own brute-force top n.
+                        let some: Vec<usize> = (0..60).filter(|a| a % 3 != 1).collect();
+                        let among = lik.top_annotations_among(&q, n, some.iter().copied());
+                        let mut want: Vec<(f64, usize)> = brute_all
+                            .iter()
+                            .copied()
+                            .filter(|(_, a)| a % 3 != 1)
+                            .collect();
+                        want.truncate(n);
+                        assert_eq!(bits(&among), bits(&want), "subset, view {k}, k {n}");
                     }
                 }
             }

@@ -108,13 +108,11 @@ impl<L: JointLimits, D: Dissimilarity> LatentModel for PairPosterior<'_, L, D> {
                 .map(|(_, a)| a)
                 .collect(),
             Some((index, pool)) => {
-                let mut scored: Vec<(f64, usize)> = index
-                    .nearest(&index.encode(&q.ic.pts), pool.max(k))
+                let pool = index.nearest(&index.encode(&q.ic.pts), pool.max(k));
+                lik.top_annotations_among(&q, k, pool)
                     .into_iter()
-                    .map(|a| (lik.dissimilarity_to(a, &q), a))
-                    .collect();
-                scored.sort_by(|x, y| x.0.total_cmp(&y.0).then(x.1.cmp(&y.1)));
-                scored.into_iter().take(k).map(|(_, a)| a).collect()
+                    .map(|(_, a)| a)
+                    .collect()
             }
         }
     }

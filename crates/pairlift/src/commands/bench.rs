@@ -450,18 +450,11 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     };
     let modes: &[bool] = if large { &[false] } else { &[false, true] };
     let mut done = modes.iter().map(|&exhaustive| {
-        let s = SampleSettings {
-            chains: 2,
-            steps: draws,
-            warmup,
-            block: (draws / 10).max(1),
+        let base = SampleSettings {
             exhaustive,
             ..SampleSettings::default()
         };
-        let mut sink = Timed::default();
-        let t0 = Instant::now();
-        let sum = run_once(&density, &seed, &s, &mut sink);
-        (sum, sink, t0.elapsed().as_secs_f64())
+        timed_run(&density, &seed, draws, warmup, base)
     });
     let (lazy_sum, timed, lazy_s) = done.next().expect("the default run");
     let lazy_sum = lazy_sum?;
@@ -516,6 +509,35 @@ fn measure(fx: &Fixture, a: &Args, large: bool) -> Result<Value> {
     Ok(r)
 }
 
+/// A run of 2 chains with `base`'s sampler, `draws` a chain after `warmup` steps, a tenth of
+/// them a block: its summaries, what it recorded and its wall time, seconds.
+fn timed_run(
+    density: &Density<'_, Anatomical, InteractionCoordinates>,
+    seed: &Params,
+    draws: u64,
+    warmup: u64,
+    base: SampleSettings,
+) -> (
+    std::result::Result<
+        Vec<pairlift_core::sampler::run::ChainSummary>,
+        pairlift_core::sampler::run::RunError,
+    >,
+    Timed,
+    f64,
+) {
+    let s = SampleSettings {
+        chains: 2,
+        steps: draws,
+        warmup,
+        block: (draws / 10).max(1),
+        ..base
+    };
+    let mut sink = Timed::default();
+    let t0 = Instant::now();
+    let sum = run_once(density, seed, &s, &mut sink);
+    (sum, sink, t0.elapsed().as_secs_f64())
+}
+
 /// `pairlift sample`'s default cycle (sampler v3: the latent target and its moves), 2 chains
 /// on the bench's threads: draws/s over the whole run and while sampling, and the bulk ESS/s
 /// of the four summaries.
@@ -525,17 +547,14 @@ fn latent_run(
     draws: u64,
     warmup: u64,
 ) -> Result<Value> {
-    let s = SampleSettings {
-        chains: 2,
-        steps: draws,
+    let (sum, sink, el) = timed_run(
+        density,
+        seed,
+        draws,
         warmup,
-        block: (draws / 10).max(1),
-        ..SampleSettings::latent_target()
-    };
-    let mut sink = Timed::default();
-    let t0 = Instant::now();
-    run_once(density, seed, &s, &mut sink)?;
-    let el = t0.elapsed().as_secs_f64();
+        SampleSettings::latent_target(),
+    );
+    sum?;
     let ess_per_s = ess_per_s(&sink.kept.records, el);
     Ok(json!({
         "draws_per_chain": draws, "warmup": warmup, "elapsed_s": el,
@@ -557,6 +576,20 @@ fn ess_per_s(records: &[pairlift_core::sampler::pair::Record], el: f64) -> Vec<f
         .iter()
         .map(|s| pairlift_core::sampler::diagnostics::bulk_ess(s) / el)
         .collect()
+}
+
+/// One timed run's line: draws, warm-up, draws/s over the run and while sampling, ESS/s.
+fn run_line(label: &str, d: &Value) {
+    let f = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
+    println!(
+        "  {label}, 2 chains x {} draws after {} warm-up: {:.1} draws/s ({:.1} s, start-up and warm-up included; {:.1} draws/s while sampling), bulk ESS/s {}",
+        d["draws_per_chain"],
+        d["warmup"],
+        f(&d["draws_per_s"]),
+        f(&d["elapsed_s"]),
+        f(&d["sampling_draws_per_s"]),
+        range_of(&d["ess_per_s"])
+    );
 }
 
 /// The lowest and highest finite figure of a list, as "lo-hi".
@@ -630,25 +663,8 @@ fn print_table(r: &Value) {
     );
     let d = &r["decisions"];
     let f = |x: &Value| x.as_f64().unwrap_or(f64::NAN);
-    let ess = range_of(&d["ess_per_s"]);
-    println!(
-        "  default run, 2 chains x {} draws after {} warm-up: {:.1} draws/s ({:.1} s, start-up and warm-up included; {:.1} draws/s while sampling), bulk ESS/s {ess}",
-        d["draws_per_chain"],
-        d["warmup"],
-        f(&d["draws_per_s"]),
-        f(&d["elapsed_s"]),
-        f(&d["sampling_draws_per_s"])
-    );
-    let l = &r["latent"];
-    println!(
-        "  sampler v3 (sample's default), 2 chains x {} draws after {} warm-up: {:.1} draws/s ({:.1} s, start-up and warm-up included; {:.1} draws/s while sampling), bulk ESS/s {}",
-        l["draws_per_chain"],
-        l["warmup"],
-        f(&l["draws_per_s"]),
-        f(&l["elapsed_s"]),
-        f(&l["sampling_draws_per_s"]),
-        range_of(&l["ess_per_s"])
-    );
+    run_line("default run", d);
+    run_line("sampler v3 (sample's default)", &r["latent"]);
     match d["identical_records"].as_u64() {
         Some(n) => println!(
             "  decisions: {n} records of the default run equal the exhaustive run's; {:.1} steps/s against {:.1} exhaustive",

@@ -731,23 +731,13 @@ fn re_expressing_in_the_same_frame_is_the_identity_on_every_branch() {
 
 #[test]
 fn descriptor_index_finds_the_nearest_and_the_graph_is_symmetric_and_connected() {
-    use crate::knowledge::{Frame, Sequence};
-    use crate::view::Camera;
+    use crate::knowledge::Sequence;
     let pair = facing_pair();
-    let f = LocalFrame::of(&pair).unwrap();
     let clip = |name: &str, phi: f64| Sequence {
         name: name.into(),
         frames: (0..20)
             .map(|k| {
-                let cam = Camera::new(&f, View::new(-3.0 + 0.3 * k as f64, phi));
-                let px = |j: usize| {
-                    let p = cam.project(pair.0[j]);
-                    DVec2::new(640.0 + 300.0 * p.x, 700.0 - 300.0 * p.y)
-                };
-                Frame::new(
-                    k,
-                    [std::array::from_fn(px), std::array::from_fn(|j| px(NJ + j))],
-                )
+                crate::testutil::annotation_of(&pair, View::new(-3.0 + 0.3 * k as f64, phi), k)
             })
             .collect(),
     };
